@@ -1,0 +1,172 @@
+"""Configuration of the HER / HERDT recipes: dataclasses, per-task presets, ``key=value`` overrides.
+
+The command line follows hydra's override syntax (``python recipes/train.py task=FetchPush
+algo=herdt seed=1 herdt.n_recursive=2``), parsed by OmegaConf against the structured config
+below, so a mistyped key or a value of the wrong type fails before anything runs. We do not
+use hydra itself: it would change the working directory and own the output folder, while
+this recipe keeps one explicit ``out_dir`` per run that ``resume=true`` continues.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any, Optional, Sequence
+
+from omegaconf import OmegaConf
+
+FETCH_TASK_NAMES = ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")
+POINT_TASK_NAMES = ("Point2D", "Point3D")
+
+
+@dataclass
+class HERDTConfig:
+    """Curriculum settings (used when ``algo=herdt``)."""
+
+    num_tracks: int = 50
+    step: Optional[float] = None  # metres; None = the task's preset (0.01, Slide 0.015)
+    c: float = -1.0
+    q_scale: Optional[float] = None  # None = 1 / (1 - gamma)
+    n_recursive: int = 1
+    feedback: bool = True
+    grid_cells: int = 20
+    grid_padding: float = 0.1  # share of the start/target box's extent added on each side
+    population: int = 50
+    generations: Optional[int] = None  # None = 40 for 2-D grids, 50 for 3-D
+    episodes_per_evaluation: int = 50
+
+
+@dataclass
+class Config:
+    """Everything a run depends on; ``out_dir`` holds its logs, checkpoint and figures."""
+
+    task: str = "FetchReach"
+    algo: str = "her"  # "her" or "herdt"
+    goal_distribution: str = "standard"  # "standard" or "interval" (the HGG protocol)
+    seed: int = 0
+    # protocol (DESIGN 4.10): a cycle = episodes_per_cycle episodes, updates after each
+    cycles: int = 15
+    episodes_per_cycle: int = 50
+    updates_per_episode: int = 20
+    batch_size: int = 256
+    warmup_steps: int = 10_000
+    test_rollouts: int = 100
+    num_envs: int = 1
+    # DDPG + HER (DESIGN 4.9)
+    buffer_size: int = 1_000_000
+    gamma: float = 0.98
+    polyak: float = 0.95
+    lr_actor: float = 1e-3
+    lr_critic: float = 1e-3
+    action_l2: float = 1.0
+    random_action_prob: float = 0.3
+    noise_std: float = 0.2
+    her_ratio: float = 0.8
+    her_strategy: str = "future"
+    hidden_size: int = 256
+    # machinery
+    device: str = "cpu"
+    threads: int = 1
+    logger: str = "csv"  # "csv" or "tensorboard"
+    out_dir: Optional[str] = None  # None = runs/<task>-<algo>-<goal_distribution>-seed<seed>
+    resume: bool = False
+    checkpoint_buffer: bool = True
+    progress: bool = True
+    herdt: HERDTConfig = field(default_factory=HERDTConfig)
+
+
+# Per-task protocol presets: the paper's cycle counts, and the goal distribution its
+# experiments use. ``demo`` is the README's quick start: a short HERDT run on FetchReach.
+PRESETS: dict[str, dict[str, Any]] = {
+    "FetchReach": {"task": "FetchReach", "cycles": 15},
+    "FetchPush": {"task": "FetchPush", "goal_distribution": "interval", "cycles": 80},
+    "FetchSlide": {"task": "FetchSlide", "goal_distribution": "interval", "cycles": 100},
+    "FetchPickAndPlace": {"task": "FetchPickAndPlace", "goal_distribution": "interval", "cycles": 100},
+    "demo": {
+        "task": "FetchReach",
+        "algo": "herdt",
+        "cycles": 4,
+        "episodes_per_cycle": 25,
+        "warmup_steps": 1000,
+        "test_rollouts": 20,
+        "buffer_size": 100_000,
+        "herdt": {"num_tracks": 25, "population": 20, "generations": 10, "episodes_per_evaluation": 10},
+    },
+}
+
+
+def parse_config(argv: Sequence[str] = ()) -> Config:
+    """Builds a :class:`Config` from ``key=value`` overrides; ``preset=NAME`` applies a preset first.
+
+    Raises:
+        ValueError: an unknown key, preset or value, or an override of the wrong type.
+    """
+    overrides = [a for a in argv if not a.startswith("preset=")]
+    presets = [a.split("=", 1)[1] for a in argv if a.startswith("preset=")]
+    bad = [a for a in overrides if "=" not in a]
+    if bad:
+        raise ValueError(f"arguments must be key=value overrides, got {bad}.")
+    cfg = OmegaConf.structured(Config)
+    for name in presets:
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}.")
+        cfg = OmegaConf.merge(cfg, PRESETS[name])
+    try:
+        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except Exception as err:  # omegaconf's own errors name the key; re-raise as ValueError
+        raise ValueError(f"bad override: {err}") from err
+    config: Config = OmegaConf.to_object(cfg)
+    validate_config(config)
+    return config
+
+
+def validate_config(cfg: Config) -> None:
+    """Raises ``ValueError`` naming the first setting that cannot work."""
+    if cfg.task not in FETCH_TASK_NAMES + POINT_TASK_NAMES:
+        raise ValueError(f"unknown task {cfg.task!r}; choose one of {FETCH_TASK_NAMES + POINT_TASK_NAMES}.")
+    if cfg.algo not in ("her", "herdt"):
+        raise ValueError(f"algo must be 'her' or 'herdt', got {cfg.algo!r}.")
+    if cfg.goal_distribution not in ("standard", "interval"):
+        raise ValueError(f"goal_distribution must be 'standard' or 'interval', got {cfg.goal_distribution!r}.")
+    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "num_envs", "buffer_size", "hidden_size", "threads")
+    for name in positive:
+        if getattr(cfg, name) <= 0:
+            raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}.")
+    for name in ("updates_per_episode", "warmup_steps", "action_l2", "noise_std"):
+        if getattr(cfg, name) < 0:
+            raise ValueError(f"{name} must be non-negative, got {getattr(cfg, name)}.")
+    for name in ("her_ratio", "random_action_prob"):
+        if not 0.0 <= getattr(cfg, name) <= 1.0:
+            raise ValueError(f"{name} must lie in [0, 1], got {getattr(cfg, name)}.")
+    if not 0.0 < cfg.gamma < 1.0:
+        raise ValueError(f"gamma must lie in (0, 1), got {cfg.gamma}.")
+    if not 0.0 <= cfg.polyak < 1.0:
+        raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
+    if cfg.episodes_per_cycle % cfg.num_envs:
+        raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
+    if cfg.logger not in ("csv", "tensorboard"):
+        raise ValueError(f"logger must be 'csv' or 'tensorboard', got {cfg.logger!r}.")
+    h = cfg.herdt
+    if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2:
+        raise ValueError(f"herdt settings out of range: {h}.")
+    if h.step is not None and h.step <= 0:
+        raise ValueError(f"herdt.step must be positive, got {h.step}.")
+    if h.q_scale is not None and h.q_scale <= 0:
+        raise ValueError(f"herdt.q_scale must be positive, got {h.q_scale}.")
+
+
+# Settings that may change between a run and its resumption without changing its results.
+_RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "device", "threads")
+
+
+def config_hash(cfg: Config) -> str:
+    """A short hash of the settings that define a run (what a checkpoint must match)."""
+    d = dataclasses.asdict(cfg)
+    for key in _RESUMABLE:
+        d.pop(key)
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def default_out_dir(cfg: Config) -> str:
+    return f"runs/{cfg.task}-{cfg.algo}-{cfg.goal_distribution}-seed{cfg.seed}"

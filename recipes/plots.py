@@ -1,0 +1,112 @@
+"""Figures of the recipes: training curves, the curriculum (Fig. 3), GE convergence (Fig. 4),
+success bands over seeds (Figs. 6-8)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str = "") -> None:
+    """Success rate and both losses against cycles (and env steps on the top axis)."""
+    if not history:
+        return
+    cycles = [row["cycle"] for row in history]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    axes[0].plot(cycles, [row["success_rate"] for row in history], marker="o")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].set_ylabel("test success rate")
+    axes[1].plot(cycles, [row["loss_value"] for row in history], color="tab:orange")
+    axes[1].set_ylabel("critic loss")
+    axes[2].plot(cycles, [row["loss_actor"] for row in history], color="tab:green")
+    axes[2].set_ylabel("actor loss")
+    for ax in axes:
+        ax.set_xlabel("cycle")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_run_curriculum(run_dir: Path, path: Path) -> None:
+    """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; desired goals in grey."""
+    files = sorted(Path(run_dir).glob("curriculum-*.pt"))
+    if not files:
+        return
+    warm = torch.load(Path(run_dir) / "warmup.pt", weights_only=True)
+    goals = [torch.load(f, weights_only=True) for f in files]
+    cycles = np.concatenate([np.full(len(g["goal"]), i + 1) for i, g in enumerate(goals)])
+    points = torch.cat([g["goal"] for g in goals]).numpy()
+    targets = warm["targets"].numpy()
+    starts = warm["starts"].numpy()
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="desired goals (tracks)")
+    ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="starts")
+    sc = ax.scatter(points[:, 0], points[:, 1], c=cycles, cmap="coolwarm_r", s=8, alpha=0.8)
+    fig.colorbar(sc, ax=ax, label="cycle")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("curriculum goals")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None = None) -> None:
+    """Fig. 4 (right) analogue: best fitness per generation, one line per track (or one track)."""
+    saved = torch.load(warmup_file, weights_only=True)
+    history = saved["history"].float().numpy()
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    if track is None:
+        for row in history:
+            ax.plot(row, color="tab:blue", alpha=0.15)
+        ax.plot(np.nanmean(history, 0), color="tab:blue", lw=2, label="mean over tracks")
+        ax.legend()
+    else:
+        ax.plot(history[track], marker="o")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best fitness")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_success_bands(
+    curves: Mapping[str, Mapping[str, Sequence[np.ndarray]]], path: Path, *, title: str = ""
+) -> None:
+    """Figs. 6-8 analogue: per panel (task), per label (algorithm / ablation), the mean success
+    over seeds (line) and the inter-quartile range (band).
+
+    ``curves[panel][label]`` is a list of per-seed success arrays indexed by cycle; runs of
+    different lengths are cut to the shortest.
+    """
+    panels = list(curves)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6), squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        for label, runs in curves[panel].items():
+            n = min(len(r) for r in runs)
+            data = np.stack([np.asarray(r[:n], dtype=float) for r in runs])
+            x = np.arange(1, n + 1)
+            ax.plot(x, data.mean(0), label=f"{label} ({len(runs)} seeds)")
+            ax.fill_between(x, np.percentile(data, 25, 0), np.percentile(data, 75, 0), alpha=0.25)
+        ax.set_title(panel)
+        ax.set_xlabel("cycle")
+        ax.set_ylabel("test success rate")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,154 @@
+"""Run a grid of task x variant x seed training runs, resumably, and aggregate them.
+
+Usage::
+
+    # HER vs HERDT on FetchPush, 3 seeds, two runs at a time, each capped at 2 hours
+    python recipes/sweep.py --root runs/push --tasks FetchPush --seeds 0 1 2 --jobs 2 \\
+        --time-limit 7200 -- cycles=80 test_rollouts=20
+    # ablation: recursive goals (Fig. 7); a variant is a name and its overrides
+    python recipes/sweep.py --root runs/ablation-n --tasks FetchPush --seeds 0 1 \\
+        --variant n1 "algo=herdt herdt.n_recursive=1" --variant n2 "algo=herdt herdt.n_recursive=2"
+    # figures and the table from whatever has finished so far
+    python recipes/sweep.py --root runs/push --aggregate
+
+Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
+when it already has a checkpoint, so re-running the same command continues a sweep that
+was stopped or timed out. ``--jobs 2`` runs two single-threaded runs side by side, the
+most a 2-core machine should take.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from recipes import plots
+from recipes.config import PRESETS, parse_config
+
+# Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
+PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
+TRAIN = Path(__file__).resolve().parent / "train.py"
+
+
+def plan_runs(root: Path, tasks, variants: dict[str, list[str]], seeds, extra: list[str]) -> list[dict]:
+    runs = []
+    for task in tasks:
+        for label, overrides in variants.items():
+            for seed in seeds:
+                args = [f"preset={task}"] if task in PRESETS else [f"task={task}"]
+                args += [*overrides, *extra, f"seed={seed}"]
+                out_dir = root / f"{task}-{label}-seed{seed}"
+                args.append(f"out_dir={out_dir}")
+                parse_config(args)  # a typo fails here, before hours of runs
+                runs.append({"task": task, "label": label, "seed": seed, "out_dir": str(out_dir), "args": args})
+    return runs
+
+
+def run_one(run: dict, time_limit: float | None) -> str:
+    out_dir = Path(run["out_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    args = list(run["args"])
+    if (out_dir / "checkpoint.pt").exists():
+        args.append("resume=true")
+    cmd = [sys.executable, str(TRAIN), *args, "progress=false"]
+    with open(out_dir / "stdout.log", "a") as log:
+        log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
+        log.flush()
+        try:
+            proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, timeout=time_limit)
+        except subprocess.TimeoutExpired:
+            return f"{out_dir.name}: stopped at the time limit (resumable)"
+    return f"{out_dir.name}: exit {proc.returncode}"
+
+
+def read_metrics(out_dir: Path) -> list[dict]:
+    path = Path(out_dir) / "metrics.csv"
+    if not path.is_file():
+        return []
+    with open(path) as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def first_cycle_at(rows: list[dict], level: float):
+    for row in rows:
+        if row["success_rate"] >= level:
+            return int(row["cycle"]), int(row["env_steps"])
+    return None
+
+
+def aggregate(root: Path) -> str:
+    """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table."""
+    runs = json.loads((root / "sweep.json").read_text())["runs"]
+    curves: dict[str, dict[str, list]] = {}
+    results: dict[tuple[str, str], list[list[dict]]] = {}
+    for run in runs:
+        rows = read_metrics(Path(run["out_dir"]))
+        if rows:
+            curves.setdefault(run["task"], {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
+            results.setdefault((run["task"], run["label"]), []).append(rows)
+    if curves:
+        plots.plot_success_bands(curves, root / "success.png")
+    lines = [
+        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (task, label), seed_rows in sorted(results.items()):
+        n_cycles = min(len(r) for r in seed_rows)
+        final = np.mean([r[n_cycles - 1]["success_rate"] for r in seed_rows])
+        cells = []
+        for level in (0.5, 0.9):
+            hits = [first_cycle_at(r, level) for r in seed_rows]
+            cells.append(_median_or_miss(hits, 0, n_cycles))
+        steps = _median_or_miss([first_cycle_at(r, 0.9) for r in seed_rows], 1, n_cycles)
+        paper = "{} / {}".format(*PAPER_CYCLES[task]) if task in PAPER_CYCLES else "-"
+        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {cells[0]} | {cells[1]} | {steps} | {paper} |")
+    table = "\n".join(lines) + "\n"
+    (root / "table.md").write_text(table)
+    return table
+
+
+def _median_or_miss(hits, index: int, n_cycles: int) -> str:
+    # seeds that never got there count as later than any that did (median of a censored set)
+    values = [h[index] if h is not None else np.inf for h in hits]
+    med = float(np.median(values))
+    return f"not reached in {n_cycles}" if np.isinf(med) else f"{med:g}"
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", type=Path, required=True)
+    parser.add_argument("--tasks", nargs="+", default=["FetchPush"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
+                        help="a named set of overrides; default: her and herdt")
+    parser.add_argument("--jobs", type=int, default=1, choices=(1, 2))
+    parser.add_argument("--time-limit", type=float, default=None, help="seconds per run before it is stopped")
+    parser.add_argument("--aggregate", action="store_true", help="only build the figures and the table")
+    parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
+    args = parser.parse_args(argv)
+    root: Path = args.root
+    if not args.aggregate:
+        variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
+        runs = plan_runs(root, args.tasks, variants, args.seeds, args.extra)
+        root.mkdir(parents=True, exist_ok=True)
+        known = json.loads((root / "sweep.json").read_text())["runs"] if (root / "sweep.json").exists() else []
+        names = {r["out_dir"] for r in runs}
+        (root / "sweep.json").write_text(json.dumps({"runs": [r for r in known if r["out_dir"] not in names] + runs}, indent=1))
+        with ThreadPoolExecutor(args.jobs) as pool:
+            for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
+                print(message, flush=True)
+    print(aggregate(root))
+
+
+if __name__ == "__main__":
+    main()

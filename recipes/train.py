@@ -1,0 +1,396 @@
+"""Train DDPG + HER or HERDT on a goal task: the whole loop, top to bottom.
+
+Usage::
+
+    python recipes/train.py preset=demo                      # short HERDT run on FetchReach
+    python recipes/train.py task=FetchPush goal_distribution=interval algo=herdt seed=1
+    python recipes/train.py out_dir=runs/my-run resume=true   # continue a killed run
+
+One cycle (the paper's "epoch", DESIGN 4.10) is ``episodes_per_cycle`` training episodes,
+``updates_per_episode`` DDPG updates after each, then ``test_rollouts`` deterministic test
+episodes on the task's own goals. The first ``warmup_steps`` steps fill the replay buffer
+with random actions before any update. ``algo=herdt`` adds the warm-up stage (decision
+trees evolved for ``herdt.num_tracks`` start/target pairs of the task) and the curriculum
+transform; everything else is identical, so HER and HERDT compare fairly.
+
+The run folder holds ``metrics.csv``, torchrl logger files, ``checkpoint.pt`` (written after
+every cycle; ``resume=true`` continues from it exactly), the replay buffer, the trees and
+the figures.
+"""
+from __future__ import annotations
+
+import dataclasses
+import random
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, SerialEnv, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.record.loggers import get_logger
+
+if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from recipes.config import Config, config_hash, default_out_dir, parse_config
+from recipes import plots
+from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_herdt.goals import SparseGoalReward
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+from torchrl_herdt.modules.exploration import HERExploration
+from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+
+EPISODE_LENGTH = 50
+THRESHOLD = 0.05
+
+
+# --------------------------------------------------------------------------- environments
+def make_base_env(task: str, goal_distribution: str) -> EnvBase:
+    """One environment of the task (Fetch through gymnasium-robotics, or the point mass)."""
+    if task.startswith("Point"):
+        from torchrl_herdt.envs.point import PointGoalEnv
+
+        dim = int(task[len("Point")])
+        # goals in the upper part of the box, starts in the lower part: far apart, like
+        # the interval protocol, so a curriculum has something to do
+        far = goal_distribution == "interval"
+        return PointGoalEnv(
+            dim,
+            episode_length=EPISODE_LENGTH,
+            threshold=THRESHOLD,
+            start_high=-0.5 if far else 1.0,
+            goal_low=0.5 if far else -1.0,
+        )
+    from torchrl_herdt.envs.fetch import make_fetch_env
+
+    return make_fetch_env(task, goal_distribution=goal_distribution)
+
+
+def make_env(cfg: Config, num_envs: int) -> EnvBase:
+    if num_envs == 1:
+        return make_base_env(cfg.task, cfg.goal_distribution)
+    return SerialEnv(num_envs, make_base_env, create_env_kwargs={"task": cfg.task, "goal_distribution": cfg.goal_distribution})
+
+
+def task_grid_dims(task: str) -> int:
+    """Dimensions the curriculum moves in: the table plane for Push/Slide, 3-D otherwise."""
+    if task.startswith("Point"):
+        return int(task[len("Point")])
+    from torchrl_herdt.envs.fetch import FETCH_TASKS
+
+    return FETCH_TASKS[task].grid_dims
+
+
+def task_curriculum_step(task: str) -> float:
+    if task.startswith("Point"):
+        return 0.05
+    from torchrl_herdt.envs.fetch import FETCH_TASKS
+
+    return FETCH_TASKS[task].curriculum_step
+
+
+# --------------------------------------------------------------------------- warm-up (HERDT)
+def run_warmup(cfg: Config, out_dir: Path):
+    """Samples the tracks' start/target pairs from the task and evolves one tree per track."""
+    from torchrl_herdt.trees.evolution import EvolutionConfig
+    from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
+
+    h = cfg.herdt
+    env = make_base_env(cfg.task, cfg.goal_distribution)
+    env.set_seed(cfg.seed + 50_000)
+    starts, targets = sample_start_target_pairs(env, h.num_tracks)  # full goal space [K, G]
+    env.close()
+    dims = task_grid_dims(cfg.task)
+    grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
+    generations = h.generations if h.generations is not None else (40 if dims == 2 else 50)
+    evo_cfg = EvolutionConfig(population_size=h.population, generations=generations, episodes=h.episodes_per_evaluation)
+    result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+    torch.save(
+        {"starts": starts, "targets": targets, "grid_low": grid.low, "grid_high": grid.high, "grid_cells": h.grid_cells,
+         "history": result.history, "reached": result.reached},
+        out_dir / "warmup.pt",
+    )
+    result.trees.save(out_dir / "trees.pt")
+    return grid, result.trees, starts, targets, result
+
+
+def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
+    from torchrl_herdt.modules.tree_policy import TreePolicy
+    from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
+
+    h = cfg.herdt
+    return CurriculumGoalTransform(
+        TreePolicy(trees, grid),
+        starts,
+        targets,
+        actor=actor,
+        critic=critic,
+        step=h.step if h.step is not None else task_curriculum_step(cfg.task),
+        c=h.c,
+        q_scale=h.q_scale,
+        gamma=cfg.gamma,
+        n_recursive=h.n_recursive,
+        feedback=h.feedback,
+        threshold=THRESHOLD,
+    )
+
+
+# --------------------------------------------------------------------------- evaluation
+@torch.no_grad()
+def evaluate(env: EnvBase, actor, num_rollouts: int) -> float:
+    """Success rate of the deterministic actor on the env's own goals (success at the last step)."""
+    successes = []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(num_rollouts):
+            rollout = env.rollout(EPISODE_LENGTH, actor, break_when_any_done=False)
+            successes.append(rollout["next", "is_success"][..., -1].float().mean())
+    return torch.stack(successes).mean().item()
+
+
+def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
+    # Test episodes of a cycle, and the training episodes after a resume, are drawn from
+    # (seed, cycle): a resumed run is reproducible. (It is not bit-identical to a run that
+    # never stopped: the simulator's state at the kill is not part of the checkpoint.)
+    return cfg.seed * 1_000_003 + cycle * 7_919 + stream
+
+
+# --------------------------------------------------------------------------- checkpoints
+def rng_state() -> dict:
+    np_state = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy_keys": torch.from_numpy(np_state[1].astype(np.int64)),
+        "numpy_pos": int(np_state[2]),
+        "python": list(random.getstate()[1]),
+    }
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(("MT19937", state["numpy_keys"].numpy().astype(np.uint32), state["numpy_pos"], 0, 0.0))
+    random.setstate((3, tuple(state["python"]), None))
+
+
+def save_run(out_dir: Path, cfg: Config, state: dict, rb) -> None:
+    """Writes the replay buffer under a per-cycle name, then the checkpoint that points to it."""
+    rb_dir = f"replay_buffer-{state['cycle']:05d}"
+    if cfg.checkpoint_buffer:
+        tmp = out_dir / (rb_dir + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        rb.dumps(tmp)
+        shutil.rmtree(out_dir / rb_dir, ignore_errors=True)
+        tmp.rename(out_dir / rb_dir)
+    save_checkpoint(out_dir / "checkpoint.pt", {**state, "replay_buffer_dir": rb_dir if cfg.checkpoint_buffer else ""})
+    for old in out_dir.glob("replay_buffer-*"):  # only the buffer the checkpoint names stays
+        if old.name != rb_dir:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+def write_metrics(out_dir: Path, history: list[dict]) -> None:
+    if not history:
+        return
+    keys = list(history[0])
+    lines = [",".join(keys)] + [",".join(str(row[k]) for k in keys) for row in history]
+    tmp = out_dir / "metrics.csv.tmp"
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(out_dir / "metrics.csv")
+
+
+# --------------------------------------------------------------------------- training
+def train(cfg: Config) -> dict:
+    """Runs (or resumes) one training run; returns its history and the trained components."""
+    torch.set_num_threads(cfg.threads)
+    out_dir = Path(cfg.out_dir or default_out_dir(cfg))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run_hash = config_hash(cfg)
+    ckpt = load_checkpoint(out_dir / "checkpoint.pt", expected={"config_hash": run_hash}) if cfg.resume else None
+    if not cfg.resume and (out_dir / "checkpoint.pt").exists():
+        raise FileExistsError(f"{out_dir} already holds a run; pass resume=true to continue it or pick another out_dir.")
+    (out_dir / "config.yaml").write_text(_yaml(cfg))
+    device = torch.device(cfg.device)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+
+    # networks, loss, optimisers
+    probe = make_base_env(cfg.task, cfg.goal_distribution)
+    obs_dim = probe.observation_spec["observation"].shape[-1]
+    goal_dim = probe.observation_spec["desired_goal"].shape[-1]
+    action_dim = probe.action_spec.shape[-1]
+    probe.close()
+    actor, critic, normalizer = make_ddpg_actor_critic(
+        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, device=device
+    )
+    loss_module = HERDDPGLoss(actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2)
+    target_updater = ForeachSoftUpdate(loss_module, tau=1.0 - cfg.polyak)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic)
+
+    # replay buffer with HER relabelling on sampling
+    her = HERRelabelTransform(SparseGoalReward(THRESHOLD), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
+    rb = make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device)
+
+    # environments: the curriculum (HERDT) sits on the training env only
+    train_env = make_env(cfg, cfg.num_envs)
+    train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
+    test_env = make_base_env(cfg.task, cfg.goal_distribution)
+    curriculum = None
+    if cfg.algo == "herdt":
+        if ckpt is None:
+            grid, trees, starts, targets, _ = run_warmup(cfg, out_dir)
+        else:
+            grid, trees, starts, targets = _load_warmup(out_dir)
+        curriculum = make_curriculum(cfg, grid, trees, starts, targets, actor, critic)
+        # TorchRL attaches transforms in eval mode; the curriculum acts in training mode
+        train_env = TransformedEnv(train_env, curriculum).train()
+
+    env_steps = ckpt["env_steps"] if ckpt else 0
+    warmup_left = max(0, cfg.warmup_steps - env_steps)
+    frames_per_batch = cfg.num_envs * EPISODE_LENGTH
+    collector = Collector(
+        train_env,
+        HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std),
+        frames_per_batch=frames_per_batch,
+        total_frames=-1,
+        init_random_frames=warmup_left,
+        auto_register_policy_transforms=False,
+    )
+    collected = iter(collector)
+
+    logger = get_logger(cfg.logger, logger_name=str(out_dir), experiment_name="logs")
+    history: list[dict] = []
+    start_cycle = 0
+    if ckpt is not None:  # restore after everything is built, so construction-time RNG use doesn't matter
+        actor.load_state_dict(ckpt["actor"])
+        critic.load_state_dict(ckpt["critic"])
+        loss_module.load_state_dict(ckpt["loss"])
+        actor_opt.load_state_dict(ckpt["actor_opt"])
+        critic_opt.load_state_dict(ckpt["critic_opt"])
+        if curriculum is not None:
+            curriculum.load_state_dict(ckpt["curriculum"])
+        if ckpt["replay_buffer_dir"]:
+            rb.loads(out_dir / ckpt["replay_buffer_dir"])
+        history = list(ckpt["history"])
+        start_cycle = ckpt["cycle"]
+        set_rng_state(ckpt["rng"])
+    elif warmup_left:
+        while env_steps < cfg.warmup_steps:
+            batch = next(collected)
+            env_steps += batch.numel()
+            store(batch, rb, normalizer)
+
+    cycles = range(start_cycle, cfg.cycles)
+    if cfg.progress:
+        from tqdm import tqdm
+
+        cycles = tqdm(cycles, desc=f"{cfg.task} {cfg.algo} seed {cfg.seed}", initial=start_cycle, total=cfg.cycles)
+    for cycle in cycles:
+        t0 = time.perf_counter()
+        losses = []
+        for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
+            batch = next(collected)
+            env_steps += batch.numel()
+            store(batch, rb, normalizer)
+            for _ in range(cfg.updates_per_episode):
+                sample = rb.sample().to(device)
+                loss = loss_module(sample)
+                actor_opt.zero_grad(set_to_none=True)
+                critic_opt.zero_grad(set_to_none=True)
+                (loss["loss_actor"] + loss["loss_value"]).backward()
+                actor_opt.step()
+                critic_opt.step()
+                losses.append(loss.select("loss_actor", "loss_value").detach())
+            target_updater.step()
+        train_time = time.perf_counter() - t0
+        test_env.set_seed(episode_seed(cfg, cycle, 1))
+        success = evaluate(test_env, actor, cfg.test_rollouts)
+        row = {
+            "cycle": cycle + 1,
+            "env_steps": env_steps,
+            "success_rate": round(success, 4),
+            "loss_actor": float(torch.stack([l["loss_actor"] for l in losses]).mean()) if losses else float("nan"),
+            "loss_value": float(torch.stack([l["loss_value"] for l in losses]).mean()) if losses else float("nan"),
+            "train_time_s": round(train_time, 2),
+            "cycle_time_s": round(time.perf_counter() - t0, 2),
+        }
+        if curriculum is not None:
+            goals = curriculum.pop_issued_goals()
+            row["curriculum_done"] = int(curriculum.track_done.sum())
+            row["curriculum_q"] = round(float(goals["q"].nanmean()), 4) if goals.numel() else float("nan")
+            torch.save(goals.to_dict(), out_dir / f"curriculum-{cycle + 1:05d}.pt")
+        history.append(row)
+        for key, value in row.items():
+            if key != "cycle":
+                logger.log_scalar(key, value, step=cycle + 1)
+        write_metrics(out_dir, history)
+        state = {
+            "config_hash": run_hash,
+            "config": dataclasses.asdict(cfg),
+            "cycle": cycle + 1,
+            "env_steps": env_steps,
+            "actor": actor.state_dict(),
+            "critic": critic.state_dict(),
+            "loss": loss_module.state_dict(),
+            "actor_opt": actor_opt.state_dict(),
+            "critic_opt": critic_opt.state_dict(),
+            "curriculum": curriculum.state_dict() if curriculum is not None else {},
+            "history": history,
+            "rng": rng_state(),
+        }
+        save_run(out_dir, cfg, state, rb)
+        if cfg.progress:
+            cycles.set_postfix(success=f"{success:.2f}", steps=env_steps)
+
+    collector.shutdown()
+    test_env.close()
+    plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
+    if cfg.algo == "herdt":
+        plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
+        trees = _load_warmup(out_dir)[1]
+        (out_dir / "tree.txt").write_text(trees.to_text(track=0))
+        trees.plot(out_dir / "tree.png", track=0)
+        plots.plot_warmup_convergence(out_dir / "warmup.pt", out_dir / "warmup_convergence.png")
+    return {
+        "history": history,
+        "out_dir": str(out_dir),
+        "actor": actor,
+        "critic": critic,
+        "loss": loss_module,
+        "optimizers": (actor_opt, critic_opt),
+        "replay_buffer": rb,
+        "curriculum": curriculum,
+    }
+
+
+def store(batch: TensorDictBase, rb, normalizer) -> None:
+    """Adds a collector batch of whole episodes to the buffer and the normaliser statistics."""
+    batch = batch.reshape(-1)
+    normalizer.update(batch)
+    rb.extend(batch)
+
+
+def _load_warmup(out_dir: Path):
+    """The warm-up's products, as :func:`run_warmup` saved them (resume skips the evolution)."""
+    from torchrl_herdt.trees.goal_grid import GoalGrid
+    from torchrl_herdt.trees.tree import DecisionTree
+
+    trees = DecisionTree.load(out_dir / "trees.pt")
+    saved = torch.load(out_dir / "warmup.pt", weights_only=True)
+    grid = GoalGrid.from_bounds(saved["grid_low"], saved["grid_high"], cells=saved["grid_cells"])
+    return grid, trees, saved["starts"], saved["targets"]
+
+
+def _yaml(cfg: Config) -> str:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_yaml(OmegaConf.structured(cfg))
+
+
+if __name__ == "__main__":
+    train(parse_config(sys.argv[1:]))

@@ -1,0 +1,158 @@
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+from torchrl_herdt.modules.normalizer import GoalObservationNormalizer
+
+OBS, GOAL, ACT = 6, 3, 4
+
+
+def _td(*batch):
+    return TensorDict(
+        observation=torch.randn(*batch, OBS) * 3 + 2,
+        desired_goal=torch.randn(*batch, GOAL) + 1,
+        achieved_goal=torch.randn(*batch, GOAL) - 1,
+        batch_size=list(batch),
+    )
+
+
+def test_default_architecture_and_keys():
+    actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT)
+    assert isinstance(normalizer, GoalObservationNormalizer)
+    assert actor.in_keys == ["observation", "desired_goal"] and actor.out_keys == ["action"]
+    assert critic.in_keys == ["observation", "desired_goal", "action"]
+    assert critic.out_keys == ["state_action_value"]
+    for net, out in ((actor.module, ACT), (critic.module, 1)):
+        linears = [m for m in net.mlp if isinstance(m, nn.Linear)]
+        assert [m.out_features for m in linears] == [256, 256, 256, out]
+        assert sum(isinstance(m, nn.ReLU) for m in net.mlp) == 3
+    assert actor.module.mlp[0].in_features == OBS + GOAL
+    assert critic.module.mlp[0].in_features == OBS + GOAL + ACT
+
+
+def test_shapes_bounds_and_batch_dims():
+    actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(32, 32))
+    td = _td(3, 5)
+    normalizer.update(td)
+    td = critic(actor(td))
+    assert td["action"].shape == (3, 5, ACT)
+    assert td["action"].abs().max() <= 1.0
+    assert td["state_action_value"].shape == (3, 5, 1)
+
+
+def test_normalisation_happens_inside_both_models():
+    actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(16,))
+    assert actor.module.normalizer is normalizer and critic.module.normalizer is normalizer
+    normalizer.update(_td(200))
+    td = _td(7)
+    raw = td.clone()
+    n_obs = ((td["observation"] - normalizer.observation.loc) / normalizer.observation.scale).clamp(-5, 5)
+    n_goal = ((td["desired_goal"] - normalizer.goal.loc) / normalizer.goal.scale).clamp(-5, 5)
+    expected_action = actor.module.mlp(torch.cat([n_obs, n_goal], -1)).tanh()
+    td = actor(td)
+    torch.testing.assert_close(td["action"], expected_action)
+    expected_q = critic.module.mlp(torch.cat([n_obs, n_goal, td["action"]], -1))
+    torch.testing.assert_close(critic(td)["state_action_value"], expected_q)
+    # the inputs of the tensordict stay raw
+    assert torch.equal(td["observation"], raw["observation"])
+    assert torch.equal(td["desired_goal"], raw["desired_goal"])
+
+
+def test_normalizer_in_both_state_dicts():
+    actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(16,))
+    normalizer.update(_td(50))
+    for model in (actor, critic):
+        sd = model.state_dict()
+        assert torch.equal(sd["module.normalizer.goal.loc"], normalizer.goal.loc)
+        assert sd["module.normalizer.observation.count"].item() == 50
+    actor2, critic2, normalizer2 = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(16,))
+    actor2.load_state_dict(actor.state_dict())
+    critic2.load_state_dict(critic.state_dict())
+    td = _td(4)
+    torch.testing.assert_close(critic2(actor2(td.clone())), critic(actor(td.clone())))
+    assert normalizer2.observation.count.item() == 50
+
+
+def test_gradients_and_optimiser_never_touch_normaliser_stats():
+    actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(16,))
+    normalizer.update(_td(100))
+    stats = {k: v.clone() for k, v in normalizer.state_dict().items()}
+    param_ids = {id(p) for p in list(actor.parameters()) + list(critic.parameters())}
+    assert not any(id(b) in param_ids for b in normalizer.buffers())
+    opt = torch.optim.Adam(list(actor.parameters()) + list(critic.parameters()), lr=0.1)
+    for _ in range(3):
+        td = critic(actor(_td(32)))
+        (td["state_action_value"].mean() + td["action"].pow(2).mean()).backward()
+        opt.step()
+        opt.zero_grad()
+    for k, v in normalizer.state_dict().items():
+        assert torch.equal(v, stats[k]), k
+        assert v.grad is None and not v.requires_grad
+
+
+def test_custom_keys_and_max_action():
+    actor, critic, normalizer = make_ddpg_actor_critic(
+        OBS,
+        GOAL,
+        ACT,
+        hidden_sizes=(8,),
+        max_action=2.0,
+        goal_key=("next", "desired_goal"),
+        achieved_goal_key=None,
+        action_key="act",
+        value_key="q",
+    )
+    assert normalizer.goal_keys == (("next", "desired_goal"),)
+    td = TensorDict(
+        {"observation": torch.randn(5, OBS), ("next", "desired_goal"): torch.randn(5, GOAL)},
+        batch_size=[5],
+    )
+    normalizer.update(td)
+    with torch.no_grad():
+        actor.module.mlp[-1].bias.fill_(10.0)
+    td = critic(actor(td))
+    assert torch.allclose(td["act"], torch.full((5, ACT), 2.0), atol=1e-4)
+    assert td["q"].shape == (5, 1)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"observation_dim": 0}, "observation_dim"),
+        ({"goal_dim": 2.5}, "goal_dim"),
+        ({"action_dim": -1}, "action_dim"),
+        ({"hidden_sizes": (32, 0)}, "hidden_sizes"),
+        ({"max_action": 0.0}, "max_action"),
+        ({"clip": 0.0}, "clip"),
+    ],
+)
+def test_bad_arguments(kwargs, match):
+    args = {"observation_dim": OBS, "goal_dim": GOAL, "action_dim": ACT} | kwargs
+    with pytest.raises(ValueError, match=match):
+        make_ddpg_actor_critic(args.pop("observation_dim"), args.pop("goal_dim"), args.pop("action_dim"), **args)
+
+
+def test_wrong_input_width_fails():
+    actor, _, _ = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(8,))
+    td = TensorDict(observation=torch.randn(2, OBS + 1), desired_goal=torch.randn(2, GOAL), batch_size=[2])
+    with pytest.raises(RuntimeError):
+        actor(td)
+
+
+def test_tensor_output_module_matches_tensordict_module():
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_herdt.modules.actor_critic import TensorOutputModule
+
+    net = nn.Linear(3, 2)
+    ours = TensorOutputModule(net, in_keys=["x"], out_keys=[("nested", "y")])
+    ref = TensorDictModule(net, in_keys=["x"], out_keys=[("nested", "y")])
+    td = TensorDict(x=torch.randn(4, 3), batch_size=[4])
+    a, b = ours(td.clone()), ref(td.clone())
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    torch.testing.assert_close(a["nested", "y"], b["nested", "y"])
+    # out-of-place use still goes through TensorDictModule's own path
+    out = ours(td.clone(), tensordict_out=TensorDict(batch_size=[4]))
+    assert set(out.keys(True, True)) == {("nested", "y")}

@@ -1,0 +1,134 @@
+"""End-to-end runs of the training recipe: tiny budgets, real components."""
+from __future__ import annotations
+
+import csv
+import shutil
+
+import pytest
+import torch
+
+from recipes.config import parse_config
+from recipes.train import train
+from torchrl_herdt.checkpoint import CheckpointError
+
+TINY = [
+    "cycles=2",
+    "episodes_per_cycle=2",
+    "updates_per_episode=2",
+    "batch_size=32",
+    "warmup_steps=100",
+    "test_rollouts=2",
+    "buffer_size=2000",
+    "hidden_size=32",
+    "progress=false",
+    "herdt.num_tracks=4",
+    "herdt.population=4",
+    "herdt.generations=2",
+    "herdt.episodes_per_evaluation=2",
+]
+
+
+def _run(tmp_path, *overrides, name="run"):
+    cfg = parse_config([*TINY, f"out_dir={tmp_path / name}", *overrides])
+    return train(cfg), tmp_path / name
+
+
+def _metrics(out_dir):
+    with open(out_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+def test_point_run_writes_outputs(tmp_path, algo):
+    result, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", f"algo={algo}")
+    rows = _metrics(out)
+    assert [int(r["cycle"]) for r in rows] == [1, 2]
+    # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle
+    assert [int(r["env_steps"]) for r in rows] == [200, 300]
+    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    assert (out / "curves.png").stat().st_size > 0
+    assert (out / "checkpoint.pt").is_file()
+    if algo == "herdt":
+        for name in ("tree.png", "tree.txt", "curriculum.png", "warmup_convergence.png", "trees.pt"):
+            assert (out / name).stat().st_size > 0, name
+        assert "if " in (out / "tree.txt").read_text()
+        assert len(list(out.glob("curriculum-*.pt"))) == 2
+
+
+def _state_equal(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+def test_resume_restores_everything(tmp_path, algo):
+    common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
+    first, out = _run(tmp_path, *common, "cycles=2")
+    # a resume with nothing left to do rebuilds the run from its checkpoint alone
+    again, _ = _run(tmp_path, *common, "cycles=2", "resume=true")
+    assert _state_equal(first["actor"].state_dict(), again["actor"].state_dict())
+    assert _state_equal(first["loss"].state_dict(), again["loss"].state_dict())  # target nets too
+    for opt_a, opt_b in zip(first["optimizers"], again["optimizers"]):
+        sa, sb = opt_a.state_dict()["state"], opt_b.state_dict()["state"]
+        assert sa.keys() == sb.keys() and all(_state_equal(sa[k], sb[k]) for k in sa)
+    assert len(first["replay_buffer"]) == len(again["replay_buffer"]) == 300
+    torch.manual_seed(1)
+    sample_a = first["replay_buffer"].sample()
+    torch.manual_seed(1)
+    sample_b = again["replay_buffer"].sample()
+    assert (sample_a == sample_b).all()
+    if algo == "herdt":
+        assert _state_equal(first["curriculum"].state_dict(), again["curriculum"].state_dict())
+    assert again["history"] == first["history"]
+
+
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
+    common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
+    _run(tmp_path, *common, "cycles=1", name="a")
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    for name in ("a", "b"):  # the budget may grow on resume
+        _run(tmp_path, *common, "cycles=3", "resume=true", name=name)
+    rows_a, rows_b = _metrics(tmp_path / "a"), _metrics(tmp_path / "b")
+    assert [int(r["cycle"]) for r in rows_a] == [1, 2, 3]
+    assert [int(r["env_steps"]) for r in rows_a] == [200, 300, 400]
+    keys = ("cycle", "env_steps", "success_rate", "loss_actor", "loss_value")
+    assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
+
+
+def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
+    _run(tmp_path, "task=Point2D", "cycles=1")
+    with pytest.raises(CheckpointError, match="another configuration"):
+        _run(tmp_path, "task=Point2D", "seed=3", "resume=true")
+    (tmp_path / "run" / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        _run(tmp_path, "task=Point2D", "resume=true")
+
+
+def test_fresh_run_refuses_existing_folder(tmp_path):
+    _run(tmp_path, "task=Point2D", "cycles=1")
+    with pytest.raises(FileExistsError, match="resume=true"):
+        _run(tmp_path, "task=Point2D", "cycles=1")
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("task=FetchJump", "unknown task"),
+        ("algo=sac", "algo"),
+        ("her_ratio=1.5", "her_ratio"),
+        ("episodes_per_cycle=3", "multiple of num_envs"),
+        ("nonsense=1", "nonsense"),
+        ("cycles=abc", "cycles"),
+        ("preset=nope", "unknown preset"),
+    ],
+)
+def test_bad_config_is_rejected(override, message):
+    with pytest.raises(ValueError, match=message):
+        parse_config([override, "num_envs=2"] if "multiple" in message else [override])
+
+
+@pytest.mark.fetch
+def test_fetch_reach_her_run(tmp_path):
+    pytest.importorskip("gymnasium_robotics")
+    _, out = _run(tmp_path, "task=FetchReach", "cycles=1")
+    assert int(_metrics(out)[0]["env_steps"]) == 200

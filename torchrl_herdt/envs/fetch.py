@@ -1,0 +1,171 @@
+"""TorchRL factory and metadata for the gymnasium-robotics Fetch goal tasks.
+
+Importing this module does not import gymnasium-robotics or MuJoCo: they are imported inside
+:func:`make_fetch_env` only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torchrl.envs import EnvBase
+
+__all__ = [
+    "FETCH_TASKS",
+    "GOAL_DISTRIBUTIONS",
+    "FetchTaskInfo",
+    "fetch_task_info",
+    "make_fetch_env",
+]
+
+#: Names accepted by ``make_fetch_env(goal_distribution=...)``.
+GOAL_DISTRIBUTIONS: tuple[str, ...] = ("standard", "interval")
+
+_GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+@dataclass(frozen=True)
+class FetchTaskInfo:
+    """What the HERDT components need to know about one Fetch task.
+
+    Args:
+        env_id (str): the gymnasium id (``"FetchPush-v4"``).
+        goal_dim (int): dimension of the achieved and desired goals (3).
+        grid_dims (int): how many goal coordinates the curriculum grid covers: 2 for Push
+            and Slide (the xy plane of the table), 3 for Reach and PickAndPlace.
+        curriculum_step (float): the curriculum's goal increment (0.01; 0.015 for Slide).
+        threshold (float): the success distance of the sparse reward (0.05).
+        max_episode_steps (int): episode length before truncation (50).
+
+    Examples:
+        >>> FETCH_TASKS["FetchSlide"].curriculum_step
+        0.015
+    """
+
+    env_id: str
+    goal_dim: int
+    grid_dims: int
+    curriculum_step: float
+    threshold: float = 0.05
+    max_episode_steps: int = 50
+
+
+FETCH_TASKS: dict[str, FetchTaskInfo] = {
+    "FetchReach": FetchTaskInfo("FetchReach-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01),
+    "FetchPush": FetchTaskInfo("FetchPush-v4", goal_dim=3, grid_dims=2, curriculum_step=0.01),
+    "FetchSlide": FetchTaskInfo("FetchSlide-v4", goal_dim=3, grid_dims=2, curriculum_step=0.015),
+    "FetchPickAndPlace": FetchTaskInfo(
+        "FetchPickAndPlace-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01
+    ),
+}
+
+
+def fetch_task_info(task: str) -> FetchTaskInfo:
+    """Looks up a task by name (``"FetchPush"``) or gymnasium id (``"FetchPush-v4"``).
+
+    Args:
+        task (str): the task name or id.
+
+    Raises:
+        ValueError: if the task is not one of the four Fetch tasks.
+
+    Examples:
+        >>> fetch_task_info("FetchPush-v4").grid_dims
+        2
+    """
+    if isinstance(task, str):
+        if task in FETCH_TASKS:
+            return FETCH_TASKS[task]
+        for info in FETCH_TASKS.values():
+            if task == info.env_id:
+                return info
+    valid = sorted(FETCH_TASKS) + sorted(info.env_id for info in FETCH_TASKS.values())
+    raise ValueError(f"Unknown Fetch task {task!r}; valid names are {valid}.")
+
+
+def make_fetch_env(
+    task: str,
+    *,
+    goal_distribution: str = "standard",
+    seed: int | None = None,
+    device: torch.device | str = "cpu",
+) -> EnvBase:
+    """Builds a TorchRL env for a gymnasium-robotics Fetch task with float32 goal keys.
+
+    The env is a :class:`~torchrl.envs.GymEnv` around the MuJoCo ``-v4`` task (50-step
+    episodes that end in ``truncated``, never ``terminated``), with the info entry
+    ``"is_success"`` read into the tensordict (float32, shape ``()``) and
+    ``"observation"``, ``"achieved_goal"`` and ``"desired_goal"`` cast from float64 to
+    float32 by a :class:`~torchrl.envs.DoubleToFloat` transform. The sparse reward
+    ``("next", "reward")`` has shape ``[1]``.
+
+    Goal distributions:
+
+    - ``"standard"``: gymnasium-robotics' own sampling of object and goal.
+    - ``"interval"``: the HGG protocol the paper evaluates on (the object starts on one side
+      of the gripper and the goal lies on the far side); see
+      :mod:`torchrl_herdt.envs.interval_goals` for the formulas. Its gymnasium id is
+      ``"torchrl_herdt/Fetch<Task>Interval-v4"``.
+
+    Args:
+        task (str): ``"FetchReach"``, ``"FetchPush"``, ``"FetchSlide"`` or
+            ``"FetchPickAndPlace"``, or the corresponding ``"-v4"`` id.
+
+    Keyword Args:
+        goal_distribution (str, optional): ``"standard"`` or ``"interval"``. Defaults to
+            ``"standard"``.
+        seed (int, optional): if given, the env is seeded with ``env.set_seed(seed)``
+            (which seeds the simulator's ``np_random`` through ``reset(seed=...)``).
+        device (torch.device or str, optional): device of the output tensors (the
+            simulation runs on the CPU). Defaults to ``"cpu"``.
+
+    Returns:
+        a :class:`~torchrl.envs.TransformedEnv`.
+
+    Raises:
+        ValueError: for an unknown task or goal distribution.
+        ImportError: if gymnasium-robotics or MuJoCo is missing.
+
+    Examples:
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> env = make_fetch_env("FetchPush", goal_distribution="interval", seed=0)
+        >>> check_env_specs(env)
+        >>> td = env.rollout(50)
+        >>> td["next", "truncated"][-1].item(), td["is_success"].dtype
+        (True, torch.float32)
+    """
+    info = fetch_task_info(task)
+    if goal_distribution not in GOAL_DISTRIBUTIONS:
+        raise ValueError(
+            f"Unknown goal_distribution {goal_distribution!r}; valid names are "
+            f"{list(GOAL_DISTRIBUTIONS)}."
+        )
+    missing = (
+        "make_fetch_env needs gymnasium and gymnasium-robotics with mujoco<3.12 "
+        "(pip install 'torchrl_herdt[fetch]')."
+    )
+    try:
+        import gymnasium as gym
+    except ImportError as err:
+        raise ImportError(missing) from err
+    try:
+        import gymnasium_robotics
+    except (ImportError, gym.error.DependencyNotInstalled) as err:
+        raise ImportError(missing) from err
+    from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
+    from torchrl.envs.libs.gym import default_info_dict_reader
+
+    gym.register_envs(gymnasium_robotics)
+    if goal_distribution == "interval":
+        from torchrl_herdt.envs.interval_goals import interval_env_id, register_interval_envs
+
+        register_interval_envs()
+        env_id = interval_env_id(info.env_id)
+    else:
+        env_id = info.env_id
+    base = GymEnv(env_id, device=device)
+    base.set_info_dict_reader(default_info_dict_reader(["is_success"]))
+    env = TransformedEnv(base, DoubleToFloat(in_keys=list(_GOAL_KEYS)))
+    if seed is not None:
+        env.set_seed(seed)
+    return env

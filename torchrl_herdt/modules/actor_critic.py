@@ -1,0 +1,250 @@
+"""Goal-conditioned DDPG actor and critic with the observation/goal normaliser inside."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+
+from torchrl_herdt.modules.normalizer import GoalObservationNormalizer
+
+__all__ = [
+    "GoalConditionedActorNet",
+    "GoalConditionedCriticNet",
+    "TensorOutputModule",
+    "make_ddpg_actor_critic",
+]
+
+
+class TensorOutputModule(TensorDictModule):
+    """A :class:`~tensordict.nn.TensorDictModule` that writes plain tensor outputs directly.
+
+    Behaves exactly like ``TensorDictModule``. It only skips ``TensorDict.from_any`` when
+    writing plain ``torch.Tensor`` outputs in place: in tensordict 0.14.3 ``from_any`` runs
+    ``importlib.util.find_spec("pandas")`` (a ``sys.path`` scan, ~0.15 ms) for every tensor
+    it writes, which is several percent of a DDPG update and of every collector step.
+
+    Args:
+        module (nn.Module): the wrapped module.
+        in_keys (list of NestedKey): keys read.
+        out_keys (list of NestedKey): keys written.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> m = TensorOutputModule(torch.nn.Linear(3, 2), in_keys=["x"], out_keys=["y"])
+        >>> m(TensorDict(x=torch.randn(4, 3), batch_size=[4]))["y"].shape
+        torch.Size([4, 2])
+    """
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        if out_keys is None:
+            out_keys = self.out_keys_source
+        if (
+            tensordict_out is None
+            and self.inplace is True
+            and len(tensors) == len(out_keys)
+            and all(type(t) is torch.Tensor for t in tensors)
+        ):
+            for key, tensor in zip(out_keys, tensors):
+                if key != "_":
+                    tensordict.set(key, tensor)
+            return tensordict
+        return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+
+
+def _mlp(in_features: int, hidden_sizes: Sequence[int], out_features: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for size in hidden_sizes:
+        layers += [nn.Linear(in_features, size), nn.ReLU()]
+        in_features = size
+    layers.append(nn.Linear(in_features, out_features))
+    return nn.Sequential(*layers)
+
+
+class GoalConditionedActorNet(nn.Module):
+    """Deterministic policy ``a = max_action * tanh(MLP([norm(obs), norm(goal)]))``.
+
+    Args:
+        normalizer (GoalObservationNormalizer): the (shared) normaliser applied to the
+            observation and the goal before the MLP.
+        action_dim (int): size of the action.
+
+    Keyword Args:
+        hidden_sizes (sequence of int, optional): hidden layer widths (ReLU).
+            Defaults to ``(256, 256, 256)``.
+        max_action (float, optional): action bound. Defaults to ``1.0``.
+
+    Examples:
+        >>> import torch
+        >>> net = GoalConditionedActorNet(GoalObservationNormalizer(4, 2), 2, hidden_sizes=(8,))
+        >>> net(torch.randn(5, 4), torch.randn(5, 2)).shape
+        torch.Size([5, 2])
+    """
+
+    def __init__(
+        self,
+        normalizer: GoalObservationNormalizer,
+        action_dim: int,
+        *,
+        hidden_sizes: Sequence[int] = (256, 256, 256),
+        max_action: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.normalizer = normalizer
+        self.max_action = float(max_action)
+        self.mlp = _mlp(normalizer.observation_dim + normalizer.goal_dim, hidden_sizes, action_dim)
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        obs, goal = self.normalizer(observation, goal)
+        return self.mlp(torch.cat([obs, goal], -1)).tanh() * self.max_action
+
+
+class GoalConditionedCriticNet(nn.Module):
+    """Action value ``Q = MLP([norm(obs), norm(goal), action / max_action])`` of shape ``[*B, 1]``.
+
+    Args:
+        normalizer (GoalObservationNormalizer): the (shared) normaliser.
+        action_dim (int): size of the action.
+
+    Keyword Args:
+        hidden_sizes (sequence of int, optional): hidden layer widths (ReLU).
+            Defaults to ``(256, 256, 256)``.
+        max_action (float, optional): action bound the action is divided by.
+            Defaults to ``1.0``.
+
+    Examples:
+        >>> import torch
+        >>> net = GoalConditionedCriticNet(GoalObservationNormalizer(4, 2), 2, hidden_sizes=(8,))
+        >>> net(torch.randn(5, 4), torch.randn(5, 2), torch.rand(5, 2)).shape
+        torch.Size([5, 1])
+    """
+
+    def __init__(
+        self,
+        normalizer: GoalObservationNormalizer,
+        action_dim: int,
+        *,
+        hidden_sizes: Sequence[int] = (256, 256, 256),
+        max_action: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.normalizer = normalizer
+        self.max_action = float(max_action)
+        in_features = normalizer.observation_dim + normalizer.goal_dim + action_dim
+        self.mlp = _mlp(in_features, hidden_sizes, 1)
+
+    def forward(
+        self, observation: torch.Tensor, goal: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
+        obs, goal = self.normalizer(observation, goal)
+        return self.mlp(torch.cat([obs, goal, action / self.max_action], -1))
+
+
+def make_ddpg_actor_critic(
+    observation_dim: int,
+    goal_dim: int,
+    action_dim: int,
+    *,
+    hidden_sizes: Sequence[int] = (256, 256, 256),
+    clip: float = 5.0,
+    eps: float = 1e-2,
+    max_action: float = 1.0,
+    observation_key: NestedKey = "observation",
+    goal_key: NestedKey = "desired_goal",
+    achieved_goal_key: NestedKey = "achieved_goal",
+    action_key: NestedKey = "action",
+    value_key: NestedKey = "state_action_value",
+    device: torch.device | str | None = None,
+) -> tuple[TensorOutputModule, TensorOutputModule, GoalObservationNormalizer]:
+    """Builds the HER-paper goal-conditioned DDPG actor and critic sharing one normaliser.
+
+    The actor reads ``(observation_key, goal_key)`` and writes ``action_key`` in
+    ``[-max_action, max_action]`` (tanh); the critic reads ``(observation_key, goal_key,
+    action_key)`` and writes ``value_key`` of shape ``[*B, 1]``. Both networks normalise the
+    observation and the goal *inside the model* with the returned ``normalizer`` (the very
+    same module object is a submodule of both), so the replay buffer and the HER relabelling
+    only ever see raw goals. Its statistics are buffers: they appear in the ``state_dict``
+    of the actor and of the critic (under ``module.normalizer.*``) and change only through
+    ``normalizer.update(td)``, which reads ``observation_key``, ``goal_key`` and
+    ``achieved_goal_key``. Build the networks on their final ``device`` before creating the
+    loss (:class:`~torchrl_herdt.objectives.ddpg_her.HERDDPGLoss`) and optimisers.
+
+    Args:
+        observation_dim (int): observation size.
+        goal_dim (int): goal size.
+        action_dim (int): action size.
+
+    Keyword Args:
+        hidden_sizes (sequence of int, optional): hidden widths of both MLPs.
+            Defaults to ``(256, 256, 256)``.
+        clip (float, optional): clip range of the normalised inputs. Defaults to ``5.0``.
+        eps (float, optional): standard-deviation floor of the normaliser.
+            Defaults to ``1e-2``.
+        max_action (float, optional): action bound. Defaults to ``1.0``.
+        observation_key (NestedKey, optional): defaults to ``"observation"``.
+        goal_key (NestedKey, optional): the goal the networks condition on.
+            Defaults to ``"desired_goal"``.
+        achieved_goal_key (NestedKey, optional): extra goal key the normaliser learns
+            goal statistics from (``None`` to use ``goal_key`` only).
+            Defaults to ``"achieved_goal"``.
+        action_key (NestedKey, optional): defaults to ``"action"``.
+        value_key (NestedKey, optional): defaults to ``"state_action_value"``.
+        device (torch.device, optional): where the networks live. Defaults to ``None``.
+
+    Returns:
+        ``(actor, critic, normalizer)``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> actor, critic, normalizer = make_ddpg_actor_critic(10, 3, 4, hidden_sizes=(32, 32))
+        >>> td = TensorDict(
+        ...     observation=torch.randn(8, 10),
+        ...     desired_goal=torch.randn(8, 3),
+        ...     achieved_goal=torch.randn(8, 3),
+        ...     batch_size=[8],
+        ... )
+        >>> normalizer.update(td)
+        >>> td = critic(actor(td))
+        >>> td["action"].shape, td["state_action_value"].shape
+        (torch.Size([8, 4]), torch.Size([8, 1]))
+    """
+    for name, dim in (
+        ("observation_dim", observation_dim),
+        ("goal_dim", goal_dim),
+        ("action_dim", action_dim),
+    ):
+        if not isinstance(dim, int) or dim <= 0:
+            raise ValueError(f"{name} must be a positive int, got {dim!r}.")
+    hidden_sizes = tuple(hidden_sizes)
+    if any(not isinstance(h, int) or h <= 0 for h in hidden_sizes):
+        raise ValueError(f"hidden_sizes must be positive ints, got {hidden_sizes!r}.")
+    if not max_action > 0:
+        raise ValueError(f"max_action must be > 0, got {max_action}.")
+    goal_keys = (goal_key,) if achieved_goal_key is None else (goal_key, achieved_goal_key)
+    normalizer = GoalObservationNormalizer(
+        observation_dim,
+        goal_dim,
+        eps=eps,
+        clip=clip,
+        observation_key=observation_key,
+        goal_keys=goal_keys,
+        device=device,
+    )
+    actor_net = GoalConditionedActorNet(
+        normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action
+    ).to(device)
+    critic_net = GoalConditionedCriticNet(
+        normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action
+    ).to(device)
+    actor = TensorOutputModule(
+        actor_net, in_keys=[observation_key, goal_key], out_keys=[action_key]
+    )
+    critic = TensorOutputModule(
+        critic_net, in_keys=[observation_key, goal_key, action_key], out_keys=[value_key]
+    )
+    return actor, critic, normalizer

@@ -1,0 +1,366 @@
+"""DDPG loss with the HER-paper extras: clipped TD targets and an action L2 penalty."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.objectives import DDPGLoss, SoftUpdate
+from torchrl.objectives.utils import distance_loss
+
+__all__ = ["HERDDPGLoss", "ForeachSoftUpdate"]
+
+
+def _check_gamma(gamma) -> float:
+    if isinstance(gamma, torch.Tensor):
+        gamma = gamma.item()
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)):
+        raise TypeError(f"gamma must be a float in (0, 1], got {gamma!r}.")
+    gamma = float(gamma)
+    if not 0.0 < gamma <= 1.0:
+        raise ValueError(f"gamma must be in (0, 1], got {gamma}.")
+    return gamma
+
+
+class HERDDPGLoss(DDPGLoss):
+    """TorchRL's :class:`~torchrl.objectives.DDPGLoss` with the HER-paper extras.
+
+    Compared to :class:`~torchrl.objectives.DDPGLoss` (whose functional parameters,
+    target parameters and TD(0) value estimator it reuses unchanged):
+
+    - the critic target ``y = r + gamma * (1 - terminated) * Q'(s', pi'(s'))`` (bootstrapping
+      through truncation, as ``DDPGLoss``) is clipped to ``[-1 / (1 - gamma), 0]`` — the
+      range of returns of a sparse ``{-1, 0}`` reward — when ``clip_target`` is set;
+    - the actor loss is ``-Q(s, pi(s)) + action_l2 * mean((pi(s) / max_action) ** 2)``
+      (the mean over action dims, then the usual reduction over the batch);
+    - target networks exist for both the actor and the critic (``delay_actor=True``), and the
+      target networks share the online networks' *buffers* (e.g. the observation/goal
+      normaliser statistics of
+      :func:`~torchrl_herdt.modules.actor_critic.make_ddpg_actor_critic`): the targets see
+      the same statistics as the online nets, and soft updates touch parameters only.
+
+    Polyak averaging with coefficient 0.95 (``target <- 0.95 * target + 0.05 * online``, the
+    HER baselines convention) is ``torchrl.objectives.SoftUpdate(loss, tau=0.05)``
+    (equivalently ``eps=0.95``): in torchrl 0.14.1 ``SoftUpdate`` does
+    ``target.lerp_(source, tau)``.
+
+    Build the networks on their final device before creating the loss. Moving the loss
+    afterwards with ``.to()`` moves its copies of the parameters but leaves the caller's
+    normaliser module where it was.
+
+    Args:
+        actor_network (TensorDictModule): the deterministic policy, writing ``action``.
+        value_network (TensorDictModule): the critic, reading the actor's in-keys and
+            ``action``, writing ``state_action_value``.
+
+    Keyword Args:
+        gamma (float, optional): discount in ``(0, 1]``. Defaults to ``0.98``.
+        action_l2 (float, optional): weight (``>= 0``) of the action penalty.
+            Defaults to ``1.0``.
+        clip_target (bool, optional): clip the TD target. Defaults to ``True``.
+        target_clip_range (tuple of float, optional): ``(low, high)`` used instead of
+            ``(-1 / (1 - gamma), 0)`` for rewards other than ``{-1, 0}``. Defaults to ``None``.
+        max_action (float, optional): action bound used to scale the penalty.
+            Defaults to ``1.0``.
+        check_finite (bool, optional): raise a ``ValueError`` if the critic's predictions
+            or the targets contain NaN/inf. Defaults to ``True``.
+        loss_function (str, optional): critic loss, ``"l2"`` (mean squared error, the
+            HER choice), ``"l1"`` or ``"smooth_l1"``. Defaults to ``"l2"``.
+        delay_actor (bool, optional): use a target actor. Defaults to ``True``.
+        delay_value (bool, optional): use a target critic. Defaults to ``True``.
+        separate_losses (bool, optional): see ``DDPGLoss``. Defaults to ``False``.
+        reduction (str, optional): ``"mean"``, ``"sum"`` or ``"none"``.
+            Defaults to ``"mean"``.
+        use_prioritized_weights (str or bool, optional): see ``DDPGLoss``.
+            Defaults to ``"auto"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.objectives import SoftUpdate
+        >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+        >>> actor, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(16,))
+        >>> loss = HERDDPGLoss(actor, critic, gamma=0.98, action_l2=1.0)
+        >>> updater = SoftUpdate(loss, tau=0.05)
+        >>> n = 8
+        >>> data = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(n, 4),
+        ...         "desired_goal": torch.randn(n, 2),
+        ...         "action": torch.rand(n, 2) * 2 - 1,
+        ...         ("next", "observation"): torch.randn(n, 4),
+        ...         ("next", "desired_goal"): torch.randn(n, 2),
+        ...         ("next", "reward"): -torch.ones(n, 1),
+        ...         ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+        ...         ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+        ...     },
+        ...     batch_size=[n],
+        ... )
+        >>> out = loss(data)
+        >>> (out["loss_actor"] + out["loss_value"]).backward()
+        >>> updater.step()
+        >>> bool(out["target_value_max"] <= 0)
+        True
+    """
+
+    @dataclass
+    class _AcceptedKeys(DDPGLoss._AcceptedKeys):
+        """Keys of :class:`~torchrl.objectives.DDPGLoss`, plus the actor's ``action``.
+
+        Attributes:
+            action (NestedKey): where the actor writes its action. Defaults to ``"action"``.
+        """
+
+        action: NestedKey = "action"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = [*DDPGLoss.out_keys, "action_penalty"]
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        value_network: TensorDictModule,
+        *,
+        gamma: float = 0.98,
+        action_l2: float = 1.0,
+        clip_target: bool = True,
+        target_clip_range: tuple[float, float] | None = None,
+        max_action: float = 1.0,
+        check_finite: bool = True,
+        loss_function: str = "l2",
+        delay_actor: bool = True,
+        delay_value: bool = True,
+        separate_losses: bool = False,
+        reduction: str | None = None,
+        use_prioritized_weights: str | bool = "auto",
+    ) -> None:
+        gamma = _check_gamma(gamma)
+        if isinstance(action_l2, bool) or not isinstance(action_l2, (int, float)):
+            raise TypeError(f"action_l2 must be a float >= 0, got {action_l2!r}.")
+        if not (action_l2 >= 0 and math.isfinite(action_l2)):
+            raise ValueError(f"action_l2 must be a finite float >= 0, got {action_l2}.")
+        if not (isinstance(max_action, (int, float)) and max_action > 0):
+            raise ValueError(f"max_action must be > 0, got {max_action!r}.")
+        if loss_function not in ("l2", "l1", "smooth_l1"):
+            raise ValueError(
+                f"loss_function must be 'l2', 'l1' or 'smooth_l1', got {loss_function!r}."
+            )
+        if target_clip_range is not None:
+            low, high = (float(v) for v in target_clip_range)
+            if not low < high:
+                raise ValueError(
+                    "target_clip_range must be (low, high) with low < high, "
+                    f"got {target_clip_range!r}."
+                )
+            target_clip_range = (low, high)
+        if reduction not in (None, "mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
+        super().__init__(
+            actor_network,
+            value_network,
+            loss_function=loss_function,
+            delay_actor=delay_actor,
+            delay_value=delay_value,
+            separate_losses=separate_losses,
+            reduction=reduction,
+            use_prioritized_weights=use_prioritized_weights,
+        )
+        # Read by LossModule._prepare_value_estimator_kwargs when the default TD(0)
+        # estimator is built.
+        self.gamma = gamma
+        self.action_l2 = float(action_l2)
+        self.clip_target = bool(clip_target)
+        self._target_clip_range = target_clip_range
+        self.max_action = float(max_action)
+        self.check_finite = bool(check_finite)
+        self._tie_target_buffers()
+
+    # ------------------------------------------------------------------ target nets
+    def _tie_target_buffers(self) -> None:
+        """Makes every target-net buffer share storage with the online-net buffer.
+
+        ``convert_to_functional`` clones buffers into the target parameters and
+        ``SoftUpdate`` only averages parameters, so cloned normaliser statistics would
+        freeze at their initial values. Sharing them mirrors the HER baselines, where the
+        target networks read the very same normalisers. Buffers the actor and the critic
+        share (the common normaliser) are kept shared, also after ``.to()`` / ``.double()``.
+        """
+        actor_params = self.actor_network_params
+        value_params = self.value_network_params
+        if not hasattr(self, "_shared_buffer_keys"):
+            actor_buffers = {
+                k: v
+                for k, v in actor_params.items(True, True)
+                if not isinstance(v, torch.nn.Parameter)
+            }
+            self._shared_buffer_keys = [
+                k
+                for k, v in value_params.items(True, True)
+                if k in actor_buffers and v.data_ptr() == actor_buffers[k].data_ptr()
+            ]
+        for key in self._shared_buffer_keys:
+            value_params.set(key, actor_params.get(key))
+        for name in ("actor_network", "value_network"):
+            target = self._modules.get(f"target_{name}_params", None)
+            if target is None:
+                continue
+            source = getattr(self, f"{name}_params")
+            for key, value in source.items(True, True):
+                if not isinstance(value, torch.nn.Parameter):
+                    target.set(key, value)
+        self._erase_cache()
+
+    def _apply(self, fn, *args, **kwargs):
+        out = super()._apply(fn, *args, **kwargs)
+        self._tie_target_buffers()
+        return out
+
+    # ------------------------------------------------------------------ value estimator
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        if "gamma" in hyperparams:
+            self.gamma = _check_gamma(hyperparams["gamma"])
+        return super().make_value_estimator(value_type, **hyperparams)
+
+    @property
+    def target_clip_range(self) -> tuple[float, float]:
+        """The ``(low, high)`` range of the clipped target."""
+        if self._target_clip_range is not None:
+            return self._target_clip_range
+        low = -math.inf if self.gamma >= 1.0 else -1.0 / (1.0 - self.gamma)
+        return (low, 0.0)
+
+    # ------------------------------------------------------------------ losses
+    def _check_finite(self, value: torch.Tensor, what: str) -> None:
+        if self.check_finite and not bool(torch.isfinite(value).all()):
+            raise ValueError(
+                f"HERDDPGLoss: non-finite values (NaN/inf) in the {what} "
+                f"(key {self.tensor_keys.state_action_value!r})."
+            )
+
+    def _check_keys(self, tensordict: TensorDictBase) -> None:
+        required = [
+            *self.value_network.in_keys,
+            *(unravel_key(("next", key)) for key in self.actor_in_keys),
+            unravel_key(("next", self.tensor_keys.reward)),
+            unravel_key(("next", self.tensor_keys.done)),
+        ]
+        keys = tensordict.keys(True)
+        missing = [key for key in required if key not in keys]
+        if missing:
+            raise KeyError(f"HERDDPGLoss: the batch lacks the keys {missing}.")
+
+    def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        self._check_keys(tensordict)
+        weights = self._maybe_get_priority_weight(tensordict)
+        value_key = self.tensor_keys.state_action_value
+        td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
+        with self.value_network_params.to_module(
+            self.value_network, preserve_module_state=False
+        ):
+            self.value_network(td_copy)
+        pred_val = td_copy.get(value_key).squeeze(-1)
+        with torch.no_grad():
+            target_value = self.value_estimator.value_estimate(
+                tensordict, target_params=self._cached_target_params
+            ).squeeze(-1)
+            if self.clip_target:
+                low, high = self.target_clip_range
+                target_value = target_value.clamp(low, high)
+        self._check_finite(pred_val, "critic prediction Q(s, a)")
+        self._check_finite(target_value, "critic target")
+        loss_value = distance_loss(pred_val, target_value, loss_function=self.loss_function)
+        td_error = (pred_val - target_value).pow(2).detach()
+        if tensordict.device is not None:
+            td_error = td_error.to(tensordict.device)
+        tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
+        with torch.no_grad():
+            metadata = {
+                "td_error": td_error,
+                "pred_value": pred_val.detach(),
+                "target_value": target_value,
+                "target_value_max": target_value.max(),
+                "pred_value_max": pred_val.detach().max(),
+            }
+        loss_value = self._reduce_loss(loss_value, tensordict=tensordict, weights=weights)
+        return loss_value, metadata
+
+    def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        weights = self._maybe_get_priority_weight(tensordict)
+        td_copy = tensordict.select(
+            *self.actor_in_keys, *self.value_exclusive_keys, strict=False
+        ).detach()
+        with self.actor_network_params.to_module(
+            self.actor_network, preserve_module_state=False
+        ):
+            td_copy = self.actor_network(td_copy)
+        action = td_copy.get(self.tensor_keys.action)
+        # Critic parameters are detached: the actor loss only moves the actor.
+        with self._cached_detached_value_params.to_module(
+            self.value_network, preserve_module_state=False
+        ):
+            td_copy = self.value_network(td_copy)
+        loss_actor = -td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
+        penalty = (action / self.max_action).pow(2).mean(-1)
+        if self.action_l2:
+            loss_actor = loss_actor + self.action_l2 * penalty
+        loss_actor = self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights)
+        return loss_actor, {"action_penalty": penalty.detach().mean()}
+
+    def __repr__(self) -> str:
+        # LossModule's repr lists every parameter tensor; show the settings instead.
+        return (
+            f"{type(self).__name__}({self.extra_repr()},\n"
+            f"  actor_network={self.actor_network},\n  value_network={self.value_network})"
+        )
+
+    def extra_repr(self) -> str:
+        return (
+            f"gamma={self.gamma}, action_l2={self.action_l2}, clip_target={self.clip_target}, "
+            f"target_clip_range={self.target_clip_range}, max_action={self.max_action}, "
+            f"loss_function={self.loss_function!r}, delay_actor={self.delay_actor}, "
+            f"delay_value={self.delay_value}"
+        )
+
+
+class ForeachSoftUpdate(SoftUpdate):
+    """:class:`~torchrl.objectives.SoftUpdate` with one fused ``torch._foreach_lerp_`` per step.
+
+    Same construction, same convention (``target <- (1 - tau) * target + tau * online``,
+    so polyak 0.95 is ``tau=0.05``) and same set of updated tensors (the target parameters
+    whose online counterpart requires grad; shared buffers are left alone) as ``SoftUpdate``,
+    whose ``step`` walks nested TensorDicts in Python (about 1-2 ms per step for two
+    3 x 256 MLPs on a 2-core CPU, versus ~0.2 ms for the fused kernel).
+
+    Args:
+        loss_module (LossModule): the loss whose target parameters are updated.
+
+    Keyword Args:
+        eps (float, optional): ``1 - tau``. Exclusive with ``tau``.
+        tau (float, optional): the interpolation weight of the online parameters.
+
+    Examples:
+        >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+        >>> actor, critic, _ = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(8,))
+        >>> loss = HERDDPGLoss(actor, critic)
+        >>> updater = ForeachSoftUpdate(loss, tau=0.05)
+        >>> updater.step()
+    """
+
+    def init_(self) -> None:
+        super().init_()
+        # After init_, _sources / _targets hold exactly the tensors SoftUpdate lerps.
+        self._source_leaves = list(self._sources.values(True, True))
+        self._target_leaves = list(self._targets.values(True, True))
+
+    @torch.no_grad()
+    def step(self) -> None:
+        if not self.initialized:
+            raise RuntimeError(
+                f"{type(self).__name__} must be initialized (init_()) before step()."
+            )
+        torch._foreach_lerp_(self._target_leaves, self._source_leaves, 1.0 - self.eps)

@@ -1,0 +1,169 @@
+"""Mapping between continuous goal-space positions and integer grid cells (DESIGN 4.3)."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+__all__ = ["GoalGrid"]
+
+_ROUNDINGS = ("floor", "ceil")
+
+
+def _as_vector(value, name: str) -> torch.Tensor:
+    tensor = torch.as_tensor(value, dtype=torch.float64).detach().clone()
+    if tensor.ndim > 1:
+        raise ValueError(f"{name} must be a scalar or a 1-D sequence, got shape {tuple(tensor.shape)}.")
+    if not torch.isfinite(tensor).all():
+        raise ValueError(f"{name} must be finite, got {tensor.tolist()}.")
+    return tensor.reshape(-1)
+
+
+class GoalGrid(nn.Module):
+    """A regular grid over a box of goal space: positions to integer cells and back.
+
+    Cell ``c`` along a dimension covers ``[low + c * cell_size, low + (c + 1) * cell_size)``
+    with ``rounding="floor"``, and ``(low + (c - 1) * cell_size, low + c * cell_size]`` with
+    ``rounding="ceil"`` (the authors' ``ceil(10 * x)`` mapping is ``low=0``,
+    ``cell_size=0.1``, ``rounding="ceil"``, see :meth:`authors_preset`). Cells are clamped to
+    ``[0, cells - 1]`` so that positions outside the box land on the border cells. The
+    arithmetic runs in float64 so that ``ceil(10 * 1.3)`` is 13, not 14.
+
+    Args:
+        low (sequence of float or Tensor): the box corner, one value per goal dimension (its
+            length sets :attr:`dim`).
+        cell_size (float or sequence of float): edge length of a cell, shared by all
+            dimensions or one per dimension. Must be positive.
+        cells (int, optional): number of cells per dimension. Defaults to ``20`` (the
+            grammar's constants are ``0..19``).
+
+    Keyword Args:
+        rounding (str, optional): ``"floor"`` (default) or ``"ceil"``.
+
+    Examples:
+        >>> grid = GoalGrid([0.0, 0.0], 0.1)
+        >>> grid.to_cell(torch.tensor([[0.05, 0.31], [5.0, -1.0]]))
+        tensor([[ 0,  3],
+                [19,  0]])
+        >>> grid.to_position(torch.tensor([[0, 3]]))
+        tensor([[0.0500, 0.3500]])
+        >>> GoalGrid.authors_preset(3).to_cell(torch.tensor([1.3, 0.75, 0.42]))
+        tensor([13,  8,  5])
+    """
+
+    def __init__(self, low, cell_size, cells: int = 20, *, rounding: str = "floor") -> None:
+        super().__init__()
+        low_t = _as_vector(low, "low")
+        if low_t.numel() not in (2, 3):
+            raise ValueError(f"low must have 2 or 3 entries (a 2-D or 3-D grid), got {low_t.numel()}.")
+        size_t = _as_vector(cell_size, "cell_size")
+        if size_t.numel() == 1:
+            size_t = size_t.expand(low_t.numel()).clone()
+        if size_t.numel() != low_t.numel():
+            raise ValueError(
+                f"cell_size must be a scalar or have {low_t.numel()} entries like low, got {size_t.numel()}."
+            )
+        if not (size_t > 0).all():
+            raise ValueError(f"cell_size must be positive, got {size_t.tolist()}.")
+        if isinstance(cells, bool) or not isinstance(cells, int) or cells < 1:
+            raise ValueError(f"cells must be a positive int, got {cells!r}.")
+        if rounding not in _ROUNDINGS:
+            raise ValueError(f"rounding must be one of {_ROUNDINGS}, got {rounding!r}.")
+        self._cells = int(cells)
+        self.rounding = rounding
+        self.register_buffer("low", low_t)
+        self.register_buffer("cell_size", size_t)
+
+    @property
+    def dim(self) -> int:
+        """Number of goal dimensions (2 or 3)."""
+        return self.low.numel()
+
+    @property
+    def cells(self) -> int:
+        """Number of cells per dimension."""
+        return self._cells
+
+    @property
+    def high(self) -> torch.Tensor:
+        """The far corner of the box, ``low + cells * cell_size`` (float64)."""
+        return self.low + self._cells * self.cell_size
+
+    @classmethod
+    def from_bounds(cls, low, high, cells: int = 20, *, rounding: str = "floor") -> "GoalGrid":
+        """A grid of ``cells`` cells per dimension spanning the box ``[low, high]``.
+
+        Args:
+            low (sequence of float or Tensor): lower corner ``[D]``.
+            high (sequence of float or Tensor): upper corner ``[D]``, strictly above ``low``.
+            cells (int, optional): cells per dimension. Defaults to ``20``.
+
+        Keyword Args:
+            rounding (str, optional): see :class:`GoalGrid`. Defaults to ``"floor"``.
+
+        Examples:
+            >>> GoalGrid.from_bounds([1.0, 0.4], [1.6, 1.2], cells=20).cell_size
+            tensor([0.0300, 0.0400], dtype=torch.float64)
+        """
+        low_t = _as_vector(low, "low")
+        high_t = _as_vector(high, "high")
+        if low_t.shape != high_t.shape:
+            raise ValueError(f"low and high must have the same length, got {low_t.numel()} and {high_t.numel()}.")
+        if not (high_t > low_t).all():
+            raise ValueError(f"high must be strictly above low, got low={low_t.tolist()}, high={high_t.tolist()}.")
+        if isinstance(cells, bool) or not isinstance(cells, int) or cells < 1:
+            raise ValueError(f"cells must be a positive int, got {cells!r}.")
+        return cls(low_t, (high_t - low_t) / cells, cells, rounding=rounding)
+
+    @classmethod
+    def authors_preset(cls, dim: int, cells: int = 20) -> "GoalGrid":
+        """The authors' mapping: cell ``ceil(10 * x)`` in world coordinates (10 cm cells).
+
+        Args:
+            dim (int): 2 (table plane) or 3.
+            cells (int, optional): cells per dimension. Defaults to ``20``.
+
+        Examples:
+            >>> GoalGrid.authors_preset(2).to_cell(torch.tensor([1.34, 0.75]))
+            tensor([14,  8])
+        """
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}.")
+        return cls([0.0] * dim, 0.1, cells, rounding="ceil")
+
+    def _check(self, tensor: torch.Tensor, name: str) -> None:
+        if not isinstance(tensor, torch.Tensor):
+            raise TypeError(f"{name} must be a torch.Tensor, got {type(tensor).__name__}.")
+        if tensor.ndim == 0 or tensor.shape[-1] != self.dim:
+            raise ValueError(
+                f"{name} must have shape [*B, {self.dim}] for this {self.dim}-D GoalGrid, got {tuple(tensor.shape)}."
+            )
+
+    def to_cell(self, position: torch.Tensor) -> torch.Tensor:
+        """Integer cell ``long [*B, D]`` of each position ``[*B, D]``, clamped to the grid."""
+        self._check(position, "position")
+        scaled = (position.to(torch.float64) - self.low) / self.cell_size
+        # A tolerance of the input's precision keeps float32 positions on their nominal cell
+        # (float32 1.6 is 1.60000002: ceil(10 * x) must still give 16).
+        tol = 1e-9 if position.dtype == torch.float64 else 1e-5
+        if self.rounding == "floor":
+            cell = torch.floor(scaled + tol)
+        else:
+            cell = torch.ceil(scaled - tol)
+        return cell.clamp_(0, self._cells - 1).to(torch.long)
+
+    def to_position(self, cell: torch.Tensor) -> torch.Tensor:
+        """Centre ``[*B, D]`` of each cell ``[*B, D]`` (float32 for integer cells)."""
+        self._check(cell, "cell")
+        offset = 0.5 if self.rounding == "floor" else -0.5
+        position = self.low + (cell.to(torch.float64) + offset) * self.cell_size
+        dtype = cell.dtype if cell.is_floating_point() else torch.get_default_dtype()
+        return position.to(dtype)
+
+    def extra_repr(self) -> str:
+        return (
+            f"dim={self.dim}, cells={self._cells}, low={[round(v, 6) for v in self.low.tolist()]}, "
+            f"cell_size={[round(v, 6) for v in self.cell_size.tolist()]}, rounding={self.rounding!r}"
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.extra_repr()})"
