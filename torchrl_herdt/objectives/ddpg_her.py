@@ -179,6 +179,9 @@ class HERDDPGLoss(DDPGLoss):
         self.max_action = float(max_action)
         self.check_finite = bool(check_finite)
         self._tie_target_buffers()
+        # built now rather than at the first forward, so that a fresh loss's state_dict has
+        # the same entries as a trained one's (a checkpoint loads into either)
+        self.make_value_estimator(gamma=gamma)
 
     # ------------------------------------------------------------------ target nets
     def _tie_target_buffers(self) -> None:

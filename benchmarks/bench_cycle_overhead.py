@@ -1,0 +1,107 @@
+"""Loop overhead: one recipe training cycle vs its floor (raw simulator steps + plain DDPG updates).
+
+The recipe's cycle (collector + exploration policy + HER buffer + ``HERDDPGLoss`` updates +
+test rollouts) is timed inside ``recipes/train.py`` (``cycle_time_s`` of the second cycle, so
+the buffer is warm). Its floor is measured in the same process right after: the same number
+of raw gymnasium steps (random actions, resets included) and the same number of plain-PyTorch
+DDPG updates (``bench_ddpg_update.PlainUpdate``) timed alone. Peak resident memory of the
+process is reported too.
+
+Usage::
+
+    python benchmarks/bench_cycle_overhead.py --task FetchPush --episodes 50 --test-rollouts 100
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_ddpg_update import PlainUpdate, make_batch  # noqa: E402
+from recipes.config import parse_config  # noqa: E402
+from recipes.train import EPISODE_LENGTH, train  # noqa: E402
+
+
+def raw_sim_seconds(task: str, goal_distribution: str, steps: int) -> float:
+    import gymnasium as gym
+    import gymnasium_robotics
+
+    gym.register_envs(gymnasium_robotics)
+    if goal_distribution == "interval":
+        from torchrl_herdt.envs.interval_goals import make_interval_fetch_env
+
+        env = make_interval_fetch_env(task)
+    else:
+        env = gym.make(f"{task}-v4")
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(steps, env.action_space.shape[0])).astype(np.float32)
+    start = time.perf_counter()
+    for t in range(steps):
+        env.step(actions[t])
+        if (t + 1) % EPISODE_LENGTH == 0:
+            env.reset()
+    elapsed = time.perf_counter() - start
+    env.close()
+    return elapsed
+
+
+def plain_update_seconds(updates: int, updates_per_target: int) -> float:
+    update = PlainUpdate()
+    td = make_batch()
+    update(td)  # first call allocates Adam state
+    start = time.perf_counter()
+    for _ in range(updates):
+        update(td)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--task", default="FetchPush")
+    parser.add_argument("--goal-distribution", default="interval")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--updates", type=int, default=20)
+    parser.add_argument("--test-rollouts", type=int, default=100)
+    parser.add_argument("--algo", default="her")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    with tempfile.TemporaryDirectory() as out:
+        cfg = parse_config([
+            f"task={args.task}", f"goal_distribution={args.goal_distribution}", f"algo={args.algo}",
+            "cycles=2", f"episodes_per_cycle={args.episodes}", f"updates_per_episode={args.updates}",
+            f"test_rollouts={args.test_rollouts}", "warmup_steps=1000", "buffer_size=200000",
+            "progress=false", "checkpoint_buffer=false", f"out_dir={out}/run",
+        ])
+        history = train(cfg)["history"]
+    cycle = history[-1]
+    train_steps = args.episodes * EPISODE_LENGTH
+    test_steps = args.test_rollouts * EPISODE_LENGTH
+    updates = args.episodes * args.updates
+    sim = raw_sim_seconds(args.task, args.goal_distribution, train_steps + test_steps)
+    upd = plain_update_seconds(updates, args.updates)
+    floor = sim + upd
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
+    print(f"| task | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    print(
+        f"| {args.task} ({args.goal_distribution}) | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
+        f"{sim:.2f} | {upd:.2f} | {floor:.2f} | {cycle['cycle_time_s'] / floor:.2f} | {peak_mb:.0f} |"
+    )
+
+
+if __name__ == "__main__":
+    main()
