@@ -23,6 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reference_evolution as ref  # noqa: E402
 
 from torchrl_herdt.trees.evolution import EvolutionConfig  # noqa: E402
+from torchrl_herdt.trees.goal_grid import GoalGrid  # noqa: E402
 from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up  # noqa: E402
 
 
@@ -47,13 +48,18 @@ def main():
     parser.add_argument("--ref-pairs", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--synthetic", action="store_true")
+    parser.add_argument("--grid", choices=["bounds", "authors"], default="bounds",
+                        help="GoalGrid.from_bounds over the padded pair box (20 cells) or the authors' ceil(10x)")
     parser.add_argument("--figures", default=os.path.join(os.path.dirname(__file__), "figures"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     print(f"python {platform.python_version()} torch {torch.__version__} cpu {os.cpu_count()} cores")
     for task in args.tasks:
         starts, targets = pairs_for(task, args.pairs, args.seed, args.synthetic)
-        grid = grid_for_pairs(starts, targets, cells=20)
+        if args.grid == "bounds":
+            grid = grid_for_pairs(starts, targets, cells=20)
+        else:
+            grid = GoalGrid.authors_preset(starts.shape[-1])
         config = EvolutionConfig()
         t0 = time.perf_counter()
         result = warm_up(starts, targets, grid, config=config, seed=args.seed)
@@ -64,7 +70,7 @@ def main():
         ok = result.reached & (manhattan > 0)
         ratio = (result.path_length[ok].float() / manhattan[ok].float()).mean().item() if ok.any() else float("nan")
         sizes = result.trees.num_nodes.float()
-        print(f"\n== {task}: K={len(starts)} dim={grid.dim} generations<={cfg.generations} "
+        print(f"\n== {task} grid={args.grid} ({grid!r}): K={len(starts)} dim={grid.dim} generations<={cfg.generations} "
               f"pop={cfg.population_size} episodes={cfg.episodes} horizon={cfg.episode_length}")
         print(f"vectorised wall {wall:.1f} s ({wall / len(starts):.2f} s/tree), generations run "
               f"{result.generations_run}, solved (max fitness) {(result.stopped_at >= 0).sum().item()}/{len(starts)}")
@@ -90,7 +96,7 @@ def main():
         print(f"speed-up per tree {per_tree_ref / (wall / len(starts)):.1f}x")
         os.makedirs(args.figures, exist_ok=True)
         k = int(torch.argmax((result.reached & (manhattan >= 4)).float() * manhattan.float()))
-        tag = task.lower()
+        tag = f"{task.lower()}_{args.grid}"
         result.trees.plot(os.path.join(args.figures, f"warmup_tree_{tag}.png"), track=k,
                           title=f"{task} pair {k}: {s_cells[k].tolist()} -> {g_cells[k].tolist()}")
         print(f"tree of pair {k} (start {s_cells[k].tolist()}, target {g_cells[k].tolist()}):")

@@ -30,8 +30,20 @@ class HERDTConfig:
     q_scale: Optional[float] = None  # None = 1 / (1 - gamma)
     n_recursive: int = 1
     feedback: bool = True
+    # "authors": cell = ceil(10 x) (10 cm cells in world coordinates, the authors' mapping);
+    # "fit": grid_cells cells over the start/target box, widened by grid_padding of its
+    # extent. None = "authors" on Fetch (world coordinates 0..2 m), "fit" on the point env.
+    grid: Optional[str] = None
     grid_cells: int = 20
-    grid_padding: float = 0.1  # share of the start/target box's extent added on each side
+    grid_padding: float = 0.1
+    # grid reward during evolution: "negative_distance" (-||s - g||, what the authors' code
+    # uses without obstacles; it evolves trees that reach far more targets than Eq. 5, see
+    # benchmarks/RESULTS.md) or "inverse_distance" (Eq. 5 as DESIGN 4.3 reads it)
+    grid_reward: str = "negative_distance"
+    # "cell": a track is done once its point is in the target's grid cell (else, with the
+    # authors' 10 cm cells, most tracks circle their target forever: benchmarks/RESULTS.md);
+    # "distance": only once within the success threshold (DESIGN 4.7 literally)
+    handover: str = "cell"
     population: int = 50
     generations: Optional[int] = None  # None = 40 for 2-D grids, 50 for 3-D
     episodes_per_evaluation: int = 50
@@ -150,6 +162,12 @@ def validate_config(cfg: Config) -> None:
     h = cfg.herdt
     if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2:
         raise ValueError(f"herdt settings out of range: {h}.")
+    if h.grid not in (None, "authors", "fit"):
+        raise ValueError(f"herdt.grid must be 'authors' or 'fit', got {h.grid!r}.")
+    if h.grid_reward not in ("negative_distance", "inverse_distance"):
+        raise ValueError(f"herdt.grid_reward must be 'negative_distance' or 'inverse_distance', got {h.grid_reward!r}.")
+    if h.handover not in ("cell", "distance"):
+        raise ValueError(f"herdt.handover must be 'cell' or 'distance', got {h.handover!r}.")
     if h.step is not None and h.step <= 0:
         raise ValueError(f"herdt.step must be positive, got {h.step}.")
     if h.q_scale is not None and h.q_scale <= 0:

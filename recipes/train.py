@@ -99,6 +99,7 @@ def task_curriculum_step(task: str) -> float:
 def run_warmup(cfg: Config, out_dir: Path):
     """Samples the tracks' start/target pairs from the task and evolves one tree per track."""
     from torchrl_herdt.trees.evolution import EvolutionConfig
+    from torchrl_herdt.trees.goal_grid import GoalGrid
     from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
 
     h = cfg.herdt
@@ -107,12 +108,19 @@ def run_warmup(cfg: Config, out_dir: Path):
     starts, targets = sample_start_target_pairs(env, h.num_tracks)  # full goal space [K, G]
     env.close()
     dims = task_grid_dims(cfg.task)
-    grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
+    grid_kind = h.grid or ("fit" if cfg.task.startswith("Point") else "authors")
+    if grid_kind == "authors":
+        grid = GoalGrid.authors_preset(dims, cells=h.grid_cells)
+    else:
+        grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
     generations = h.generations if h.generations is not None else (40 if dims == 2 else 50)
-    evo_cfg = EvolutionConfig(population_size=h.population, generations=generations, episodes=h.episodes_per_evaluation)
+    evo_cfg = EvolutionConfig(
+        population_size=h.population, generations=generations, episodes=h.episodes_per_evaluation, reward=h.grid_reward
+    )
     result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
     torch.save(
-        {"starts": starts, "targets": targets, "grid_low": grid.low, "grid_high": grid.high, "grid_cells": h.grid_cells,
+        {"starts": starts, "targets": targets, "grid_low": grid.low, "grid_cell_size": grid.cell_size, "grid_cells": grid.cells,
+         "grid_rounding": grid.rounding,
          "history": result.history, "reached": result.reached},
         out_dir / "warmup.pt",
     )
@@ -138,6 +146,7 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
         n_recursive=h.n_recursive,
         feedback=h.feedback,
         threshold=THRESHOLD,
+        handover=h.handover,
     )
 
 
@@ -382,7 +391,7 @@ def _load_warmup(out_dir: Path):
 
     trees = DecisionTree.load(out_dir / "trees.pt")
     saved = torch.load(out_dir / "warmup.pt", weights_only=True)
-    grid = GoalGrid.from_bounds(saved["grid_low"], saved["grid_high"], cells=saved["grid_cells"])
+    grid = GoalGrid(saved["grid_low"], saved["grid_cell_size"], saved["grid_cells"], rounding=saved["grid_rounding"])
     return grid, trees, saved["starts"], saved["targets"]
 
 

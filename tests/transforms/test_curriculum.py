@@ -306,6 +306,29 @@ def test_curriculum_walk_clip_and_handover():
     assert t.track_episodes.tolist() == [6, 6]
 
 
+@pytest.mark.parametrize("handover, episodes", [("cell", 5), ("distance", 6)])
+def test_handover_rule(handover, episodes):
+    # Walk (0.1, 0), (0.2, 0), (0.2, 0.1), (0.2, 0.2), (0.2, 0.3), (0.2, 0.34 clipped) towards
+    # (0.24, 0.34). The fifth point lies in the target's 0.1 m grid cell but 0.057 from it:
+    # the cell rule hands over there, the distance rule one step later.
+    t = make_transform(q=0.0, targets=torch.tensor([[0.24, 0.34], [-0.5, 0.2]]), handover=handover)
+    env = curriculum_env(t)
+    own_episodes = 0
+    while not t.track_done[0]:
+        env.reset()  # track 0
+        env.reset()  # track 1 (starts on its target)
+        own_episodes += 1
+        assert own_episodes <= 6
+    assert own_episodes == episodes
+    in_cell = (t.tree_policy.grid.to_cell(t.current[0]) == t.tree_policy.grid.to_cell(t.targets[0])).all()
+    assert bool(in_cell)
+
+
+def test_handover_rule_is_validated():
+    with pytest.raises(ValueError, match="handover"):
+        make_transform(handover="nearby")
+
+
 def test_box_clip():
     # Tree keeps pushing +x past the target x: the goal is clipped to the start-target box.
     t = make_transform(q=0.0, starts=torch.tensor([[0.0, 0.0]]), targets=torch.tensor([[0.15, -0.5]]),

@@ -109,6 +109,9 @@ class CurriculumGoalTransform(Transform):
         gamma (float): discount used for the default ``q_scale``. Defaults to ``0.98``.
         q_scale (float, optional): Q is divided by it before clipping to ``[-1, 0]``.
             Defaults to ``1 / (1 - gamma)``; ``1.0`` is Eq. 7 literally.
+        handover (str): when a track is done: ``"distance"`` (``p`` within ``threshold`` of its
+            target, DESIGN 4.7) or ``"cell"`` (also when ``p`` lies in the target's grid cell,
+            where the tree's walk ends). Defaults to ``"distance"``.
         threshold (float): hand-over distance to the target, and the threshold of the default
             reward. Defaults to ``0.05``.
         reward_fn (callable, optional): ``reward_fn(achieved_goal, goal) -> reward [...]``; its
@@ -167,6 +170,7 @@ class CurriculumGoalTransform(Transform):
         gamma: float = 0.98,
         q_scale: float | None = None,
         threshold: float = 0.05,
+        handover: str = "distance",
         reward_fn: Callable | None = None,
         observation_key: NestedKey = "observation",
         achieved_goal_key: NestedKey = "achieved_goal",
@@ -215,6 +219,9 @@ class CurriculumGoalTransform(Transform):
         threshold = float(threshold)
         if not threshold > 0:
             raise ValueError(f"threshold must be positive, got {threshold}.")
+        if handover not in ("distance", "cell"):
+            raise ValueError(f"handover must be 'distance' or 'cell', got {handover!r}.")
+        self.handover = handover
         c = float(c)
         if not math.isfinite(c):
             raise ValueError(f"c must be finite, got {c}.")
@@ -292,7 +299,7 @@ class CurriculumGoalTransform(Transform):
         self.register_buffer("starts", starts.clone())
         self.register_buffer("targets", targets.clone())
         self.register_buffer("current", current)
-        self.register_buffer("track_done", goal_distance(current, targets) <= threshold)
+        self.register_buffer("track_done", self._reached(current, targets))
         self.register_buffer("last_goal", torch.full_like(starts, float("nan")))
         self.register_buffer("last_q", torch.full((num_tracks,), float("nan"), dtype=starts.dtype))
         self.register_buffer("track_episodes", torch.zeros(num_tracks, dtype=torch.long))
@@ -393,6 +400,18 @@ class CurriculumGoalTransform(Transform):
             )
         return direction.to(position.dtype)
 
+    def _reached(self, p: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """Whether each point has reached its track's target (the hand-over test)."""
+        reached = goal_distance(p, targets) <= self.threshold
+        if self.handover == "cell":
+            # A tree's walk ends when the grid cell of its target is reached: inside that cell
+            # its action carries no information, and with cells wider than the threshold
+            # (the authors' 10 cm) p could circle the target without ever getting within it.
+            grid, d = self.tree_policy.grid, self.grid_dim
+            same_cell = (grid.to_cell(p[..., :d]) == grid.to_cell(targets[..., :d])).all(-1)
+            reached = reached | same_cell
+        return reached
+
     def _propose(self, p: torch.Tensor, tracks: torch.Tensor) -> torch.Tensor:
         """kappa: mean of the n recursive tree goals from p."""
         goal = p
@@ -461,7 +480,7 @@ class CurriculumGoalTransform(Transform):
             high = torch.maximum(self.starts[tr], self.targets[tr])
             nu = torch.maximum(torch.minimum(nu, high), low)
             self.current[tr] = nu
-            self.track_done[tr] = goal_distance(nu, self.targets[tr]) <= self.threshold
+            self.track_done[tr] = self._reached(nu, self.targets[tr])
             goals[active] = nu
             factor_all[active] = factor
         self.last_goal[tracks] = goals
@@ -666,7 +685,7 @@ class CurriculumGoalTransform(Transform):
             f"{type(self).__name__}(num_tracks={self.num_tracks}, goal_dim={self.goal_dim}, "
             f"grid_dim={self.grid_dim}, step={self.step}, n_recursive={self.n_recursive}, "
             f"feedback={self.feedback}, c={self.c}, q_scale={self.q_scale:g}, "
-            f"threshold={self.threshold}, reward_fn={self.reward_fn!r}, "
+            f"threshold={self.threshold}, handover={self.handover!r}, reward_fn={self.reward_fn!r}, "
             f"desired_goal_key={self.desired_goal_key!r}, env_goal_key={self.env_goal_key!r}, "
             f"done_tracks={int(self.track_done.sum())}/{self.num_tracks})"
         )

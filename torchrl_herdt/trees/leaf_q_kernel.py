@@ -1,0 +1,242 @@
+"""Compiled (numba) backend of the leaf Q-learning evaluation of :func:`evaluate_trees`.
+
+The torch backend steps all ``N`` grid agents together, so every step costs a few dozen small
+tensor ops over all agents and the loop runs until the slowest agent finishes. Here every
+agent is an independent loop (its ``episodes`` episodes run one after the other and it stops
+as soon as it is done or raced), and the agents run in parallel with ``numba.prange``.
+
+Randomness is counter-based: the draw of agent ``i`` at its step ``s`` is
+``splitmix64(key_i + s * golden)`` with ``key_i = splitmix64(seed ^ splitmix64(i))``, so the
+result depends on ``(seed, i, s)`` only -- not on the thread schedule, the number of threads,
+or whether other agents were raced. One 64-bit draw per step gives both the exploration coin
+(its top 24 bits) and the random action (its low 32 bits, Lemire's multiply-shift).
+
+numba is imported lazily: the package works without it (:func:`numba_available` is then
+``False`` and :func:`evaluate_trees` uses the torch backend). The kernel is compiled with
+``cache=True``, so the compile cost (a few seconds) is paid once per machine.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["numba_available", "leaf_q_learning", "kernel_compile_seconds"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S24 = np.uint64(24)
+_S27 = np.uint64(27)
+_S30 = np.uint64(30)
+_S31 = np.uint64(31)
+_S32 = np.uint64(32)
+_S40 = np.uint64(40)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_TWO_POW_M24 = np.float32(1.0 / 16777216.0)
+
+# Replaced by numba.prange / the jitted mixer when the kernel is built (numba resolves globals
+# at compile time); plain Python before that.
+prange = range
+
+_STATE = {"kernel": None, "available": None, "compile_seconds": None}
+
+
+def _splitmix64(x):
+    x = x + _GOLDEN
+    x = (x ^ (x >> _S30)) * _MIX1
+    x = (x ^ (x >> _S27)) * _MIX2
+    return x ^ (x >> _S31)
+
+
+_mix = _splitmix64
+
+
+def _leaf_q_agents(table, move, reward, target_offset, start_cell, episodes_left, q, visits,
+                   to_beat, bound, num_cells, num_actions, horizon, epsilon, gamma, seed, racing,
+                   total, raced):
+    n = start_cell.shape[0]
+    for i in prange(n):
+        left = episodes_left[i]
+        tot = np.float32(0.0)
+        if left > 0:
+            key = _mix(seed ^ _mix(np.uint64(i)))
+            base = i * num_cells
+            t_off = target_offset[i]
+            start = start_cell[i]
+            start_row = table[base + start]
+            cell = start
+            row = start_row
+            t = 0
+            step = 0
+            while left > 0:
+                z = _mix(key + np.uint64(step) * _GOLDEN)
+                qrow = row * num_actions
+                best = q[qrow]
+                action = 0
+                for a in range(1, num_actions):
+                    if q[qrow + a] > best:  # strict: ties go to the lowest action, as in torch
+                        best = q[qrow + a]
+                        action = a
+                if np.float32(z >> _S40) * _TWO_POW_M24 < epsilon:
+                    action = np.int64(((z & _LOW32) * np.uint64(num_actions)) >> _S32)
+                new_cell = move[cell * num_actions + action]
+                r = reward[t_off + new_cell]
+                reached = r > np.float32(0.5)
+                next_row = table[base + new_cell]
+                idx = qrow + action
+                visits[idx] += np.float32(1.0)
+                alpha = np.float32(1.0) / visits[idx]
+                boot = np.float32(0.0)
+                if not reached:
+                    nrow = next_row * num_actions
+                    nbest = q[nrow]
+                    for a in range(1, num_actions):
+                        if q[nrow + a] > nbest:
+                            nbest = q[nrow + a]
+                    boot = gamma * nbest
+                current = q[idx]
+                q[idx] = current + alpha * (r + boot - current)
+                tot += r
+                t += 1
+                if reached or t >= horizon:
+                    left -= 1
+                    t = 0
+                    cell = start
+                    row = start_row
+                else:
+                    cell = new_cell
+                    row = next_row
+                # Racing every 8 steps, on the same schedule as the torch backend.
+                if racing and step % 8 == 7 and left > 0:
+                    upper = tot + np.float32(1.0) + np.float32(max(left - 1, 0)) * bound[i]
+                    if upper <= to_beat[i]:
+                        tot = upper
+                        left = 0
+                        raced[i] = True
+                step += 1
+        total[i] = tot
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported (the result is cached)."""
+    if _STATE["available"] is None:
+        try:
+            import numba  # noqa: F401
+        except ImportError:
+            _STATE["available"] = False
+        else:
+            _STATE["available"] = True
+    return _STATE["available"]
+
+
+def _kernel():
+    if _STATE["kernel"] is None:
+        if not numba_available():
+            raise ImportError("the numba backend needs numba (pip install numba); use backend='torch'.")
+        import numba
+
+        g = globals()
+        g["prange"] = numba.prange
+        g["_mix"] = numba.njit(cache=True, inline="always")(_splitmix64)
+        kernel = numba.njit(cache=True, parallel=True, nogil=True)(_leaf_q_agents)
+        t0 = time.perf_counter()
+        # Compile (or load from the cache) with the exact argument types of real calls.
+        i64 = np.zeros(1, np.int64)
+        kernel(np.zeros(1, np.int32), np.zeros(1, np.int64), np.zeros(1, np.float32), i64, i64, i64,
+               np.zeros(1, np.float32), np.zeros(1, np.float32), np.zeros(1, np.float32), np.zeros(1, np.float32),
+               1, 1, 1, np.float32(0.0), np.float32(0.0), np.uint64(0), False, np.zeros(1, np.float32),
+               np.zeros(1, np.bool_))
+        _STATE["compile_seconds"] = time.perf_counter() - t0
+        _STATE["kernel"] = kernel
+    return _STATE["kernel"]
+
+
+def kernel_compile_seconds() -> float | None:
+    """Seconds this process spent compiling the kernel, or loading it from numba's cache
+    (``None`` before the first call)."""
+    return _STATE["compile_seconds"]
+
+
+def leaf_q_learning(
+    table: np.ndarray,
+    move: np.ndarray,
+    reward: np.ndarray,
+    target_offset: np.ndarray,
+    start_cell: np.ndarray,
+    episodes_left: np.ndarray,
+    q: np.ndarray,
+    *,
+    num_cells: int,
+    horizon: int,
+    epsilon: float,
+    gamma: float,
+    seed: int,
+    to_beat: np.ndarray | None = None,
+    bound: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run every agent's episodes of leaf Q-learning; ``q`` is updated in place.
+
+    Agent ``i`` starts each episode at ``start_cell[i]``; its cell ``c`` routes to the global
+    leaf row ``table[i * num_cells + c]`` of ``q``; action ``a`` moves it to
+    ``move[c * A + a]`` and earns ``reward[target_offset[i] + next]`` (``> 0.5`` means the
+    target is reached). Eq. 6 with ``alpha = 1 / visits``; the bootstrap is the next cell's
+    leaf (0 on reaching the target); an episode ends on reaching or after ``horizon`` steps.
+
+    Args:
+        table (ndarray): int32 ``[N * num_cells]`` leaf rows (``tree * L + leaf``).
+        move (ndarray): int64 ``[num_cells * A]`` next cell of every (cell, action).
+        reward (ndarray): float32 ``[U * num_cells]`` reward of arriving at a cell, per target.
+        target_offset (ndarray): int64 ``[N]`` offset of each agent's target in ``reward``.
+        start_cell (ndarray): int64 ``[N]``.
+        episodes_left (ndarray): int64 ``[N]`` episodes to run (0 for an invalid tree).
+        q (ndarray): float32 ``[N * L, A]`` initial leaf Q-values, C-contiguous, updated in place.
+
+    Keyword Args:
+        num_cells (int): cells of the grid (``cells ** D``).
+        horizon (int): episode step limit.
+        epsilon (float): exploration probability.
+        gamma (float): discount.
+        seed (int): key of the counter-based random stream (any int, taken mod ``2**64``).
+        to_beat (ndarray, optional): float32 ``[N]`` return sum to beat (racing); with
+            ``bound`` (float32 ``[N]``, the best episode return) an agent stops once
+            ``sum so far + 1 + (episodes left - 1) * bound <= to_beat``, its sum set to that bound.
+
+    Returns:
+        ``(return sum float32 [N], raced bool [N])``.
+
+    Examples:
+        >>> import numpy as np
+        >>> move = np.array([1, 0, 1, 0], dtype=np.int64)  # 2 cells on a line: +x / -x
+        >>> reward = np.array([-0.1, 1.0], dtype=np.float32)
+        >>> q = np.zeros((1, 2), dtype=np.float32)
+        >>> out, raced = leaf_q_learning(np.zeros(2, np.int32), move, reward, np.zeros(1, np.int64),
+        ...     np.zeros(1, np.int64), np.array([3]), q, num_cells=2, horizon=5, epsilon=0.0,
+        ...     gamma=0.9, seed=0)
+        >>> out.tolist(), q.tolist()
+        ([3.0], [[1.0, 0.0]])
+    """
+    n = start_cell.shape[0]
+    num_actions = q.shape[-1]
+    for name, arr, dtype in (("table", table, np.int32), ("move", move, np.int64), ("reward", reward, np.float32),
+                             ("target_offset", target_offset, np.int64), ("start_cell", start_cell, np.int64),
+                             ("episodes_left", episodes_left, np.int64), ("q", q, np.float32)):
+        if arr.dtype != dtype or not arr.flags.c_contiguous:
+            raise TypeError(f"{name} must be a C-contiguous {np.dtype(dtype).name} array, got {arr.dtype}.")
+    if table.shape[0] != n * num_cells:
+        raise ValueError(f"table must have N * num_cells = {n * num_cells} entries, got {table.shape[0]}.")
+    racing = to_beat is not None
+    if racing:
+        to_beat = np.ascontiguousarray(to_beat, dtype=np.float32)
+        bound = np.ones(n, np.float32) if bound is None else np.ascontiguousarray(bound, dtype=np.float32)
+    else:
+        to_beat = np.zeros(n, np.float32)
+        bound = np.zeros(n, np.float32)
+    total = np.zeros(n, np.float32)
+    raced = np.zeros(n, np.bool_)
+    visits = np.zeros(q.size, np.float32)
+    kernel = _kernel()
+    kernel(table, move, reward, target_offset, start_cell, episodes_left, q.reshape(-1), visits, to_beat, bound,
+           int(num_cells), int(num_actions), int(horizon), np.float32(epsilon), np.float32(gamma),
+           np.uint64(int(seed) % (1 << 64)), bool(racing), total, raced)
+    return total, raced
