@@ -1,19 +1,26 @@
-"""Warm-up benchmark: vectorised evolution of 50 trees vs the plain per-individual reference.
+"""Warm-up benchmark: evolution of 50 trees (numba and torch backends) vs the plain reference.
 
-Usage: python benchmarks/bench_warmup.py [--tasks FetchPush FetchPickAndPlace] [--ref-pairs 2]
-       [--synthetic] [--seed 0] [--figures benchmarks/figures]
+Usage: python benchmarks/bench_warmup.py [--tasks FetchPush FetchPickAndPlace] [--grid authors]
+       [--reward negative_distance] [--backends numba torch] [--numba-threads 1] [--ref-pairs 2]
+       [--measure-compile] [--synthetic] [--seed 0] [--figures benchmarks/figures]
 
 Pairs come from ``make_fetch_env(task, goal_distribution="interval")`` (starts: the object's
-initial position, targets: the desired goal), mapped through ``GoalGrid.from_bounds`` over
-the padded box spanned by them (20 cells). The reference (``reference_evolution.py``) runs
-on the first ``--ref-pairs`` pairs in the same process, right after the vectorised run.
+initial position, targets: the desired goal), mapped through ``GoalGrid.authors_preset`` (the
+authors' 10 cm cells) or ``GoalGrid.from_bounds`` over the padded box spanned by them (20
+cells). Every backend in ``--backends`` evolves the same 50 pairs in the same process, one
+after the other; the reference (``reference_evolution.py``, with its reward switched to
+``--reward``) then runs on the first ``--ref-pairs`` pairs. Load averages are printed around
+every timed section: the machine is shared. Figures (Fig. 4 analogue) come from the first backend.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 
 import torch
@@ -22,6 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import reference_evolution as ref  # noqa: E402
 
+from torchrl_herdt.trees import leaf_q_kernel  # noqa: E402
 from torchrl_herdt.trees.evolution import EvolutionConfig  # noqa: E402
 from torchrl_herdt.trees.goal_grid import GoalGrid  # noqa: E402
 from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up  # noqa: E402
@@ -41,6 +49,44 @@ def pairs_for(task, num_pairs, seed, synthetic):
     return sample_start_target_pairs(env, num_pairs, dims=dims)
 
 
+def load() -> str:
+    return "load %.2f/%.2f/%.2f" % os.getloadavg()
+
+
+def set_reference_reward(name: str) -> None:
+    """Switch the reference's reward (it hard-codes Eq. 5) to the one the evolution uses."""
+    if name == "inverse_distance":
+        return
+
+    def negative_distance(cell, target):
+        d = math.sqrt(sum((c - g) ** 2 for c, g in zip(cell, target)))
+        return (1.0, True) if d == 0 else (-d, False)
+
+    ref.reward = negative_distance
+
+
+def measure_compile() -> float:
+    """Seconds to compile the numba kernels in a fresh process with an empty cache."""
+    code = ("from torchrl_herdt.trees import leaf_q_kernel as k; k._kernels(); "
+            "print(k.kernel_compile_seconds())")
+    with tempfile.TemporaryDirectory() as cache:
+        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": cache},
+                             capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def summary(result, grid, starts, targets):
+    s_cells, g_cells = grid.to_cell(starts), grid.to_cell(targets)
+    manhattan = (g_cells - s_cells).abs().sum(-1)
+    ok = result.reached & (manhattan > 0)
+    ratio = (result.path_length[ok].float() / manhattan[ok].float()).mean().item() if ok.any() else float("nan")
+    sizes = result.trees.num_nodes.float()
+    return (f"generations run {result.generations_run}, solved (max return) {(result.stopped_at >= 0).sum().item()}/"
+            f"{len(starts)}, reached {result.reached.float().mean().item() * 100:.0f}%, path/manhattan {ratio:.3f}, "
+            f"manhattan mean {manhattan.float().mean():.1f}, tree nodes mean {sizes.mean():.1f} median "
+            f"{sizes.median():.0f} max {sizes.max():.0f}")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--tasks", nargs="+", default=["FetchPush", "FetchPickAndPlace"])
@@ -48,36 +94,52 @@ def main():
     parser.add_argument("--ref-pairs", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--synthetic", action="store_true")
-    parser.add_argument("--grid", choices=["bounds", "authors"], default="bounds",
-                        help="GoalGrid.from_bounds over the padded pair box (20 cells) or the authors' ceil(10x)")
+    parser.add_argument("--grid", choices=["bounds", "authors"], default="authors",
+                        help="the authors' ceil(10x) grid or GoalGrid.from_bounds over the padded pair box")
+    parser.add_argument("--reward", choices=["inverse_distance", "negative_distance"], default="inverse_distance",
+                        help="grid reward: Eq. 5 (inverse_distance, the EvolutionConfig default) or -distance")
+    parser.add_argument("--backends", nargs="+", choices=["numba", "torch"], default=["numba", "torch"])
+    parser.add_argument("--numba-threads", type=int, default=1)
+    parser.add_argument("--measure-compile", action="store_true",
+                        help="also time a cold numba compile in a subprocess with an empty cache")
     parser.add_argument("--figures", default=os.path.join(os.path.dirname(__file__), "figures"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    print(f"python {platform.python_version()} torch {torch.__version__} cpu {os.cpu_count()} cores")
+    print(f"python {platform.python_version()} torch {torch.__version__} cpu {os.cpu_count()} cores; {load()}")
+    if "numba" in args.backends:
+        import numba
+
+        numba.set_num_threads(args.numba_threads)
+        if args.measure_compile:
+            print(f"numba {numba.__version__}: cold compile {measure_compile():.1f} s ({load()})")
+        leaf_q_kernel._kernels()
+        print(f"numba {numba.__version__}, {numba.get_num_threads()} thread(s): kernel load in this process "
+              f"{leaf_q_kernel.kernel_compile_seconds():.2f} s (from the cache if it is warm)")
+    set_reference_reward(args.reward)
     for task in args.tasks:
         starts, targets = pairs_for(task, args.pairs, args.seed, args.synthetic)
-        if args.grid == "bounds":
-            grid = grid_for_pairs(starts, targets, cells=20)
-        else:
-            grid = GoalGrid.authors_preset(starts.shape[-1])
-        config = EvolutionConfig()
-        t0 = time.perf_counter()
-        result = warm_up(starts, targets, grid, config=config, seed=args.seed)
-        wall = time.perf_counter() - t0
-        cfg = result.config
+        grid = grid_for_pairs(starts, targets, cells=20) if args.grid == "bounds" else GoalGrid.authors_preset(
+            starts.shape[-1])
+        walls, results = {}, {}
+        for backend in args.backends:
+            config = EvolutionConfig(reward=args.reward, backend=backend)
+            before = load()
+            t0 = time.perf_counter()
+            results[backend] = warm_up(starts, targets, grid, config=config, seed=args.seed)
+            walls[backend] = time.perf_counter() - t0
+            cfg = results[backend].config
+            print(f"\n== {task} grid={args.grid} ({grid!r}) reward={args.reward} backend={backend}: K={len(starts)} "
+                  f"dim={grid.dim} generations<={cfg.generations} pop={cfg.population_size} episodes={cfg.episodes} "
+                  f"horizon={cfg.episode_length}")
+            print(f"wall {walls[backend]:.1f} s ({walls[backend] / len(starts):.3f} s/tree); {before} -> {load()}")
+            print(summary(results[backend], grid, starts, targets))
+        if len(walls) == 2:
+            print(f"torch / numba wall ratio {walls['torch'] / walls['numba']:.1f}x")
+        first = args.backends[0]
+        result, cfg = results[first], results[first].config
         s_cells, g_cells = grid.to_cell(starts), grid.to_cell(targets)
-        manhattan = (g_cells - s_cells).abs().sum(-1)
-        ok = result.reached & (manhattan > 0)
-        ratio = (result.path_length[ok].float() / manhattan[ok].float()).mean().item() if ok.any() else float("nan")
-        sizes = result.trees.num_nodes.float()
-        print(f"\n== {task} grid={args.grid} ({grid!r}): K={len(starts)} dim={grid.dim} generations<={cfg.generations} "
-              f"pop={cfg.population_size} episodes={cfg.episodes} horizon={cfg.episode_length}")
-        print(f"vectorised wall {wall:.1f} s ({wall / len(starts):.2f} s/tree), generations run "
-              f"{result.generations_run}, solved (max fitness) {(result.stopped_at >= 0).sum().item()}/{len(starts)}")
-        print(f"reached {result.reached.float().mean().item() * 100:.0f}%  path/manhattan {ratio:.3f}  "
-              f"manhattan mean {manhattan.float().mean():.1f}  tree nodes mean {sizes.mean():.1f} "
-              f"median {sizes.median():.0f} max {sizes.max():.0f}")
         # Reference on a subset, same process.
+        before = load()
         t0 = time.perf_counter()
         ref_gens = []
         for i in range(min(args.ref_pairs, len(starts))):
@@ -91,15 +153,18 @@ def main():
         n_ref = max(1, min(args.ref_pairs, len(starts)))
         per_tree_ref = ref_wall / n_ref
         print(f"reference {ref_wall:.1f} s for {n_ref} pairs ({per_tree_ref:.2f} s/tree; generations, solved: "
-              f"{ref_gens}); vectorised-pair generations on the same pairs: "
-              f"{result.stopped_at[:n_ref].tolist()}")
-        print(f"speed-up per tree {per_tree_ref / (wall / len(starts)):.1f}x")
+              f"{ref_gens}); {before} -> {load()}; ours on the same pairs: "
+              + ", ".join(f"{b} {results[b].stopped_at[:n_ref].tolist()}" for b in args.backends))
+        for backend in args.backends:
+            print(f"speed-up per tree vs reference, {backend}: {per_tree_ref / (walls[backend] / len(starts)):.0f}x")
         os.makedirs(args.figures, exist_ok=True)
+        manhattan = (g_cells - s_cells).abs().sum(-1)
         k = int(torch.argmax((result.reached & (manhattan >= 4)).float() * manhattan.float()))
-        tag = f"{task.lower()}_{args.grid}"
+        tag = f"{task.lower()}_{args.grid}" + ("" if args.reward == "inverse_distance" else "_negdist")
         result.trees.plot(os.path.join(args.figures, f"warmup_tree_{tag}.png"), track=k,
                           title=f"{task} pair {k}: {s_cells[k].tolist()} -> {g_cells[k].tolist()}")
-        print(f"tree of pair {k} (start {s_cells[k].tolist()}, target {g_cells[k].tolist()}):")
+        print(f"tree of pair {k} (start {s_cells[k].tolist()}, target {g_cells[k].tolist()}, "
+              f"path {result.path_length[k].item()}, manhattan {manhattan[k].item()}):")
         print(result.trees.to_text(k))
         import matplotlib
 
@@ -108,10 +173,10 @@ def main():
 
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.plot(result.history[k].numpy(), label=f"pair {k}")
-        ax.plot(result.history.mean(0).numpy(), "--", label="mean of 50 pairs")
+        ax.plot(result.history.mean(0).numpy(), "--", label=f"mean of {len(starts)} pairs")
         ax.set_xlabel("generation")
         ax.set_ylabel("best fitness (mean return)")
-        ax.set_title(f"{task} warm-up convergence")
+        ax.set_title(f"{task} warm-up convergence ({args.reward})")
         ax.legend()
         fig.tight_layout()
         fig.savefig(os.path.join(args.figures, f"warmup_convergence_{tag}.png"), dpi=120)

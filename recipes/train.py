@@ -256,12 +256,20 @@ def train(cfg: Config) -> dict:
         else:
             grid, trees, starts, targets = _load_warmup(out_dir)
         curriculum = make_curriculum(cfg, grid, trees, starts, targets, actor, critic)
+        if isinstance(train_env, TransformedEnv):  # Fetch envs already carry DoubleToFloat
+            train_env.append_transform(curriculum)
+        else:
+            train_env = TransformedEnv(train_env, curriculum)
         # TorchRL attaches transforms in eval mode; the curriculum acts in training mode
-        train_env = TransformedEnv(train_env, curriculum).train()
+        train_env.train()
 
     env_steps = ckpt["env_steps"] if ckpt else 0
     warmup_left = max(0, cfg.warmup_steps - env_steps)
     frames_per_batch = cfg.num_envs * EPISODE_LENGTH
+    if curriculum is not None and warmup_left:
+        # random-action warm-up episodes run on the env's own goals: the curriculum starts
+        # with the first training episode, not with a critic that has never been trained
+        curriculum.eval()
     collector = Collector(
         train_env,
         HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std),
@@ -293,6 +301,8 @@ def train(cfg: Config) -> dict:
             batch = next(collected)
             env_steps += batch.numel()
             store(batch, rb, normalizer)
+    if curriculum is not None:
+        curriculum.train()
 
     cycles = range(start_cycle, cfg.cycles)
     if cfg.progress:

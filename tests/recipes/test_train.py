@@ -132,3 +132,21 @@ def test_fetch_reach_her_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
     _, out = _run(tmp_path, "task=FetchReach", "cycles=1")
     assert int(_metrics(out)[0]["env_steps"]) == 200
+
+
+@pytest.mark.fetch
+def test_fetch_push_herdt_run(tmp_path):
+    pytest.importorskip("gymnasium_robotics")
+    _, out = _run(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "cycles=1")
+    rows = _metrics(out)
+    assert int(rows[0]["env_steps"]) == 200
+    goals = torch.load(out / "curriculum-00001.pt", weights_only=True)
+    warm = torch.load(out / "warmup.pt", weights_only=True)
+    # the warm-up episodes use the env's goals; the resets after each training episode hand
+    # out tracks 0 and 1, with goals inside the track's start-target box
+    assert goals["track"].tolist() == [0, 1]
+    for track, goal in zip(goals["track"], goals["goal"]):
+        low = torch.minimum(warm["starts"][track], warm["targets"][track])
+        high = torch.maximum(warm["starts"][track], warm["targets"][track])
+        assert bool(((goal >= low - 1e-6) & (goal <= high + 1e-6)).all())
+    assert (out / "tree.png").stat().st_size > 0 and (out / "curriculum.png").stat().st_size > 0

@@ -11,9 +11,15 @@ from torchrl_herdt.trees.evolution import (
     optimal_returns,
     q_learning_update,
 )
+from torchrl_herdt.trees import leaf_q_kernel
 from torchrl_herdt.trees.goal_grid import GoalGrid
 from torchrl_herdt.trees.grammar import map_genotypes
 from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
+
+BACKENDS = [
+    "torch",
+    pytest.param("numba", marks=pytest.mark.skipif(not leaf_q_kernel.numba_available(), reason="needs numba")),
+]
 
 
 def test_config_defaults_and_validation():
@@ -26,7 +32,8 @@ def test_config_defaults_and_validation():
     for kwargs, field in [({"population_size": 0}, "population_size"), ({"epsilon": 1.5}, "epsilon"),
                           ({"reward": "x"}, "reward"), ({"early_stop": "y"}, "early_stop"),
                           ({"q_init": (1, -1)}, "q_init"), ({"population_size": 7}, "population_size"),
-                          ({"generations": -1}, "generations"), ({"gamma": 2.0}, "gamma")]:
+                          ({"generations": -1}, "generations"), ({"gamma": 2.0}, "gamma"),
+                          ({"backend": "jax"}, "backend")]:
         with pytest.raises(ValueError, match=field):
             EvolutionConfig(**kwargs)
 
@@ -83,8 +90,9 @@ def _plain_q_learning(tree_genotype, start, target, q_init, cfg):
     return total / cfg.episodes, q
 
 
-def test_evaluation_matches_plain_reference_when_greedy():
-    cfg = EvolutionConfig(epsilon=0.0, episodes=6, q_init=(-1.0, 1.0)).resolved(2)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_evaluation_matches_plain_reference_when_greedy(backend):
+    cfg = EvolutionConfig(epsilon=0.0, episodes=6, q_init=(-1.0, 1.0), backend=backend).resolved(2)
     genotype = [0, 0, 0, 0, 9, 1, 0, 1, 1, 11, 0, 0, 0]
     arrays = map_genotypes(torch.tensor([genotype]), input_dim=2, capacity=16)
     start, target = [8, 10], [9, 16]
@@ -99,8 +107,9 @@ def test_evaluation_matches_plain_reference_when_greedy():
     assert not raced.item()
 
 
-def test_invalid_gets_worst_fitness():
-    cfg = EvolutionConfig(episodes=2).resolved(2)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_invalid_gets_worst_fitness(backend):
+    cfg = EvolutionConfig(episodes=2, backend=backend).resolved(2)
     arrays = map_genotypes(torch.tensor([[0, 0, 0, 0, 9, 1, 0, 0] + [0] * 0]), input_dim=2, capacity=16)
     fit, _, _ = evaluate_trees(arrays, torch.tensor([[1, 1]]), torch.tensor([[2, 2]]), config=cfg)
     assert fit.item() == float("-inf")
@@ -115,8 +124,9 @@ def test_optimal_returns_hand_computed():
     assert out.item() == pytest.approx(1 - 0.1 * (1 / 3 + 1 / 2 + 1), abs=1e-5)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dim", [2, 3])
-def test_evolution_solves_easy_pairs_and_is_reproducible(dim):
+def test_evolution_solves_easy_pairs_and_is_reproducible(dim, backend):
     # Easy pairs: the target lies 1-3 cells away along one axis.
     gen = torch.Generator().manual_seed(0)
     starts = torch.randint(6, 12, (4, dim), generator=gen)
@@ -125,7 +135,7 @@ def test_evolution_solves_easy_pairs_and_is_reproducible(dim):
     targets[1, 1] -= 3
     targets[2, dim - 1] += 1
     targets[3, 0] -= 2
-    cfg = EvolutionConfig(population_size=16, generations=8, episodes=10)
+    cfg = EvolutionConfig(population_size=16, generations=8, episodes=10, backend=backend)
     result = evolve_trees(starts, targets, config=cfg, seed=1)
     assert result.trees.num_tracks == 4
     assert result.reached.all()
@@ -143,8 +153,9 @@ def test_evolution_solves_easy_pairs_and_is_reproducible(dim):
     assert torch.equal(again.trees.leaf_action, result.trees.leaf_action)
 
 
-def test_early_stop_whole_run():
-    cfg = EvolutionConfig(population_size=10, generations=30, episodes=5)
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_early_stop_whole_run(backend):
+    cfg = EvolutionConfig(population_size=10, generations=30, episodes=5, backend=backend)
     result = evolve_trees(torch.tensor([[5, 5]]), torch.tensor([[6, 5]]), config=cfg, seed=0)
     assert result.stopped_at.item() >= 0 and result.generations_run == result.stopped_at.item()
     assert result.reached.item() and result.path_length.item() == 1

@@ -9,9 +9,12 @@ from torchrl_herdt.trees.tree import DecisionTree, leaf_boxes
 
 def _random_tree(num_tracks, dim, seed):
     gen = torch.Generator().manual_seed(seed)
-    g = torch.randint(0, 40001, (4 * num_tracks, 100), generator=gen)
+    # many candidates: random genotypes are often invalid (out of codons)
+    g = torch.randint(0, 40001, (64 * num_tracks, 100), generator=gen)
     arrays = map_genotypes(g, input_dim=dim)
     keep = arrays.valid.nonzero().squeeze(-1)[:num_tracks]
+    assert keep.numel() == num_tracks, "too few valid random genotypes"
+
     arrays = type(arrays)(*(t[keep] for t in arrays))
     leaf_action = torch.randint(0, 2 * dim, (keep.numel(), arrays.feature.shape[1] + 1), generator=gen)
     return DecisionTree.from_tree_arrays(arrays, leaf_action, input_dim=dim)

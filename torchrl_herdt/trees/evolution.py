@@ -1,8 +1,10 @@
 """Grammatical evolution of grid-walking decision trees with leaf Q-learning (DESIGN 4.4-4.5).
 
 Everything is batched over ``K`` (start, target) pairs and a population of ``P`` individuals
-per pair: one tensor program maps all ``K * P`` genotypes, and one loop of tensor steps runs
-the ``K * P`` grid agents, their epsilon-greedy leaf actions and their Q-learning updates.
+per pair: one tensor program maps all ``K * P`` genotypes. The ``K * P`` grid agents, their
+epsilon-greedy leaf actions and their Q-learning updates run either in a compiled kernel where
+every agent is its own loop (``backend="numba"``, :mod:`torchrl_herdt.trees.leaf_q_kernel`) or
+as one loop of tensor steps over all agents (``backend="torch"``, any device).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS, GRID_REWARDS, default_episode_length
+from torchrl_herdt.trees import leaf_q_kernel
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes, max_internal_nodes
 from torchrl_herdt.trees.tree import DecisionTree, leaf_boxes
 
@@ -25,9 +28,12 @@ __all__ = [
     "optimal_returns",
     "q_learning_update",
     "EARLY_STOP_MODES",
+    "EVALUATION_BACKENDS",
 ]
 
 EARLY_STOP_MODES = ("greedy", "fitness", "none")
+#: ``"auto"``: numba when it is importable and the tensors are on the CPU, else torch.
+EVALUATION_BACKENDS = ("auto", "numba", "torch")
 
 
 @dataclass(frozen=True)
@@ -61,6 +67,11 @@ class EvolutionConfig:
             fitness reaches that maximum; ``"none"``.
         racing (bool): stop evaluating an offspring as soon as it can no longer beat the
             member it would replace (see :func:`evaluate_trees`). Default True.
+        backend (str): fitness evaluation backend, one of :data:`EVALUATION_BACKENDS`:
+            ``"numba"`` (compiled, CPU, an independent loop per agent), ``"torch"`` (tensor
+            steps over all agents, any device) or ``"auto"`` (default: numba when importable
+            and the tensors are on the CPU). The backends compute the same thing but draw
+            their exploration from different random streams.
     """
 
     population_size: int = 50
@@ -82,6 +93,7 @@ class EvolutionConfig:
     capacity: int | None = None
     early_stop: str = "greedy"
     racing: bool = True
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         def positive_int(name, allow_none=False, minimum=1):
@@ -117,9 +129,8 @@ class EvolutionConfig:
             raise ValueError(f"reward must be one of {GRID_REWARDS}, got {self.reward!r}.")
         if self.early_stop not in EARLY_STOP_MODES:
             raise ValueError(f"early_stop must be one of {EARLY_STOP_MODES}, got {self.early_stop!r}.")
-        if self.capacity is not None and self.capacity > max(1, max_internal_nodes(self.genotype_length)):
-            # Not an error in the mapping, but wasted memory: every tree is smaller.
-            pass
+        if self.backend not in EVALUATION_BACKENDS:
+            raise ValueError(f"backend must be one of {EVALUATION_BACKENDS}, got {self.backend!r}.")
 
     def resolved(self, dim: int) -> "EvolutionConfig":
         """A copy with the dimension-dependent defaults filled in for a ``dim``-D grid."""
@@ -301,7 +312,15 @@ def evaluate_trees(
     bootstrapping on the leaf the next cell routes to (0 on reaching the target; a truncated
     episode still bootstraps). Leaves learn throughout the episodes. Fitness is the **mean
     episode return** over the episodes (DESIGN 4.5's reading of the paper's "average reward");
-    invalid trees get ``-inf``. All ``N`` agents step together; finished agents are frozen.
+    invalid trees get ``-inf``.
+
+    Backends (``config.backend``): ``"torch"`` steps all ``N`` agents together (finished agents
+    are frozen) and draws its exploration from ``generator``; ``"numba"`` runs every agent as
+    its own loop in a compiled kernel, parallel over agents, with a counter-based stream keyed
+    by one seed drawn from ``generator`` and the agent's index and step, so results do not
+    depend on the thread schedule. Both draw the initial Q-values the same way from
+    ``generator`` (first, ``[A, N * (C + 1)]`` uniform), break greedy ties towards the lowest
+    action and run the same float32 arithmetic: with ``epsilon = 0`` they agree exactly.
 
     Racing (``race_against``): an offspring is only kept if its fitness is strictly better than
     the member it would replace, so an agent whose return so far plus an upper bound of what
@@ -324,6 +343,14 @@ def evaluate_trees(
 
     Returns:
         ``(fitness [N], q [N, C + 1, A], raced bool [N])``.
+
+    Examples:
+        >>> cfg = EvolutionConfig(episodes=4, epsilon=0.0).resolved(2)
+        >>> arrays = map_genotypes(torch.tensor([[0, 0, 0, 0, 5, 0, 0]]), input_dim=2)  # x < 5 ?
+        >>> fitness, q, raced = evaluate_trees(arrays, torch.tensor([[4, 0]]), torch.tensor([[5, 0]]),
+        ...                                    config=cfg, generator=torch.Generator().manual_seed(0))
+        >>> q.shape, raced.tolist()
+        (torch.Size([1, 2, 4]), [False])
     """
     n, dim = starts.shape
     device = starts.device
@@ -333,17 +360,19 @@ def evaluate_trees(
     episodes = config.episodes
     num_leaves = arrays.feature.shape[1] + 1
     nl = n * num_leaves
-    lookup = _LeafLookup(arrays, dim=dim, cells=cells, num_leaves=num_leaves)
+    backend = _resolve_backend(config.backend, device)
     move, states = _move_table(dim, cells, device)
-    # Reward of arriving at each cell, per distinct target.
-    unique_targets, target_index = torch.unique(targets, dim=0, return_inverse=True)
-    reward_table, _ = _step_reward(states[None] - unique_targets[:, None], config.reward)
-    reward_table = reward_table.reshape(-1)
-    target_offset = target_index * cells ** dim
+    reward_table, target_offset = _reward_table(states, targets, config.reward)
 
     low, high = float(config.q_init[0]), float(config.q_init[1])
     # Q is laid out action-major [A, N * L]: reductions over actions run along dim 0.
     q = torch.rand(num_actions, nl, generator=generator, device=device) * (high - low) + low
+    if backend == "numba":
+        return _evaluate_numba(
+            arrays, q, states, move, reward_table, target_offset, _cell_ids(starts, cells), config=config,
+            generator=generator, race_against=race_against, best_return=best_return,
+        )
+    lookup = _LeafLookup(arrays, dim=dim, cells=cells, num_leaves=num_leaves)
     q_flat = q.view(-1)
     visits = torch.zeros(num_actions * nl, device=device)
     score = torch.arange(num_actions, 0, -1, device=device, dtype=q.dtype)[:, None]
@@ -409,6 +438,64 @@ def evaluate_trees(
     return fitness, q, raced
 
 
+def _resolve_backend(backend: str, device) -> str:
+    if backend not in EVALUATION_BACKENDS:
+        raise ValueError(f"backend must be one of {EVALUATION_BACKENDS}, got {backend!r}.")
+    on_cpu = torch.device(device).type == "cpu"
+    if backend == "auto":
+        return "numba" if on_cpu and leaf_q_kernel.numba_available() else "torch"
+    if backend == "numba":
+        if not on_cpu:
+            raise ValueError(f"backend='numba' needs CPU tensors, got device {device}; use backend='torch'.")
+        if not leaf_q_kernel.numba_available():
+            raise ImportError("backend='numba' needs numba (pip install numba); use backend='torch' or 'auto'.")
+    return backend
+
+
+def _reward_table(states: torch.Tensor, targets: torch.Tensor, reward: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reward of arriving at each cell per distinct target, flat ``[U * G]``, and each row's offset."""
+    # Unique over cell ids: much cheaper than torch.unique(dim=0) over coordinate rows.
+    cells = int(round(states.shape[0] ** (1.0 / states.shape[1])))
+    unique_ids, target_index = torch.unique(_cell_ids(targets, cells), return_inverse=True)
+    table, _ = _step_reward(states[None] - states[unique_ids][:, None], reward)
+    return table.reshape(-1).contiguous(), (target_index * states.shape[0]).to(torch.long)
+
+
+def _packed_nodes(arrays: TreeArrays):
+    """``(nodes int64 [N, C, 5], num_nodes int64 [N])`` numpy views for the numba kernels."""
+    nodes = torch.stack([arrays.feature, arrays.comparison, arrays.threshold, arrays.left, arrays.right], -1)
+    return nodes.to(torch.long).contiguous().numpy(), arrays.num_nodes.to(torch.long).contiguous().numpy()
+
+
+def _evaluate_numba(arrays, q, states, move, reward_table, target_offset, start_cell, *, config, generator,
+                    race_against, best_return):
+    """The numba branch of :func:`evaluate_trees`: tables built in torch, numpy views passed in,
+    trees routed inside the kernel (tabulating every cell of every tree costs more than the
+    whole evaluation in 3-D)."""
+    num_actions, nl = q.shape
+    n = start_cell.shape[0]
+    episodes = config.episodes
+    # One draw per evaluation keys the kernel's counter-based stream: a seeded evolution is
+    # reproducible whatever the thread count.
+    seed = int(torch.randint(0, 2 ** 62, (1,), generator=generator).item())
+    q = q.view(num_actions, nl).t().contiguous()  # [N * L, A], actions contiguous per leaf
+    left = torch.where(arrays.valid, episodes, 0).to(torch.long)
+    to_beat = bound = None
+    if race_against is not None:
+        to_beat = (race_against.to(torch.float32) * episodes).contiguous().numpy()
+        bound = None if best_return is None else best_return.to(torch.float32).contiguous().numpy()
+    nodes, num_nodes = _packed_nodes(arrays)
+    total, raced = leaf_q_kernel.leaf_q_learning(
+        nodes, num_nodes, states.contiguous().numpy(), move.contiguous().numpy(), reward_table.numpy(),
+        target_offset.contiguous().numpy(), start_cell.to(torch.long).contiguous().numpy(), left.numpy(), q.numpy(),
+        horizon=config.episode_length, epsilon=float(config.epsilon), gamma=float(config.gamma), seed=seed,
+        to_beat=to_beat, bound=bound,
+    )
+    total = torch.from_numpy(total)
+    fitness = torch.where(arrays.valid, total / episodes, float("-inf"))
+    return fitness, q.view(n, nl // max(n, 1), num_actions), torch.from_numpy(raced)
+
+
 def greedy_walk(
     arrays: TreeArrays,
     leaf_action: torch.Tensor,
@@ -430,10 +517,32 @@ def greedy_walk(
     Returns:
         ``(episode_return [N], reached bool [N], steps long [N])``; steps is -1 if the target
         was not reached within ``config.episode_length`` steps. Invalid trees get ``-inf``.
+        ``config.backend`` picks the implementation (the returns may differ in the last bit:
+        the numba backend sums the rewards in step order, torch with a reduction).
+
+    Examples:
+        >>> cfg = EvolutionConfig().resolved(2)
+        >>> arrays = map_genotypes(torch.tensor([[0, 0, 0, 0, 5, 0, 0]]), input_dim=2)  # x < 5 ?
+        >>> ret, reached, steps = greedy_walk(arrays, torch.tensor([[0, 0]]), torch.tensor([[3, 0]]),
+        ...                                   torch.tensor([[5, 0]]), config=cfg)  # always +x
+        >>> reached.tolist(), steps.tolist(), round(ret.item(), 4)
+        ([True], [2], 0.9)
     """
     n, dim = starts.shape
     device = starts.device
     num_leaves = arrays.feature.shape[1] + 1
+    if _resolve_backend(config.backend, device) == "numba":
+        move, states = _move_table(dim, config.cells, device)
+        reward_table, target_offset = _reward_table(states, targets, config.reward)
+        nodes, num_nodes = _packed_nodes(arrays)
+        ret, steps = leaf_q_kernel.greedy_walk(
+            nodes, num_nodes, states.contiguous().numpy(), move.contiguous().numpy(), reward_table.numpy(),
+            target_offset.contiguous().numpy(), _cell_ids(starts, config.cells).contiguous().numpy(),
+            _cell_ids(targets, config.cells).contiguous().numpy(), arrays.valid.contiguous().numpy(),
+            leaf_action.to(torch.long).contiguous().numpy(), horizon=config.episode_length,
+        )
+        steps = torch.from_numpy(steps)
+        return torch.from_numpy(ret), steps >= 0, steps
     lookup = _LeafLookup(arrays, dim=dim, cells=config.cells, num_leaves=num_leaves)
     move, _ = _move_table(dim, config.cells, device)
     actions = leaf_action.reshape(-1)

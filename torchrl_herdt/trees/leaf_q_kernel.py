@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-__all__ = ["numba_available", "leaf_q_learning", "kernel_compile_seconds"]
+__all__ = ["numba_available", "leaf_q_learning", "greedy_walk", "kernel_compile_seconds"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -50,21 +50,38 @@ def _splitmix64(x):
 
 
 _mix = _splitmix64
+_route = None  # the jitted _route_leaf once built
 
 
-def _leaf_q_agents(table, move, reward, target_offset, start_cell, episodes_left, q, visits,
-                   to_beat, bound, num_cells, num_actions, horizon, epsilon, gamma, seed, racing,
-                   total, raced):
+def _route_leaf(nodes, num_nodes, coords, i, cell):
+    # nodes[i, j] = (feature, comparison, threshold, then child, else child); a child < 0 is
+    # leaf -(child + 1). A tree without internal nodes is the single leaf 0.
+    if num_nodes[i] == 0:
+        return 0
+    code = 0
+    while code >= 0:
+        x = coords[cell, nodes[i, code, 0]]
+        threshold = nodes[i, code, 2]
+        if nodes[i, code, 1] == 0:
+            holds = x < threshold
+        else:
+            holds = x > threshold
+        code = nodes[i, code, 3] if holds else nodes[i, code, 4]
+    return -code - 1
+
+
+def _leaf_q_agents(nodes, num_nodes, coords, move, reward, target_offset, start_cell, episodes_left, q, visits,
+                   to_beat, bound, num_leaves, num_actions, horizon, epsilon, gamma, seed, racing, total, raced):
     n = start_cell.shape[0]
     for i in prange(n):
         left = episodes_left[i]
         tot = np.float32(0.0)
         if left > 0:
             key = _mix(seed ^ _mix(np.uint64(i)))
-            base = i * num_cells
+            base = i * num_leaves
             t_off = target_offset[i]
             start = start_cell[i]
-            start_row = table[base + start]
+            start_row = base + _route(nodes, num_nodes, coords, i, start)
             cell = start
             row = start_row
             t = 0
@@ -83,7 +100,7 @@ def _leaf_q_agents(table, move, reward, target_offset, start_cell, episodes_left
                 new_cell = move[cell * num_actions + action]
                 r = reward[t_off + new_cell]
                 reached = r > np.float32(0.5)
-                next_row = table[base + new_cell]
+                next_row = base + _route(nodes, num_nodes, coords, i, new_cell)
                 idx = qrow + action
                 visits[idx] += np.float32(1.0)
                 alpha = np.float32(1.0) / visits[idx]
@@ -118,6 +135,25 @@ def _leaf_q_agents(table, move, reward, target_offset, start_cell, episodes_left
         total[i] = tot
 
 
+def _greedy_walk_agents(nodes, num_nodes, coords, move, reward, target_offset, start_cell, goal_cell, valid,
+                        leaf_action, horizon, num_actions, ret, steps):
+    n = start_cell.shape[0]
+    for i in prange(n):
+        steps[i] = -1
+        if not valid[i]:
+            ret[i] = -np.inf
+            continue
+        cell = start_cell[i]
+        tot = np.float32(0.0)
+        for s in range(horizon):
+            cell = move[cell * num_actions + leaf_action[i, _route(nodes, num_nodes, coords, i, cell)]]
+            tot += reward[target_offset[i] + cell]
+            if cell == goal_cell[i]:
+                steps[i] = s + 1
+                break
+        ret[i] = tot
+
+
 def numba_available() -> bool:
     """Whether numba can be imported (the result is cached)."""
     if _STATE["available"] is None:
@@ -130,7 +166,7 @@ def numba_available() -> bool:
     return _STATE["available"]
 
 
-def _kernel():
+def _kernels():
     if _STATE["kernel"] is None:
         if not numba_available():
             raise ImportError("the numba backend needs numba (pip install numba); use backend='torch'.")
@@ -139,16 +175,19 @@ def _kernel():
         g = globals()
         g["prange"] = numba.prange
         g["_mix"] = numba.njit(cache=True, inline="always")(_splitmix64)
-        kernel = numba.njit(cache=True, parallel=True, nogil=True)(_leaf_q_agents)
+        g["_route"] = numba.njit(cache=True)(_route_leaf)
+        learn = numba.njit(cache=True, parallel=True, nogil=True)(_leaf_q_agents)
+        walk = numba.njit(cache=True, parallel=True, nogil=True)(_greedy_walk_agents)
         t0 = time.perf_counter()
         # Compile (or load from the cache) with the exact argument types of real calls.
-        i64 = np.zeros(1, np.int64)
-        kernel(np.zeros(1, np.int32), np.zeros(1, np.int64), np.zeros(1, np.float32), i64, i64, i64,
-               np.zeros(1, np.float32), np.zeros(1, np.float32), np.zeros(1, np.float32), np.zeros(1, np.float32),
-               1, 1, 1, np.float32(0.0), np.float32(0.0), np.uint64(0), False, np.zeros(1, np.float32),
-               np.zeros(1, np.bool_))
+        i64, f32 = np.zeros(1, np.int64), np.zeros(1, np.float32)
+        nodes, coords = np.zeros((1, 1, 5), np.int64), np.zeros((1, 1), np.int64)
+        learn(nodes, i64, coords, i64, f32, i64, i64, i64, f32.copy(), f32.copy(), f32, f32, 1, 1, 1,
+              np.float32(0.0), np.float32(0.0), np.uint64(0), False, f32.copy(), np.zeros(1, np.bool_))
+        walk(nodes, i64, coords, i64, f32, i64, i64, i64, np.zeros(1, np.bool_), np.zeros((1, 1), np.int64), 1, 1,
+             f32.copy(), i64.copy())
         _STATE["compile_seconds"] = time.perf_counter() - t0
-        _STATE["kernel"] = kernel
+        _STATE["kernel"] = (learn, walk)
     return _STATE["kernel"]
 
 
@@ -158,8 +197,17 @@ def kernel_compile_seconds() -> float | None:
     return _STATE["compile_seconds"]
 
 
+def _check(**arrays):
+    for name, (arr, dtype, ndim) in arrays.items():
+        if not isinstance(arr, np.ndarray) or arr.dtype != dtype or arr.ndim != ndim or not arr.flags.c_contiguous:
+            got = f"{arr.dtype} {arr.ndim}-D" if isinstance(arr, np.ndarray) else type(arr).__name__
+            raise TypeError(f"{name} must be a C-contiguous {ndim}-D {np.dtype(dtype).name} array, got {got}.")
+
+
 def leaf_q_learning(
-    table: np.ndarray,
+    nodes: np.ndarray,
+    num_nodes: np.ndarray,
+    coords: np.ndarray,
     move: np.ndarray,
     reward: np.ndarray,
     target_offset: np.ndarray,
@@ -167,7 +215,6 @@ def leaf_q_learning(
     episodes_left: np.ndarray,
     q: np.ndarray,
     *,
-    num_cells: int,
     horizon: int,
     epsilon: float,
     gamma: float,
@@ -177,66 +224,123 @@ def leaf_q_learning(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run every agent's episodes of leaf Q-learning; ``q`` is updated in place.
 
-    Agent ``i`` starts each episode at ``start_cell[i]``; its cell ``c`` routes to the global
-    leaf row ``table[i * num_cells + c]`` of ``q``; action ``a`` moves it to
-    ``move[c * A + a]`` and earns ``reward[target_offset[i] + next]`` (``> 0.5`` means the
-    target is reached). Eq. 6 with ``alpha = 1 / visits``; the bootstrap is the next cell's
-    leaf (0 on reaching the target); an episode ends on reaching or after ``horizon`` steps.
+    Agent ``i`` starts each episode at cell ``start_cell[i]``; its tree ``nodes[i]`` routes a
+    cell (coordinates ``coords[cell]``) to a leaf ``l`` whose Q-values are row ``i * L + l`` of
+    ``q``; action ``a`` moves it to ``move[cell * A + a]`` and earns
+    ``reward[target_offset[i] + next]`` (``> 0.5`` means the target is reached). Eq. 6 with
+    ``alpha = 1 / visits``; the bootstrap is the next cell's leaf (0 on reaching the target); an
+    episode ends on reaching or after ``horizon`` steps. Greedy ties go to the lowest action.
 
     Args:
-        table (ndarray): int32 ``[N * num_cells]`` leaf rows (``tree * L + leaf``).
-        move (ndarray): int64 ``[num_cells * A]`` next cell of every (cell, action).
-        reward (ndarray): float32 ``[U * num_cells]`` reward of arriving at a cell, per target.
+        nodes (ndarray): int64 ``[N, C, 5]`` (feature, comparison 0: ``<`` / 1: ``>``, threshold,
+            then child, else child) per internal node; a child ``< 0`` is leaf ``-(child + 1)``.
+        num_nodes (ndarray): int64 ``[N]`` internal nodes (0: the single leaf 0).
+        coords (ndarray): int64 ``[G, D]`` coordinates of every cell id.
+        move (ndarray): int64 ``[G * A]`` next cell of every (cell, action).
+        reward (ndarray): float32 ``[U * G]`` reward of arriving at a cell, per distinct target.
         target_offset (ndarray): int64 ``[N]`` offset of each agent's target in ``reward``.
         start_cell (ndarray): int64 ``[N]``.
         episodes_left (ndarray): int64 ``[N]`` episodes to run (0 for an invalid tree).
-        q (ndarray): float32 ``[N * L, A]`` initial leaf Q-values, C-contiguous, updated in place.
+        q (ndarray): float32 ``[N * L, A]`` initial leaf Q-values, updated in place.
 
     Keyword Args:
-        num_cells (int): cells of the grid (``cells ** D``).
         horizon (int): episode step limit.
         epsilon (float): exploration probability.
         gamma (float): discount.
-        seed (int): key of the counter-based random stream (any int, taken mod ``2**64``).
-        to_beat (ndarray, optional): float32 ``[N]`` return sum to beat (racing); with
-            ``bound`` (float32 ``[N]``, the best episode return) an agent stops once
-            ``sum so far + 1 + (episodes left - 1) * bound <= to_beat``, its sum set to that bound.
+        seed (int): key of the counter-based random stream (taken mod ``2**64``).
+        to_beat (ndarray, optional): float32 ``[N]`` return sum to beat (racing): every 8 steps
+            an agent stops once ``sum so far + 1 + (episodes left - 1) * bound <= to_beat``, its
+            sum set to that bound. ``bound`` (float32 ``[N]``, the best episode return) defaults to 1.
 
     Returns:
         ``(return sum float32 [N], raced bool [N])``.
 
     Examples:
         >>> import numpy as np
-        >>> move = np.array([1, 0, 1, 0], dtype=np.int64)  # 2 cells on a line: +x / -x
-        >>> reward = np.array([-0.1, 1.0], dtype=np.float32)
-        >>> q = np.zeros((1, 2), dtype=np.float32)
-        >>> out, raced = leaf_q_learning(np.zeros(2, np.int32), move, reward, np.zeros(1, np.int64),
-        ...     np.zeros(1, np.int64), np.array([3]), q, num_cells=2, horizon=5, epsilon=0.0,
-        ...     gamma=0.9, seed=0)
-        >>> out.tolist(), q.tolist()
+        >>> nodes = np.zeros((1, 1, 5), np.int64); coords = np.array([[0], [1]])
+        >>> move = np.array([1, 0, 1, 0])  # 2 cells on a line, actions +x / -x
+        >>> reward = np.array([-0.1, 1.0], np.float32)  # target: cell 1
+        >>> q = np.zeros((1, 2), np.float32)
+        >>> total, raced = leaf_q_learning(nodes, np.array([0]), coords, move, reward, np.array([0]), np.array([0]),
+        ...                                np.array([3]), q, horizon=5, epsilon=0.0, gamma=0.9, seed=0)
+        >>> total.tolist(), q.tolist()
         ([3.0], [[1.0, 0.0]])
     """
     n = start_cell.shape[0]
-    num_actions = q.shape[-1]
-    for name, arr, dtype in (("table", table, np.int32), ("move", move, np.int64), ("reward", reward, np.float32),
-                             ("target_offset", target_offset, np.int64), ("start_cell", start_cell, np.int64),
-                             ("episodes_left", episodes_left, np.int64), ("q", q, np.float32)):
-        if arr.dtype != dtype or not arr.flags.c_contiguous:
-            raise TypeError(f"{name} must be a C-contiguous {np.dtype(dtype).name} array, got {arr.dtype}.")
-    if table.shape[0] != n * num_cells:
-        raise ValueError(f"table must have N * num_cells = {n * num_cells} entries, got {table.shape[0]}.")
+    _check(nodes=(nodes, np.int64, 3), num_nodes=(num_nodes, np.int64, 1), coords=(coords, np.int64, 2),
+           move=(move, np.int64, 1), reward=(reward, np.float32, 1), target_offset=(target_offset, np.int64, 1),
+           start_cell=(start_cell, np.int64, 1), episodes_left=(episodes_left, np.int64, 1), q=(q, np.float32, 2))
+    num_actions = q.shape[1]
+    if nodes.shape[0] != n or q.shape[0] % max(n, 1) or (n == 0 and q.shape[0]):
+        raise ValueError(f"nodes [N, C, 5] and q [N * L, A] must match start_cell's N={n}, got "
+                         f"{nodes.shape} and {q.shape}.")
+    if move.shape[0] != coords.shape[0] * num_actions:
+        raise ValueError(f"move must have G * A = {coords.shape[0] * num_actions} entries, got {move.shape[0]}.")
     racing = to_beat is not None
     if racing:
         to_beat = np.ascontiguousarray(to_beat, dtype=np.float32)
         bound = np.ones(n, np.float32) if bound is None else np.ascontiguousarray(bound, dtype=np.float32)
     else:
-        to_beat = np.zeros(n, np.float32)
-        bound = np.zeros(n, np.float32)
+        to_beat = bound = np.zeros(n, np.float32)
     total = np.zeros(n, np.float32)
     raced = np.zeros(n, np.bool_)
     visits = np.zeros(q.size, np.float32)
-    kernel = _kernel()
-    kernel(table, move, reward, target_offset, start_cell, episodes_left, q.reshape(-1), visits, to_beat, bound,
-           int(num_cells), int(num_actions), int(horizon), np.float32(epsilon), np.float32(gamma),
-           np.uint64(int(seed) % (1 << 64)), bool(racing), total, raced)
+    learn, _ = _kernels()
+    learn(nodes, num_nodes, coords, move, reward, target_offset, start_cell, episodes_left, q.reshape(-1), visits,
+          to_beat, bound, q.shape[0] // max(n, 1), int(num_actions), int(horizon), np.float32(epsilon),
+          np.float32(gamma), np.uint64(int(seed) % (1 << 64)), bool(racing), total, raced)
     return total, raced
+
+
+def greedy_walk(
+    nodes: np.ndarray,
+    num_nodes: np.ndarray,
+    coords: np.ndarray,
+    move: np.ndarray,
+    reward: np.ndarray,
+    target_offset: np.ndarray,
+    start_cell: np.ndarray,
+    goal_cell: np.ndarray,
+    valid: np.ndarray,
+    leaf_action: np.ndarray,
+    *,
+    horizon: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic walks of ``N`` trees with fixed leaf actions (inputs as in :func:`leaf_q_learning`).
+
+    Args:
+        goal_cell (ndarray): int64 ``[N]`` target cell ids.
+        valid (ndarray): bool ``[N]``; invalid trees get return ``-inf``.
+        leaf_action (ndarray): int64 ``[N, L]`` action of every leaf.
+
+    Keyword Args:
+        horizon (int): step limit.
+
+    Returns:
+        ``(return float32 [N], steps int64 [N])``: the return up to and including the target
+        (or over ``horizon`` steps); steps is -1 where the target is not reached.
+
+    Examples:
+        >>> import numpy as np
+        >>> nodes = np.zeros((1, 1, 5), np.int64); coords = np.array([[0], [1], [2]])
+        >>> move = np.array([1, 0, 2, 0, 2, 1])  # 3 cells on a line, actions +x / -x
+        >>> reward = np.array([-0.2, -0.1, 1.0], np.float32)  # target: cell 2
+        >>> ret, steps = greedy_walk(nodes, np.array([0]), coords, move, reward, np.array([0]), np.array([0]),
+        ...                          np.array([2]), np.array([True]), np.array([[0]]), horizon=5)
+        >>> [round(v, 4) for v in ret.tolist()], steps.tolist()
+        ([0.9], [2])
+    """
+    n = start_cell.shape[0]
+    _check(nodes=(nodes, np.int64, 3), num_nodes=(num_nodes, np.int64, 1), coords=(coords, np.int64, 2),
+           move=(move, np.int64, 1), reward=(reward, np.float32, 1), target_offset=(target_offset, np.int64, 1),
+           start_cell=(start_cell, np.int64, 1), goal_cell=(goal_cell, np.int64, 1), valid=(valid, np.bool_, 1),
+           leaf_action=(leaf_action, np.int64, 2))
+    if leaf_action.shape[0] != n or nodes.shape[0] != n:
+        raise ValueError(f"nodes and leaf_action must have N={n} rows, got {nodes.shape} and {leaf_action.shape}.")
+    num_actions = move.shape[0] // max(coords.shape[0], 1)
+    ret = np.zeros(n, np.float32)
+    steps = np.zeros(n, np.int64)
+    _, walk = _kernels()
+    walk(nodes, num_nodes, coords, move, reward, target_offset, start_cell, goal_cell, valid, leaf_action,
+         int(horizon), int(num_actions), ret, steps)
+    return ret, steps

@@ -1,0 +1,56 @@
+"""torchrl_herdt: HERDT (hindsight experience replay with curriculum goals from evolved
+decision trees) as TorchRL components."""
+from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_herdt.envs import FETCH_TASKS, GridWorld, PointGoalEnv, make_fetch_env
+from torchrl_herdt.goals import SparseGoalReward, goal_distance
+from torchrl_herdt.modules import (
+    GoalObservationNormalizer,
+    HERExploration,
+    RunningNormalizer,
+    TreePolicy,
+    make_ddpg_actor_critic,
+)
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.transforms import CurriculumGoalTransform, HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.trees import (
+    DecisionTree,
+    EvolutionConfig,
+    GoalGrid,
+    WarmupResult,
+    evolve_trees,
+    grid_for_pairs,
+    sample_start_target_pairs,
+    warm_up,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CheckpointError",
+    "CurriculumGoalTransform",
+    "DecisionTree",
+    "EvolutionConfig",
+    "FETCH_TASKS",
+    "ForeachSoftUpdate",
+    "GoalGrid",
+    "GoalObservationNormalizer",
+    "GridWorld",
+    "HERDDPGLoss",
+    "HERExploration",
+    "HERRelabelTransform",
+    "PointGoalEnv",
+    "RunningNormalizer",
+    "SparseGoalReward",
+    "TreePolicy",
+    "WarmupResult",
+    "evolve_trees",
+    "goal_distance",
+    "grid_for_pairs",
+    "load_checkpoint",
+    "make_ddpg_actor_critic",
+    "make_fetch_env",
+    "make_her_replay_buffer",
+    "sample_start_target_pairs",
+    "save_checkpoint",
+    "warm_up",
+]
