@@ -1,7 +1,7 @@
 """Warm-up benchmark: evolution of 50 trees (numba and torch backends) vs the plain reference.
 
 Usage: python benchmarks/bench_warmup.py [--tasks FetchPush FetchPickAndPlace] [--grid authors]
-       [--reward negative_distance] [--backends numba torch] [--numba-threads 1] [--ref-pairs 2]
+       [--reward negative_distance] [--backends numba torch] [--numba-threads 1] [--ref-pairs 2] [--ref-seconds 60]
        [--measure-compile] [--synthetic] [--seed 0] [--figures benchmarks/figures]
 
 Pairs come from ``make_fetch_env(task, goal_distribution="interval")`` (starts: the object's
@@ -9,7 +9,11 @@ initial position, targets: the desired goal), mapped through ``GoalGrid.authors_
 authors' 10 cm cells) or ``GoalGrid.from_bounds`` over the padded box spanned by them (20
 cells). Every backend in ``--backends`` evolves the same 50 pairs in the same process, one
 after the other; the reference (``reference_evolution.py``, with its reward switched to
-``--reward``) then runs on the first ``--ref-pairs`` pairs. Load averages are printed around
+``--reward``) then runs on ``--ref-pairs`` pairs that the initial population did not solve,
+for at most ``--ref-seconds``, and the speed-up is the ratio of seconds per evaluated
+individual (the per-tree ratio at equal work; the reference stops inside the generation where it
+solves a pair, the evolution finishes that generation for all pairs, so whole-pair times
+of different pairs do not compare). Load averages are printed around
 every timed section: the machine is shared. Figures (Fig. 4 analogue) come from the first backend.
 """
 from __future__ import annotations
@@ -75,6 +79,42 @@ def measure_compile() -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
+class _OutOfTime(Exception):
+    pass
+
+
+def run_reference(pairs, s_cells, g_cells, result, cfg, args):
+    """Reference evolutions of ``pairs`` (one after the other) until ``args.ref_seconds`` pass
+    (at least ``args.ref_pairs`` pairs are started)."""
+    evaluate, count = ref.evaluate, [0]
+    t0 = time.perf_counter()
+
+    def counted(*a, **k):
+        if time.perf_counter() - t0 > args.ref_seconds:
+            raise _OutOfTime
+        count[0] += 1
+        return evaluate(*a, **k)
+
+    ref.evaluate = counted
+    runs = []
+    try:
+        for n, i in enumerate(pairs):
+            if n >= args.ref_pairs and time.perf_counter() - t0 > args.ref_seconds:
+                break
+            _, gens, solved = ref.evolve_pair(
+                s_cells[i].tolist(), g_cells[i].tolist(), result.optimal_return[i].item(), seed=args.seed + i,
+                population=cfg.population_size, generations=cfg.generations, episodes=cfg.episodes,
+                horizon=cfg.episode_length,
+            )
+            runs.append((gens, solved))
+    except _OutOfTime:
+        runs.append("time budget reached")
+    finally:
+        ref.evaluate = evaluate
+    # The budget check runs before an evaluation starts, so the wall covers whole evaluations.
+    return count[0], runs, time.perf_counter() - t0
+
+
 def summary(result, grid, starts, targets):
     s_cells, g_cells = grid.to_cell(starts), grid.to_cell(targets)
     manhattan = (g_cells - s_cells).abs().sum(-1)
@@ -92,6 +132,7 @@ def main():
     parser.add_argument("--tasks", nargs="+", default=["FetchPush", "FetchPickAndPlace"])
     parser.add_argument("--pairs", type=int, default=50)
     parser.add_argument("--ref-pairs", type=int, default=2)
+    parser.add_argument("--ref-seconds", type=float, default=60.0, help="time budget of the reference")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--synthetic", action="store_true")
     parser.add_argument("--grid", choices=["bounds", "authors"], default="authors",
@@ -113,6 +154,7 @@ def main():
         if args.measure_compile:
             print(f"numba {numba.__version__}: cold compile {measure_compile():.1f} s ({load()})")
         leaf_q_kernel._kernels()
+        torch.set_num_threads(1)  # numba's OpenMP layer shares libgomp with torch: pin torch again
         print(f"numba {numba.__version__}, {numba.get_num_threads()} thread(s): kernel load in this process "
               f"{leaf_q_kernel.kernel_compile_seconds():.2f} s (from the cache if it is warm)")
     set_reference_reward(args.reward)
@@ -138,25 +180,25 @@ def main():
         first = args.backends[0]
         result, cfg = results[first], results[first].config
         s_cells, g_cells = grid.to_cell(starts), grid.to_cell(targets)
-        # Reference on a subset, same process.
+        # Reference on pairs that are not solved by the initial population (those cost it
+        # nothing), same process, for at most --ref-seconds; the peer figure is the time per
+        # evaluated individual, which is the per-tree ratio at equal work.
+        evaluations = {b: cfg.population_size * int(torch.where(results[b].stopped_at >= 0, results[b].stopped_at,
+                                                                results[b].generations_run).add(1).sum())
+                       for b in args.backends}
+        order = [i for i in range(len(starts)) if result.stopped_at[i] != 0] + [
+            i for i in range(len(starts)) if result.stopped_at[i] == 0]
         before = load()
-        t0 = time.perf_counter()
-        ref_gens = []
-        for i in range(min(args.ref_pairs, len(starts))):
-            _, gens, solved = ref.evolve_pair(
-                s_cells[i].tolist(), g_cells[i].tolist(), result.optimal_return[i].item(), seed=args.seed + i,
-                population=cfg.population_size, generations=cfg.generations, episodes=cfg.episodes,
-                horizon=cfg.episode_length,
-            )
-            ref_gens.append((gens, solved))
-        ref_wall = time.perf_counter() - t0
-        n_ref = max(1, min(args.ref_pairs, len(starts)))
-        per_tree_ref = ref_wall / n_ref
-        print(f"reference {ref_wall:.1f} s for {n_ref} pairs ({per_tree_ref:.2f} s/tree; generations, solved: "
-              f"{ref_gens}); {before} -> {load()}; ours on the same pairs: "
-              + ", ".join(f"{b} {results[b].stopped_at[:n_ref].tolist()}" for b in args.backends))
+        ref_evals, ref_runs, ref_wall = run_reference(order, s_cells, g_cells, result, cfg, args)
+        per_eval_ref = ref_wall / max(ref_evals, 1)
+        print(f"reference: {ref_evals} individual evaluations in {ref_wall:.1f} s ({per_eval_ref * 1e3:.1f} ms each) "
+              f"on pairs {order[: len(ref_runs)]} (generations, solved: {ref_runs}); {before} -> {load()}")
         for backend in args.backends:
-            print(f"speed-up per tree vs reference, {backend}: {per_tree_ref / (walls[backend] / len(starts)):.0f}x")
+            per_eval = walls[backend] / evaluations[backend]
+            print(f"{backend}: {evaluations[backend]} individual evaluations, {per_eval * 1e3:.2f} ms each; speed-up "
+                  f"per evaluation (= per tree at equal work) vs reference {per_eval_ref / per_eval:.0f}x; "
+                  f"reference-equivalent s/tree {per_eval_ref * evaluations[backend] / len(starts):.1f} vs "
+                  f"{walls[backend] / len(starts):.3f}")
         os.makedirs(args.figures, exist_ok=True)
         manhattan = (g_cells - s_cells).abs().sum(-1)
         k = int(torch.argmax((result.reached & (manhattan >= 4)).float() * manhattan.float()))
@@ -176,7 +218,8 @@ def main():
         ax.plot(result.history.mean(0).numpy(), "--", label=f"mean of {len(starts)} pairs")
         ax.set_xlabel("generation")
         ax.set_ylabel("best fitness (mean return)")
-        ax.set_title(f"{task} warm-up convergence ({args.reward})")
+        reward_name = "Eq. 5" if args.reward == "inverse_distance" else "-distance"
+        ax.set_title(f"{task} warm-up ({reward_name} reward)")
         ax.legend()
         fig.tight_layout()
         fig.savefig(os.path.join(args.figures, f"warmup_convergence_{tag}.png"), dpi=120)

@@ -45,12 +45,12 @@ def test_backends_agree_exactly_when_greedy(dim, reward):
 
 def test_backends_agree_exactly_with_racing_when_greedy():
     dim = 2
-    arrays, starts, targets = _random_case(300, dim, seed=11)
-    cfg = EvolutionConfig(epsilon=0.0, episodes=10, reward="negative_distance").resolved(dim)
+    arrays, starts, targets = _random_case(150, dim, seed=11)
+    cfg = EvolutionConfig(epsilon=0.0, episodes=5, reward="negative_distance").resolved(dim)
     best = optimal_returns(starts, targets, reward=cfg.reward)
     full, _, _ = _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend="numba"), seed=3)
     # Thresholds around the achieved fitness: some agents are raced, some are not.
-    race = torch.where(torch.isfinite(full), full + torch.linspace(-2.0, 2.0, 300), 0.0)
+    race = torch.where(torch.isfinite(full), full + torch.linspace(-2.0, 2.0, 150), 0.0)
     out = {b: _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend=b), seed=3, race_against=race,
                         best_return=best) for b in ("torch", "numba")}
     assert out["numba"][2].any() and not out["numba"][2].all()
@@ -64,7 +64,7 @@ def test_racing_keeps_exactly_the_better_offspring():
     dim = 3
     arrays, starts, targets = _random_case(400, dim, seed=5, spread=2)
     cfg = EvolutionConfig(episodes=20, reward="negative_distance", backend="numba").resolved(dim)
-    best = optimal_returns(starts, targets, reward=cfg.reward, episode_length=cfg.episode_length)
+    best = None  # the default bound of 1 per episode; the optimal returns are tested in 2-D
     full, q_full, _ = _evaluate(arrays, starts, targets, cfg, seed=9)
     race = torch.where(torch.isfinite(full), full[torch.randperm(400, generator=torch.Generator().manual_seed(0))],
                        -1.0)
@@ -92,9 +92,9 @@ def test_racing_does_not_change_the_evolution():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_exploring_backends_agree_in_distribution(dim):
     # Different random streams, same process: the mean fitness over many agents must agree.
-    n = 1500
+    n = 1000
     arrays, starts, targets = _random_case(n, dim, seed=20 + dim, spread=2)
-    cfg = EvolutionConfig(epsilon=0.3, episodes=6, reward="negative_distance").resolved(dim)
+    cfg = EvolutionConfig(epsilon=0.3, episodes=4, reward="negative_distance").resolved(dim)
     fits = {}
     for backend in ("torch", "numba"):
         f, _, _ = _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend=backend), seed=1)

@@ -1,5 +1,6 @@
 """Warm-up stage: goal grid, grammar, decision trees and their evolution."""
 from torchrl_herdt.trees.evolution import (
+    EVALUATION_BACKENDS,
     EvolutionConfig,
     WarmupResult,
     evaluate_trees,
@@ -15,6 +16,7 @@ from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs
 
 __all__ = [
     "ACTION_NAMES",
+    "EVALUATION_BACKENDS",
     "DecisionTree",
     "EvolutionConfig",
     "GoalGrid",

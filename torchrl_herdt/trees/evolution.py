@@ -336,7 +336,8 @@ def evaluate_trees(
 
     Keyword Args:
         config (EvolutionConfig): a resolved config (see :meth:`EvolutionConfig.resolved`).
-        generator (torch.Generator, optional): source of the exploration draws and Q init.
+        generator (torch.Generator, optional): source of the Q init and of the exploration
+            draws (torch backend) or of the kernel's stream seed (numba backend).
         race_against (Tensor, optional): ``[N]`` fitness to beat (``-inf``: no racing).
         best_return (Tensor, optional): ``[N]`` maximum episode return (:func:`optimal_returns`);
             defaults to 1 (the reward bound).
@@ -362,7 +363,7 @@ def evaluate_trees(
     nl = n * num_leaves
     backend = _resolve_backend(config.backend, device)
     move, states = _move_table(dim, cells, device)
-    reward_table, target_offset = _reward_table(states, targets, config.reward)
+    reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
 
     low, high = float(config.q_init[0]), float(config.q_init[1])
     # Q is laid out action-major [A, N * L]: reductions over actions run along dim 0.
@@ -452,10 +453,9 @@ def _resolve_backend(backend: str, device) -> str:
     return backend
 
 
-def _reward_table(states: torch.Tensor, targets: torch.Tensor, reward: str) -> tuple[torch.Tensor, torch.Tensor]:
+def _reward_table(states: torch.Tensor, targets: torch.Tensor, reward: str, cells: int):
     """Reward of arriving at each cell per distinct target, flat ``[U * G]``, and each row's offset."""
     # Unique over cell ids: much cheaper than torch.unique(dim=0) over coordinate rows.
-    cells = int(round(states.shape[0] ** (1.0 / states.shape[1])))
     unique_ids, target_index = torch.unique(_cell_ids(targets, cells), return_inverse=True)
     table, _ = _step_reward(states[None] - states[unique_ids][:, None], reward)
     return table.reshape(-1).contiguous(), (target_index * states.shape[0]).to(torch.long)
@@ -533,7 +533,7 @@ def greedy_walk(
     num_leaves = arrays.feature.shape[1] + 1
     if _resolve_backend(config.backend, device) == "numba":
         move, states = _move_table(dim, config.cells, device)
-        reward_table, target_offset = _reward_table(states, targets, config.reward)
+        reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
         nodes, num_nodes = _packed_nodes(arrays)
         ret, steps = leaf_q_kernel.greedy_walk(
             nodes, num_nodes, states.contiguous().numpy(), move.contiguous().numpy(), reward_table.numpy(),

@@ -171,7 +171,11 @@ def _kernels():
         if not numba_available():
             raise ImportError("the numba backend needs numba (pip install numba); use backend='torch'.")
         import numba
+        import torch
 
+        # numba's OpenMP threading layer shares libgomp with torch, and launching its pool
+        # can undo torch.set_num_threads: restore torch's setting afterwards.
+        torch_threads = torch.get_num_threads()
         g = globals()
         g["prange"] = numba.prange
         g["_mix"] = numba.njit(cache=True, inline="always")(_splitmix64)
@@ -187,6 +191,7 @@ def _kernels():
         walk(nodes, i64, coords, i64, f32, i64, i64, i64, np.zeros(1, np.bool_), np.zeros((1, 1), np.int64), 1, 1,
              f32.copy(), i64.copy())
         _STATE["compile_seconds"] = time.perf_counter() - t0
+        torch.set_num_threads(torch_threads)
         _STATE["kernel"] = (learn, walk)
     return _STATE["kernel"]
 
