@@ -26,7 +26,7 @@ collection and updates.
 
 Usage::
 
-    python benchmarks/bench_sb3_throughput.py                 # 2 pairs of 25-episode cycles, writes results_sb3.md
+    python benchmarks/bench_sb3_throughput.py                 # 2 pairs of 25-episode cycles; prints the Markdown for RESULTS.md
     python benchmarks/bench_sb3_throughput.py --repeats 3 --no-write
 
 Needs the optional extra ``pip install -e .[sb3]``. ``--sb3-python`` runs the SB3 side with
@@ -290,7 +290,7 @@ def main() -> None:
     parser.add_argument("--buffer-size", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--sb3-python", default=sys.executable, help="interpreter for the SB3 side")
-    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results_sb3.md"))
+    parser.add_argument("--out", default="/tmp/results_sb3.md", help="where the Markdown report goes (paste it into RESULTS.md)")
     parser.add_argument("--no-write", action="store_true", help="print the table only")
     parser.add_argument("--worker", choices=("ours", "sb3"), help=argparse.SUPPRESS)
     args = parser.parse_args()

@@ -44,12 +44,18 @@ def plot_run_curriculum(run_dir: Path, path: Path) -> None:
     goals = [torch.load(f, weights_only=True) for f in files]
     cycles = np.concatenate([np.full(len(g["goal"]), i + 1) for i, g in enumerate(goals)])
     points = torch.cat([g["goal"] for g in goals]).numpy()
+    handover = torch.cat([g["handover"] for g in goals]).numpy()
     targets = warm["targets"].numpy()
     starts = warm["starts"].numpy()
     fig, ax = plt.subplots(figsize=(5.5, 5))
-    ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="desired goals (tracks)")
-    ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="starts")
-    sc = ax.scatter(points[:, 0], points[:, 1], c=cycles, cmap="coolwarm_r", s=8, alpha=0.8)
+    ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
+    ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
+    cur = ~handover
+    sc = ax.scatter(points[cur, 0], points[cur, 1], c=cycles[cur], cmap="coolwarm_r", s=8, alpha=0.8,
+                    vmin=1, vmax=max(len(goals), 2), label="curriculum goals")
+    if handover.any():
+        ax.scatter(points[handover, 0], points[handover, 1], facecolors="none", edgecolors="0.4", s=14,
+                   linewidths=0.6, label="env goals (after hand-over)")
     fig.colorbar(sc, ax=ax, label="cycle")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
