@@ -311,10 +311,13 @@ def train(cfg: Config) -> dict:
         cycles = tqdm(cycles, desc=f"{cfg.task} {cfg.algo} seed {cfg.seed}", initial=start_cycle, total=cfg.cycles)
     for cycle in cycles:
         t0 = time.perf_counter()
-        losses = []
+        losses, train_success = [], []
         for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
             batch = next(collected)
             env_steps += batch.numel()
+            # success at the episode's last step, on the goal it was trained for (the
+            # curriculum goal under HERDT)
+            train_success.append(batch["next", "is_success"][..., -1].float().mean())
             store(batch, rb, normalizer)
             for _ in range(cfg.updates_per_episode):
                 sample = rb.sample().to(device)
@@ -333,6 +336,7 @@ def train(cfg: Config) -> dict:
             "cycle": cycle + 1,
             "env_steps": env_steps,
             "success_rate": round(success, 4),
+            "train_success_rate": round(float(torch.stack(train_success).mean()), 4),
             "loss_actor": float(torch.stack([l["loss_actor"] for l in losses]).mean()) if losses else float("nan"),
             "loss_value": float(torch.stack([l["loss_value"] for l in losses]).mean()) if losses else float("nan"),
             "train_time_s": round(train_time, 2),
@@ -400,7 +404,7 @@ def _load_warmup(out_dir: Path):
     from torchrl_herdt.trees.tree import DecisionTree
 
     trees = DecisionTree.load(out_dir / "trees.pt")
-    saved = torch.load(out_dir / "warmup.pt", weights_only=True)
+    saved = load_checkpoint(out_dir / "warmup.pt")  # a clear CheckpointError if it is corrupt
     grid = GoalGrid(saved["grid_low"], saved["grid_cell_size"], saved["grid_cells"], rounding=saved["grid_rounding"])
     return grid, trees, saved["starts"], saved["targets"]
 
