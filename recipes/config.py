@@ -44,6 +44,10 @@ class HERDTConfig:
     # authors' 10 cm cells, most tracks circle their target forever: benchmarks/RESULTS.md);
     # "distance": only once within the success threshold (DESIGN 4.7 literally)
     handover: str = "cell"
+    # "track": hand out the track's point p (DESIGN 4.7); "episode": hand out p - start added
+    # to the episode's own achieved goal at reset (the track's progress from this episode's
+    # object position; an ablation, see the transform's docstring)
+    anchor: str = "track"
     population: int = 50
     generations: Optional[int] = None  # None = 40 for 2-D grids, 50 for 3-D
     episodes_per_evaluation: int = 50
@@ -166,6 +170,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"herdt.grid must be 'authors' or 'fit', got {h.grid!r}.")
     if h.grid_reward not in ("negative_distance", "inverse_distance"):
         raise ValueError(f"herdt.grid_reward must be 'negative_distance' or 'inverse_distance', got {h.grid_reward!r}.")
+    if h.anchor not in ("track", "episode"):
+        raise ValueError(f"herdt.anchor must be 'track' or 'episode', got {h.anchor!r}.")
     if h.handover not in ("cell", "distance"):
         raise ValueError(f"herdt.handover must be 'cell' or 'distance', got {h.handover!r}.")
     if h.step is not None and h.step <= 0:

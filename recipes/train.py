@@ -147,6 +147,7 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
         feedback=h.feedback,
         threshold=THRESHOLD,
         handover=h.handover,
+        anchor=h.anchor,
     )
 
 

@@ -566,3 +566,21 @@ def test_bad_critic_output(value, shape, match):
     t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, critic)
     with pytest.raises(ValueError, match=match):
         curriculum_env(t).reset()
+
+
+def test_episode_anchor_applies_track_progress_from_the_episode_start():
+    t = make_transform(q=-25.0, anchor="episode")  # factor |-1 - (-0.5)| = 0.5
+    env = curriculum_env(t)
+    for _ in range(6):
+        td = env.reset()
+        track = int(t.pop_issued_goals()["track"][-1])
+        if bool(t.track_done[track]) and not torch.isfinite(t.last_q[track]):
+            continue  # hand-over: the env's own goal
+        progress = t.current[track] - t.starts[track]
+        torch.testing.assert_close(td["desired_goal"], td["achieved_goal"] + progress)
+    track_anchor = make_transform(q=-25.0)
+    env = curriculum_env(track_anchor)
+    td = env.reset()
+    torch.testing.assert_close(td["desired_goal"], track_anchor.current[0])
+    with pytest.raises(ValueError, match="anchor"):
+        make_transform(anchor="object")

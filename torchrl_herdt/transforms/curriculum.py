@@ -112,6 +112,10 @@ class CurriculumGoalTransform(Transform):
         handover (str): when a track is done: ``"distance"`` (``p`` within ``threshold`` of its
             target, DESIGN 4.7) or ``"cell"`` (also when ``p`` lies in the target's grid cell,
             where the tree's walk ends). Defaults to ``"distance"``.
+        anchor (str): where a track's goal is handed out: ``"track"`` (the point ``p`` itself,
+            DESIGN 4.7) or ``"episode"`` (``p - start`` added to the episode's own achieved goal
+            at reset, so the curriculum's progress starts from where this episode's object
+            is; the feedback Q is evaluated at that goal). Defaults to ``"track"``.
         threshold (float): hand-over distance to the target, and the threshold of the default
             reward. Defaults to ``0.05``.
         reward_fn (callable, optional): ``reward_fn(achieved_goal, goal) -> reward [...]``; its
@@ -171,6 +175,7 @@ class CurriculumGoalTransform(Transform):
         q_scale: float | None = None,
         threshold: float = 0.05,
         handover: str = "distance",
+        anchor: str = "track",
         reward_fn: Callable | None = None,
         observation_key: NestedKey = "observation",
         achieved_goal_key: NestedKey = "achieved_goal",
@@ -222,6 +227,9 @@ class CurriculumGoalTransform(Transform):
         if handover not in ("distance", "cell"):
             raise ValueError(f"handover must be 'distance' or 'cell', got {handover!r}.")
         self.handover = handover
+        if anchor not in ("track", "episode"):
+            raise ValueError(f"anchor must be 'track' or 'episode', got {anchor!r}.")
+        self.anchor = anchor
         c = float(c)
         if not math.isfinite(c):
             raise ValueError(f"c must be finite, got {c}.")
@@ -468,8 +476,13 @@ class CurriculumGoalTransform(Transform):
             tr = tracks[active]
             p = self.current[tr]
             kappa = self._propose(p, tr)
+            if self.anchor == "episode":
+                # the track's progress, applied from where this episode's achieved goal starts
+                shift = td_s0[active].get(self.achieved_goal_key).to(p.dtype) - self.starts[tr]
+            else:
+                shift = torch.zeros_like(p)
             if self.feedback:
-                q = self._critic_value(td_s0[active], kappa)
+                q = self._critic_value(td_s0[active], kappa + shift)
                 q_norm = (q / self.q_scale).clamp(-1.0, 0.0)
                 factor = (self.c - q_norm).abs()
                 q_all[active] = q
@@ -481,7 +494,7 @@ class CurriculumGoalTransform(Transform):
             nu = torch.maximum(torch.minimum(nu, high), low)
             self.current[tr] = nu
             self.track_done[tr] = self._reached(nu, self.targets[tr])
-            goals[active] = nu
+            goals[active] = nu + shift
             factor_all[active] = factor
         self.last_goal[tracks] = goals
         self.last_q[tracks] = q_all
@@ -685,7 +698,7 @@ class CurriculumGoalTransform(Transform):
             f"{type(self).__name__}(num_tracks={self.num_tracks}, goal_dim={self.goal_dim}, "
             f"grid_dim={self.grid_dim}, step={self.step}, n_recursive={self.n_recursive}, "
             f"feedback={self.feedback}, c={self.c}, q_scale={self.q_scale:g}, "
-            f"threshold={self.threshold}, handover={self.handover!r}, reward_fn={self.reward_fn!r}, "
+            f"threshold={self.threshold}, handover={self.handover!r}, anchor={self.anchor!r}, reward_fn={self.reward_fn!r}, "
             f"desired_goal_key={self.desired_goal_key!r}, env_goal_key={self.env_goal_key!r}, "
             f"done_tracks={int(self.track_done.sum())}/{self.num_tracks})"
         )
