@@ -189,6 +189,8 @@ def config_hash(cfg: Config) -> str:
     d = dataclasses.asdict(cfg)
     for key in _RESUMABLE:
         d.pop(key)
+    if cfg.algo == "her":  # curriculum settings do not touch a HER run
+        d.pop("herdt")
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
