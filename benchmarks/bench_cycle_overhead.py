@@ -57,7 +57,7 @@ def raw_sim_seconds(task: str, goal_distribution: str, steps: int) -> float:
     return elapsed
 
 
-def plain_update_seconds(updates: int, updates_per_target: int) -> float:
+def plain_update_seconds(updates: int) -> float:
     update = PlainUpdate()
     td = make_batch()
     update(td)  # first call allocates Adam state
@@ -91,7 +91,7 @@ def main() -> None:
     test_steps = args.test_rollouts * EPISODE_LENGTH
     updates = args.episodes * args.updates
     sim = raw_sim_seconds(args.task, args.goal_distribution, train_steps + test_steps)
-    upd = plain_update_seconds(updates, args.updates)
+    upd = plain_update_seconds(updates)
     floor = sim + upd
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")

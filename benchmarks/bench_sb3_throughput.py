@@ -313,21 +313,19 @@ def main() -> None:
         ver_sb3 = versions(args.sb3_python)
         ver["stable-baselines3"] = ver_sb3["stable-baselines3"] + f" (in {args.sb3_python}, torch {ver_sb3['torch']})"
     load_before = load()
-    runs = []
-    for i in range(args.repeats):
-        for side, python in (("ours", sys.executable), ("sb3", args.sb3_python)):
-            result = run_worker(python, side, args)
-            runs.append(result)
-            print(f"[{i + 1}/{args.repeats}] {side}: {result['steps_per_s']:.1f} env steps/s "
-                  f"({result['steps']} steps in {result['seconds']:.2f} s; load {load()})", flush=True)
-    collect_args = argparse.Namespace(**{**vars(args), "updates": 0})
-    collect_runs = []
-    for i in range(args.collect_pairs):
-        for side, python in (("ours", sys.executable), ("sb3", args.sb3_python)):
-            result = run_worker(python, side, collect_args)
-            collect_runs.append(result)
-            print(f"[0 updates {i + 1}/{args.collect_pairs}] {side}: {result['steps_per_s']:.1f} env steps/s "
-                  f"({result['steps']} steps in {result['seconds']:.2f} s; load {load()})", flush=True)
+    def interleaved(run_args, pairs: int, label: str) -> list:
+        """ours, sb3, ours, sb3, ...: each side in a fresh subprocess, one after the other."""
+        results = []
+        for i in range(pairs):
+            for side, python in (("ours", sys.executable), ("sb3", args.sb3_python)):
+                result = run_worker(python, side, run_args)
+                results.append(result)
+                print(f"[{label}{i + 1}/{pairs}] {side}: {result['steps_per_s']:.1f} env steps/s "
+                      f"({result['steps']} steps in {result['seconds']:.2f} s; load {load()})", flush=True)
+        return results
+
+    runs = interleaved(args, args.repeats, "")
+    collect_runs = interleaved(argparse.Namespace(**{**vars(args), "updates": 0}), args.collect_pairs, "0 updates ")
     load_after = load()
     text = render(args, runs, ver, load_before, load_after, started, command, collect_runs)
     print(text)
