@@ -184,14 +184,46 @@ def validate_config(cfg: Config) -> None:
 _RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "device", "threads")
 
 
+def _run_defining(d: dict[str, Any]) -> dict[str, Any]:
+    """The flattened settings of a config dict that define a run's results."""
+    d = {k: v for k, v in d.items() if k not in _RESUMABLE}
+    if d.get("algo") == "her":  # curriculum settings do not touch a HER run
+        d.pop("herdt", None)
+    flat = {}
+    for key, value in d.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    return flat
+
+
 def config_hash(cfg: Config) -> str:
-    """A short hash of the settings that define a run (what a checkpoint must match)."""
-    d = dataclasses.asdict(cfg)
-    for key in _RESUMABLE:
-        d.pop(key)
-    if cfg.algo == "her":  # curriculum settings do not touch a HER run
-        d.pop("herdt")
+    """A short hash of the settings that define a run (a label; resumption checks :func:`config_differences`)."""
+    d = _run_defining(dataclasses.asdict(cfg))
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def config_differences(stored: dict[str, Any], cfg: Config) -> list[str]:
+    """The run-defining settings in which ``cfg`` differs from a checkpoint's stored config.
+
+    A setting missing from ``stored`` was added to :class:`Config` after the checkpoint was
+    written; it counts as equal when ``cfg`` keeps its default, because a new setting's
+    default reproduces what the recipe did before it existed (the rule for adding one).
+    """
+    old = _run_defining(stored)
+    new = _run_defining(dataclasses.asdict(cfg))
+    default = _run_defining(dataclasses.asdict(Config(algo=cfg.algo)))
+    diffs = []
+    for key in sorted(set(old) | set(new)):
+        if key not in new:
+            diffs.append(f"{key} (no longer a setting; checkpoint has {old[key]!r})")
+        elif key not in old:
+            if new[key] != default.get(key):
+                diffs.append(f"{key}: checkpoint predates it (default {default.get(key)!r}), this run has {new[key]!r}")
+        elif old[key] != new[key]:
+            diffs.append(f"{key}: checkpoint has {old[key]!r}, this run has {new[key]!r}")
+    return diffs
 
 
 def default_out_dir(cfg: Config) -> str:

@@ -37,9 +37,9 @@ from torchrl.record.loggers import get_logger
 if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.config import Config, config_hash, default_out_dir, parse_config
+from recipes.config import Config, config_differences, config_hash, default_out_dir, parse_config
 from recipes import plots
-from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
@@ -219,7 +219,15 @@ def train(cfg: Config) -> dict:
     out_dir = Path(cfg.out_dir or default_out_dir(cfg))
     out_dir.mkdir(parents=True, exist_ok=True)
     run_hash = config_hash(cfg)
-    ckpt = load_checkpoint(out_dir / "checkpoint.pt", expected={"config_hash": run_hash}) if cfg.resume else None
+    ckpt = load_checkpoint(out_dir / "checkpoint.pt") if cfg.resume else None
+    if ckpt is not None:
+        if not isinstance(ckpt.get("config"), dict):
+            raise CheckpointError(f"checkpoint {out_dir / 'checkpoint.pt'} holds no run configuration; it is not this recipe's.")
+        diffs = config_differences(ckpt["config"], cfg)
+        if diffs:
+            raise CheckpointError(
+                f"checkpoint {out_dir / 'checkpoint.pt'} was written by another configuration: " + "; ".join(diffs)
+            )
     if not cfg.resume and (out_dir / "checkpoint.pt").exists():
         raise FileExistsError(f"{out_dir} already holds a run; pass resume=true to continue it or pick another out_dir.")
     (out_dir / "config.yaml").write_text(_yaml(cfg))

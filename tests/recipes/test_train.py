@@ -150,3 +150,23 @@ def test_fetch_push_herdt_run(tmp_path):
         high = torch.maximum(warm["starts"][track], warm["targets"][track])
         assert bool(((goal >= low - 1e-6) & (goal <= high + 1e-6)).all())
     assert (out / "tree.png").stat().st_size > 0 and (out / "curriculum.png").stat().st_size > 0
+
+
+def test_config_differences_accepts_settings_added_later_at_their_default():
+    from recipes.config import config_differences, parse_config
+    import dataclasses
+
+    cfg = parse_config(["algo=herdt", "seed=1"])
+    stored = dataclasses.asdict(cfg)
+    del stored["herdt"]["anchor"]  # a checkpoint written before the setting existed
+    assert config_differences(stored, cfg) == []
+    changed = parse_config(["algo=herdt", "seed=1", "herdt.anchor=episode"])
+    assert config_differences(stored, changed) == [
+        "herdt.anchor: checkpoint predates it (default 'track'), this run has 'episode'"
+    ]
+    assert config_differences(stored, parse_config(["algo=herdt", "seed=2"])) == [
+        "seed: checkpoint has 1, this run has 2"
+    ]
+    # budget and bookkeeping may change on resume; curriculum settings do not touch HER runs
+    her = dataclasses.asdict(parse_config(["algo=her"]))
+    assert config_differences(her, parse_config(["algo=her", "cycles=99", "herdt.n_recursive=3"])) == []
