@@ -99,8 +99,8 @@ def aggregate(root: Path) -> str:
     if curves:
         plots.plot_success_bands(curves, root / "success.png")
     lines = [
-        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (task, label), seed_rows in sorted(results.items()):
         n_cycles = min(len(r) for r in seed_rows)
@@ -109,9 +109,10 @@ def aggregate(root: Path) -> str:
         for level in (0.5, 0.9):
             hits = [first_cycle_at(r, level) for r in seed_rows]
             cells.append(_median_or_miss(hits, 0, n_cycles))
-        steps = _median_or_miss([first_cycle_at(r, 0.9) for r in seed_rows], 1, n_cycles)
+        for level in (0.5, 0.9):
+            cells.append(_median_or_miss([first_cycle_at(r, level) for r in seed_rows], 1, n_cycles))
         paper = "{} / {}".format(*PAPER_CYCLES[task]) if task in PAPER_CYCLES else "-"
-        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {cells[0]} | {cells[1]} | {steps} | {paper} |")
+        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper} |")
     table = "\n".join(lines) + "\n"
     (root / "table.md").write_text(table)
     return table

@@ -1,0 +1,80 @@
+"""What the agent did with the object, cycle by cycle, read from a run's saved replay buffer.
+
+Sparse-reward manipulation only learns once episodes move the object: HER can only relabel
+goals the object actually reached. This reads the last ``replay_buffer-NNNNN`` folder of a
+training run (single env, so episodes are contiguous 50-step blocks) and prints, for the
+warm-up block and every cycle: how often the object moved at least 1 cm and 5 cm, its mean
+displacement along +y (towards the interval goals), how far the episode's desired goal (the
+curriculum goal in a HERDT run) lay from where the object started, and how often that goal
+was reached at the last step.
+
+Usage::
+
+    python benchmarks/analyse_replay.py benchmarks/runs/push-interval/FetchPush-her-seed0 \
+        benchmarks/runs/push-interval/FetchPush-herdt-seed0
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+
+def episode_table(run_dir: Path, *, episode_len: int = 50, warmup_steps: int = 10_000, episodes_per_cycle: int = 50):
+    dumps = sorted(run_dir.glob("replay_buffer-*"))
+    if not dumps:
+        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
+    storage = dumps[-1] / "storage"
+    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
+    capacity = TensorDict.load_memmap(storage).shape[0]
+    if written > capacity:
+        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {capacity} transitions); early cycles are gone.")
+    td = TensorDict.load_memmap(storage)[:written]
+    n_ep = written // episode_len
+    ag = td["achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
+    ag_next = td["next", "achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
+    goal = td["desired_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)[:, 0]
+    success = td["next", "is_success"][: n_ep * episode_len].reshape(n_ep, episode_len)[:, -1]
+    start, end = ag[:, 0], ag_next[:, -1]
+    moved = (end - start).norm(dim=-1)
+    # block 0 = warm-up episodes, block c = training cycle c
+    warm_eps = warmup_steps // episode_len
+    block = torch.where(
+        torch.arange(n_ep) < warm_eps, 0, (torch.arange(n_ep) - warm_eps) // episodes_per_cycle + 1
+    )
+    rows = []
+    for b in block.unique().tolist():
+        m = block == b
+        rows.append(
+            {
+                "cycle": b,
+                "episodes": int(m.sum()),
+                "moved_1cm": float((moved[m] > 0.01).float().mean()),
+                "moved_5cm": float((moved[m] > 0.05).float().mean()),
+                "dy_mean_cm": float(100 * (end[m, 1] - start[m, 1]).mean()),
+                "goal_from_object_cm": float(100 * (goal[m] - start[m]).norm(dim=-1).mean()),
+                "goal_reached": float(success[m].float().mean()),
+            }
+        )
+    return rows
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    args = parser.parse_args(argv)
+    for run in args.runs:
+        rows = episode_table(run)
+        print(f"\n## {run}\n")
+        keys = list(rows[0])
+        print("| " + " | ".join(keys) + " |")
+        print("|" + "---|" * len(keys))
+        for r in rows:
+            print("| " + " | ".join(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
+
+
+if __name__ == "__main__":
+    main()
