@@ -10,6 +10,8 @@ Usage::
         --variant n1 "algo=herdt herdt.n_recursive=1" --variant n2 "algo=herdt herdt.n_recursive=2"
     # figures and the table from whatever has finished so far
     python recipes/sweep.py --root runs/push --aggregate
+    # an ablation figure from variants that share a root, at an equal budget
+    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60
 
 Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
 when it already has a checkpoint, so re-running the same command continues a sweep that
@@ -26,6 +28,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -86,23 +89,36 @@ def first_cycle_at(rows: list[dict], level: float):
     return None
 
 
-def aggregate(root: Path) -> str:
-    """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table."""
+def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | None = None, max_cycles: int | None = None) -> str:
+    """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
+
+    With ``name`` the files are ``<name>.png`` and ``<name>.md`` instead.
+
+    ``labels`` keeps only those variants, in that order (an ablation figure from a shared
+    root); ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
+    """
     runs = json.loads((root / "sweep.json").read_text())["runs"]
+    if labels is not None:
+        unknown = set(labels) - {r["label"] for r in runs}
+        if unknown:
+            raise ValueError(f"{root} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
+        runs = [r for r in runs if r["label"] in labels]
+    order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
+    runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
     curves: dict[str, dict[str, list]] = {}
     results: dict[tuple[str, str], list[list[dict]]] = {}
     for run in runs:
-        rows = read_metrics(Path(run["out_dir"]))
+        rows = read_metrics(Path(run["out_dir"]))[:max_cycles]
         if rows:
             curves.setdefault(run["task"], {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
             results.setdefault((run["task"], run["label"]), []).append(rows)
     if curves:
-        plots.plot_success_bands(curves, root / "success.png")
+        plots.plot_success_bands(curves, root / f"{name or 'success'}.png")
     lines = [
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for (task, label), seed_rows in sorted(results.items()):
+    for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([r[n_cycles - 1]["success_rate"] for r in seed_rows])
         cells = []
@@ -114,7 +130,7 @@ def aggregate(root: Path) -> str:
         paper = "{} / {}".format(*PAPER_CYCLES[task]) if task in PAPER_CYCLES else "-"
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper} |")
     table = "\n".join(lines) + "\n"
-    (root / "table.md").write_text(table)
+    (root / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
 
 
@@ -135,6 +151,9 @@ def main(argv=None) -> None:
     parser.add_argument("--jobs", type=int, default=1, choices=(1, 2))
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per run before it is stopped")
     parser.add_argument("--aggregate", action="store_true", help="only build the figures and the table")
+    parser.add_argument("--labels", nargs="+", default=None, help="with --aggregate: only these variants, in this order")
+    parser.add_argument("--name", default=None, help="with --aggregate: figure and table file stem (default success / table)")
+    parser.add_argument("--max-cycles", type=int, default=None, help="with --aggregate: cut runs to their first cycles")
     parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
     args = parser.parse_args(argv)
     root: Path = args.root
@@ -148,7 +167,7 @@ def main(argv=None) -> None:
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
-    print(aggregate(root))
+    print(aggregate(root, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
 
 
 if __name__ == "__main__":

@@ -55,3 +55,23 @@ def test_cycles_to_level_is_a_censored_median():
     assert sweep._median_or_miss(hits, 0, 3) == "3"  # two of three seeds got there
     hits = [sweep.first_cycle_at(r, 0.9) for r in (reached, never, never)]
     assert sweep._median_or_miss(hits, 0, 3) == "not reached in 3"
+
+
+def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
+    root = tmp_path / "abl"
+    runs = []
+    for label, curve in [("herdt", [0.1, 0.6, 0.95]), ("n2", [0.0, 0.2, 0.5]), ("her", [0.0, 0.0, 0.0])]:
+        out = root / f"FetchPush-{label}-seed0"
+        out.mkdir(parents=True)
+        lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
+        (out / "metrics.csv").write_text("\n".join(lines) + "\n")
+        runs.append({"task": "FetchPush", "label": label, "seed": 0, "out_dir": str(out), "args": []})
+    (root / "sweep.json").write_text(json.dumps({"runs": runs}))
+    table = sweep.aggregate(root, labels=["n2", "herdt"], name="fig7", max_cycles=2)
+    rows = [row.split(" | ") for row in table.splitlines() if row.startswith("| FetchPush")]
+    assert [r[1] for r in rows] == ["n2", "herdt"]
+    assert [r[3] for r in rows] == ["2", "2"]
+    assert rows[1][5:7] == ["2", "not reached in 2"]  # herdt: 0.5 at cycle 2, 0.9 only at cycle 3 (cut)
+    assert (root / "fig7.png").exists() and (root / "fig7.md").read_text() == table
+    with pytest.raises(ValueError, match="no runs labelled"):
+        sweep.aggregate(root, labels=["n3"])
