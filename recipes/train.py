@@ -46,13 +46,15 @@ from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
 from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
 
+TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
 EPISODE_LENGTH = 50
 THRESHOLD = 0.05
 
 
 # --------------------------------------------------------------------------- environments
-def make_base_env(task: str, goal_distribution: str) -> EnvBase:
-    """One environment of the task (Fetch through gymnasium-robotics, or the point mass)."""
+def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBase:
+    """The task's environment (Fetch through gymnasium-robotics, or the point mass); with
+    ``num_envs > 1`` one batched env of that many copies in this process."""
     if task.startswith("Point"):
         from torchrl_herdt.envs.point import PointGoalEnv
 
@@ -66,10 +68,11 @@ def make_base_env(task: str, goal_distribution: str) -> EnvBase:
             threshold=THRESHOLD,
             start_high=-0.5 if far else 1.0,
             goal_low=0.5 if far else -1.0,
+            batch_size=() if num_envs == 1 else (num_envs,),
         )
     from torchrl_herdt.envs.fetch import make_fetch_env
 
-    return make_fetch_env(task, goal_distribution=goal_distribution)
+    return make_fetch_env(task, goal_distribution=goal_distribution, num_envs=num_envs)
 
 
 def make_env(cfg: Config, num_envs: int) -> EnvBase:
@@ -154,13 +157,17 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
 # --------------------------------------------------------------------------- evaluation
 @torch.no_grad()
 def evaluate(env: EnvBase, actor, num_rollouts: int) -> float:
-    """Success rate of the deterministic actor on the env's own goals (success at the last step)."""
+    """Success rate of the deterministic actor on the env's own goals (success at the last step).
+
+    ``env`` may be batched: each rollout then plays one episode per copy, and the rate is
+    taken over the first ``num_rollouts`` episodes.
+    """
     successes = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(num_rollouts):
+        while sum(s.numel() for s in successes) < num_rollouts:
             rollout = env.rollout(EPISODE_LENGTH, actor, break_when_any_done=False)
-            successes.append(rollout["next", "is_success"][..., -1].float().mean())
-    return torch.stack(successes).mean().item()
+            successes.append(rollout["next", "is_success"][..., -1].float().reshape(-1))
+    return torch.cat(successes)[:num_rollouts].mean().item()
 
 
 def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
@@ -257,7 +264,9 @@ def train(cfg: Config) -> dict:
     # environments: the curriculum (HERDT) sits on the training env only
     train_env = make_env(cfg, cfg.num_envs)
     train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
-    test_env = make_base_env(cfg.task, cfg.goal_distribution)
+    # one batched env for the test episodes: a policy call and a TorchRL step per time step
+    # serve TEST_BATCH episodes at once
+    test_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
     curriculum = None
     if cfg.algo == "herdt":
         if ckpt is None:

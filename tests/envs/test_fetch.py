@@ -219,3 +219,31 @@ def test_docstring_examples():
     for module in (fetch_module, interval_module):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.attempted > 0 and result.failed == 0, module.__name__
+
+
+@pytest.mark.parametrize("dist", GOAL_DISTRIBUTIONS)
+def test_batched_env_matches_single_copies(dist):
+    from torchrl.envs.utils import check_env_specs
+
+    env = make_fetch_env("FetchPush", goal_distribution=dist, num_envs=3, seed=7)
+    assert env.batch_size == torch.Size([3])
+    check_env_specs(env)
+    env.set_seed(7)
+    first = env.reset()
+    for i in range(3):  # copy i draws what a single env seeded with seed + i draws
+        single = make_fetch_env("FetchPush", goal_distribution=dist, seed=7 + i).reset()
+        for key in ("observation", "achieved_goal", "desired_goal"):
+            torch.testing.assert_close(first[key][i], single[key], rtol=0, atol=0)
+    rollout = env.rollout(50, break_when_any_done=False)
+    assert rollout.shape == (3, 50)
+    assert rollout["next", "truncated"][:, -1].all() and not rollout["next", "done"][:, :-1].any()
+    assert rollout["next", "is_success"].dtype == torch.float32
+    # a second episode after the batched reset starts from fresh draws
+    again = env.rollout(2, break_when_any_done=False)
+    assert not torch.equal(again["desired_goal"][:, 0], rollout["desired_goal"][:, 0])
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True])
+def test_bad_num_envs(bad):
+    with pytest.raises(ValueError, match="num_envs"):
+        make_fetch_env("FetchReach", num_envs=bad)

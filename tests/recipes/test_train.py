@@ -170,3 +170,22 @@ def test_config_differences_accepts_settings_added_later_at_their_default():
     # budget and bookkeeping may change on resume; curriculum settings do not touch HER runs
     her = dataclasses.asdict(parse_config(["algo=her"]))
     assert config_differences(her, parse_config(["algo=her", "cycles=99", "herdt.n_recursive=3"])) == []
+
+
+def test_evaluate_plays_exactly_the_requested_episodes_on_a_batched_env():
+    from tensordict.nn import TensorDictModule
+
+    from recipes.train import evaluate, make_base_env
+
+    env = make_base_env("Point2D", "interval", num_envs=4)
+    env.set_seed(0)
+    seek = TensorDictModule(
+        lambda ag, g: ((g - ag) / 0.05).clamp(-1, 1), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"]
+    )
+    stay = TensorDictModule(lambda ag: torch.zeros_like(ag), in_keys=["achieved_goal"], out_keys=["action"])
+    calls = []
+    rollout = env.rollout
+    env.rollout = lambda *a, **k: calls.append(1) or rollout(*a, **k)
+    assert evaluate(env, seek, 6) == 1.0
+    assert len(calls) == 2  # 6 episodes on 4 copies: two batched rollouts, 6 of 8 episodes counted
+    assert evaluate(env, stay, 6) == 0.0  # interval starts lie far from their goals

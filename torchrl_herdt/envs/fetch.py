@@ -5,6 +5,7 @@ Importing this module does not import gymnasium-robotics or MuJoCo: they are imp
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -88,6 +89,7 @@ def make_fetch_env(
     *,
     goal_distribution: str = "standard",
     seed: int | None = None,
+    num_envs: int = 1,
     device: torch.device | str = "cpu",
 ) -> EnvBase:
     """Builds a TorchRL env for a gymnasium-robotics Fetch task with float32 goal keys.
@@ -115,7 +117,12 @@ def make_fetch_env(
         goal_distribution (str, optional): ``"standard"`` or ``"interval"``. Defaults to
             ``"standard"``.
         seed (int, optional): if given, the env is seeded with ``env.set_seed(seed)``
-            (which seeds the simulator's ``np_random`` through ``reset(seed=...)``).
+            (which seeds the simulator's ``np_random`` through ``reset(seed=...)``; with
+            ``num_envs > 1`` copy ``i`` gets ``seed + i``).
+        num_envs (int, optional): with more than one, a batched env of shape ``[num_envs]``
+            stepping that many simulators in this process (gymnasium's ``SyncVectorEnv``,
+            auto-reset off: TorchRL resets finished copies). One TorchRL step then serves
+            every copy, which is what batched evaluation wants. Defaults to ``1``.
         device (torch.device or str, optional): device of the output tensors (the
             simulation runs on the CPU). Defaults to ``"cpu"``.
 
@@ -123,7 +130,7 @@ def make_fetch_env(
         a :class:`~torchrl.envs.TransformedEnv`.
 
     Raises:
-        ValueError: for an unknown task or goal distribution.
+        ValueError: for an unknown task or goal distribution, or ``num_envs < 1``.
         ImportError: if gymnasium-robotics or MuJoCo is missing.
 
     Examples:
@@ -135,6 +142,8 @@ def make_fetch_env(
         (True, torch.float32)
     """
     info = fetch_task_info(task)
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive int, got {num_envs!r}.")
     if goal_distribution not in GOAL_DISTRIBUTIONS:
         raise ValueError(
             f"Unknown goal_distribution {goal_distribution!r}; valid names are "
@@ -152,7 +161,8 @@ def make_fetch_env(
         import gymnasium_robotics
     except (ImportError, gym.error.DependencyNotInstalled) as err:
         raise ImportError(missing) from err
-    from torchrl.envs import DoubleToFloat, GymEnv, TransformedEnv
+    from torchrl.data import Unbounded
+    from torchrl.envs import DoubleToFloat, GymEnv, GymWrapper, TransformedEnv
     from torchrl.envs.libs.gym import default_info_dict_reader
 
     gym.register_envs(gymnasium_robotics)
@@ -163,8 +173,19 @@ def make_fetch_env(
         env_id = interval_env_id(info.env_id)
     else:
         env_id = info.env_id
-    base = GymEnv(env_id, device=device)
-    base.set_info_dict_reader(default_info_dict_reader(["is_success"]))
+    if num_envs == 1:
+        base = GymEnv(env_id, device=device)
+        base.set_info_dict_reader(default_info_dict_reader(["is_success"]))
+    else:
+        # GymEnv(num_envs=...) would start a subprocess per copy; on a laptop CPU the
+        # simulators are cheap enough that one process stepping them in turn is faster
+        vector = gym.vector.SyncVectorEnv(
+            [functools.partial(gym.make, env_id)] * num_envs,
+            autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+        )
+        base = GymWrapper(vector, device=device)
+        success_spec = Unbounded(shape=(num_envs,), dtype=torch.float32, device=device)
+        base.set_info_dict_reader(default_info_dict_reader(["is_success"], spec={"is_success": success_spec}))
     env = TransformedEnv(base, DoubleToFloat(in_keys=list(_GOAL_KEYS)))
     if seed is not None:
         env.set_seed(seed)
