@@ -295,6 +295,11 @@ def train(cfg: Config) -> dict:
         total_frames=-1,
         init_random_frames=warmup_left,
         auto_register_policy_transforms=False,
+        # naming every device lets the collector skip a device cast of the whole step's
+        # tensordict (a no-op copy on CPU, 0.3 ms per step: benchmarks/RESULTS.md)
+        env_device=train_env.device,
+        policy_device=device,
+        storing_device=train_env.device,
     )
     collected = iter(collector)
 
