@@ -191,7 +191,7 @@ def test_interval_differs_from_standard(envs):
 
 def test_interval_through_torchrl_matches_formula(envs):
     env = envs["FetchPickAndPlace", "interval"]
-    fetch = env.base_env._env.unwrapped
+    fetch = env.gym_env.unwrapped
     td = env.reset()
     g0 = torch.as_tensor(fetch.initial_gripper_xpos, dtype=torch.float32)
     torch.testing.assert_close(td["desired_goal"][1], g0[1] + fetch.target_range)

@@ -4,6 +4,7 @@ Importing this package does not import gymnasium-robotics or MuJoCo: ``make_fetc
 loads them when a Fetch env is made.
 """
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS, FetchTaskInfo, fetch_task_info, make_fetch_env
+from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
 from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS, GRID_REWARDS, GridWorld, grid_reward, grid_world_step
 from torchrl_herdt.envs.point import PointGoalEnv
 
@@ -14,6 +15,7 @@ __all__ = [
     "GRID_REWARDS",
     "FetchTaskInfo",
     "GridWorld",
+    "GymGoalEnv",
     "PointGoalEnv",
     "fetch_task_info",
     "grid_reward",

@@ -94,12 +94,13 @@ def make_fetch_env(
 ) -> EnvBase:
     """Builds a TorchRL env for a gymnasium-robotics Fetch task with float32 goal keys.
 
-    The env is a :class:`~torchrl.envs.GymEnv` around the MuJoCo ``-v4`` task (50-step
-    episodes that end in ``truncated``, never ``terminated``), with the info entry
-    ``"is_success"`` read into the tensordict (float32, shape ``()``) and
-    ``"observation"``, ``"achieved_goal"`` and ``"desired_goal"`` cast from float64 to
-    float32 by a :class:`~torchrl.envs.DoubleToFloat` transform. The sparse reward
-    ``("next", "reward")`` has shape ``[1]``.
+    The env is a :class:`~torchrl_herdt.envs.GymGoalEnv` around the MuJoCo ``-v4`` task
+    (50-step episodes that end in ``truncated``, never ``terminated``): ``"observation"``,
+    ``"achieved_goal"`` and ``"desired_goal"`` as float32, the info entry ``"is_success"``
+    read into the tensordict (float32, shape ``()``), the sparse reward
+    ``("next", "reward")`` with shape ``[1]``. It gives exactly the episodes of
+    :class:`~torchrl.envs.GymEnv` with an info reader and
+    :class:`~torchrl.envs.DoubleToFloat` (tested), at less cost per step.
 
     Goal distributions:
 
@@ -127,7 +128,8 @@ def make_fetch_env(
             simulation runs on the CPU). Defaults to ``"cpu"``.
 
     Returns:
-        a :class:`~torchrl.envs.TransformedEnv`.
+        a :class:`~torchrl_herdt.envs.GymGoalEnv` (``num_envs=1``) or a
+        :class:`~torchrl.envs.TransformedEnv` around a batched ``GymWrapper``.
 
     Raises:
         ValueError: for an unknown task or goal distribution, or ``num_envs < 1``.
@@ -162,8 +164,10 @@ def make_fetch_env(
     except (ImportError, gym.error.DependencyNotInstalled) as err:
         raise ImportError(missing) from err
     from torchrl.data import Unbounded
-    from torchrl.envs import DoubleToFloat, GymEnv, GymWrapper, TransformedEnv
+    from torchrl.envs import DoubleToFloat, GymWrapper, TransformedEnv
     from torchrl.envs.libs.gym import default_info_dict_reader
+
+    from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
 
     gym.register_envs(gymnasium_robotics)
     if goal_distribution == "interval":
@@ -174,8 +178,7 @@ def make_fetch_env(
     else:
         env_id = info.env_id
     if num_envs == 1:
-        base = GymEnv(env_id, device=device)
-        base.set_info_dict_reader(default_info_dict_reader(["is_success"]))
+        env = GymGoalEnv(gym.make(env_id), device=device)
     else:
         # GymEnv(num_envs=...) would start a subprocess per copy; on a laptop CPU the
         # simulators are cheap enough that one process stepping them in turn is faster
@@ -186,7 +189,7 @@ def make_fetch_env(
         base = GymWrapper(vector, device=device)
         success_spec = Unbounded(shape=(num_envs,), dtype=torch.float32, device=device)
         base.set_info_dict_reader(default_info_dict_reader(["is_success"], spec={"is_success": success_spec}))
-    env = TransformedEnv(base, DoubleToFloat(in_keys=list(_GOAL_KEYS)))
+        env = TransformedEnv(base, DoubleToFloat(in_keys=list(_GOAL_KEYS)))
     if seed is not None:
         env.set_seed(seed)
     return env
