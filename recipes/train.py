@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, SerialEnv, TransformedEnv
+from torchrl.envs import EnvBase, SerialEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
@@ -274,10 +274,8 @@ def train(cfg: Config) -> dict:
         else:
             grid, trees, starts, targets = _load_warmup(out_dir)
         curriculum = make_curriculum(cfg, grid, trees, starts, targets, actor, critic)
-        if isinstance(train_env, TransformedEnv):  # Fetch envs already carry DoubleToFloat
-            train_env.append_transform(curriculum)
-        else:
-            train_env = TransformedEnv(train_env, curriculum)
+        # in place on a TransformedEnv, a new TransformedEnv around any other env
+        train_env = train_env.append_transform(curriculum)
         # TorchRL attaches transforms in eval mode; the curriculum acts in training mode
         train_env.train()
 

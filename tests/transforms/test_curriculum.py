@@ -381,7 +381,7 @@ def test_fetch_push_3d_goal_2d_grid():
     targets = torch.stack([target, target + torch.tensor([0.1, 0.0, 0.0])])
     t = CurriculumGoalTransform(tree, starts, targets, actor, critic, step=info.curriculum_step,
                                 threshold=info.threshold)
-    env.append_transform(t)
+    env = env.append_transform(t)  # a TransformedEnv around the Fetch env
     env.train()
     check_env_specs(env)
     t.episode_count.zero_()
