@@ -39,6 +39,7 @@ from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
 
 OBS, GOAL, ACT, BATCH = 25, 3, 4, 256
 GAMMA, TAU, LR, ACTION_L2 = 0.98, 0.05, 1e-3, 1.0
+FUSED = True  # both sides use the fused Adam kernel, as recipes/train.py does
 
 
 def make_batch(n: int = BATCH, device: str = "cpu") -> TensorDict:
@@ -71,8 +72,8 @@ class TorchRLUpdate:
         normalizer.update(make_batch(device=device))
         self.loss = HERDDPGLoss(actor, critic, gamma=GAMMA, action_l2=ACTION_L2)
         self.updater = updater_cls(self.loss, tau=TAU)
-        self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=LR)
-        self.opt_critic = torch.optim.Adam(self.loss.value_network_params.values(True, True), lr=LR)
+        self.opt_actor = torch.optim.Adam(self.loss.actor_network_params.values(True, True), lr=LR, fused=FUSED)
+        self.opt_critic = torch.optim.Adam(self.loss.value_network_params.values(True, True), lr=LR, fused=FUSED)
 
     def __call__(self, td: TensorDict) -> None:
         out = self.loss(td)
@@ -100,8 +101,8 @@ class PlainUpdate:
         self.online = [*self.actor.mlp.parameters(), *self.critic.mlp.parameters()]
         self.targets = [*self.target_actor.mlp.parameters(), *self.target_critic.mlp.parameters()]
         self.critic_params = list(self.critic.parameters())
-        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=LR)
-        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=LR)
+        self.opt_actor = torch.optim.Adam(self.actor.parameters(), lr=LR, fused=FUSED)
+        self.opt_critic = torch.optim.Adam(self.critic.parameters(), lr=LR, fused=FUSED)
         self.low = -1.0 / (1.0 - GAMMA)
 
     def __call__(self, td: TensorDict) -> None:
@@ -188,6 +189,28 @@ def profile_plain_parts(impl: PlainUpdate, td: TensorDict, n: int = 50) -> dict[
     return {k: statistics.median(v) * 1e3 for k, v in parts.items()}
 
 
+def adam_step_ms(blocks: int = 5, steps: int = 200) -> dict[str, float]:
+    """Median ms of one Adam step over both nets' parameters: per-tensor loop, foreach, fused."""
+    actor, critic, _ = make_ddpg_actor_critic(OBS, GOAL, ACT)
+    params = [*actor.parameters(), *critic.parameters()]
+    for p in params:
+        p.grad = torch.randn_like(p)
+    kinds = {"per-tensor (CPU default)": {"foreach": False}, "foreach": {"foreach": True}, "fused": {"fused": True}}
+    opts = {name: torch.optim.Adam([p.detach().clone().requires_grad_() for p in params], lr=LR, **kw) for name, kw in kinds.items()}
+    for opt in opts.values():
+        for p, q in zip(opt.param_groups[0]["params"], params):
+            p.grad = q.grad
+        opt.step()
+    times = {name: [] for name in opts}
+    for _ in range(blocks):
+        for name, opt in opts.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                opt.step()
+            times[name].append((time.perf_counter() - t0) / steps * 1e3)
+    return {name: statistics.median(v) for name, v in times.items()}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -239,7 +262,7 @@ def main() -> None:
         f"tensordict {tensordict.__version__}; seed 0.",
         "",
         f"Update: batch {BATCH}, 3 x 256 ReLU actor (tanh) and critic with the normaliser inside, "
-        f"obs {OBS}, goal {GOAL}, action {ACT}, Adam lr {LR} on both nets, target clipping, "
+        f"obs {OBS}, goal {GOAL}, action {ACT}, Adam lr {LR} on both nets (fused={FUSED} on both sides), target clipping, "
         f"action L2 {ACTION_L2}, soft update tau {TAU} (polyak 0.95). Medians over {args.blocks} "
         f"interleaved blocks of {args.updates} updates.",
         "",
@@ -258,6 +281,11 @@ def main() -> None:
     lines += [
         f"| {t} | {a:.2f} | {s:.2f} | {b:.2f} | {r:.2f} | {s / b:.2f} |" for t, a, s, b, r in rows
     ]
+    torch.set_num_threads(1)
+    adam = adam_step_ms()
+    lines += ["", "One Adam step over both nets (1 thread, medians of 5 interleaved blocks of 200 steps):", ""]
+    lines += ["| Adam implementation | ms per step |", "|---|---:|"]
+    lines += [f"| {name} | {ms:.2f} |" for name, ms in adam.items()]
     lines += [
         "",
         "Where the time goes (median ms of each part, same run):",

@@ -254,8 +254,10 @@ def train(cfg: Config) -> dict:
     )
     loss_module = HERDDPGLoss(actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2)
     target_updater = ForeachSoftUpdate(loss_module, tau=1.0 - cfg.polyak)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor)
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic)
+    # the fused kernel does the same Adam step as the default per-tensor loop on CPU, at a
+    # third of its cost (0.9 vs 2.9 ms for both nets: benchmarks/RESULTS.md, DDPG section)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, fused=True)
+    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, fused=True)
 
     # replay buffer with HER relabelling on sampling
     her = HERRelabelTransform(SparseGoalReward(THRESHOLD), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
