@@ -82,6 +82,16 @@ def read_metrics(out_dir: Path) -> list[dict]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
+def task_label(run: dict) -> str:
+    """The run's task, with its goal distribution when the run's ``config.yaml`` names one."""
+    config = Path(run["out_dir"]) / "config.yaml"
+    if config.is_file():
+        for line in config.read_text().splitlines():
+            if line.startswith("goal_distribution:"):
+                return f"{run['task']} ({line.split(':', 1)[1].strip()})"
+    return run["task"]
+
+
 def first_cycle_at(rows: list[dict], level: float):
     for row in rows:
         if row["success_rate"] >= level:
@@ -110,8 +120,9 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
     for run in runs:
         rows = read_metrics(Path(run["out_dir"]))[:max_cycles]
         if rows:
-            curves.setdefault(run["task"], {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
-            results.setdefault((run["task"], run["label"]), []).append(rows)
+            panel = task_label(run)
+            curves.setdefault(panel, {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
+            results.setdefault((panel, run["label"]), []).append(rows)
     if curves:
         plots.plot_success_bands(curves, root / f"{name or 'success'}.png")
     lines = [
@@ -127,7 +138,9 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
             cells.append(_median_or_miss(hits, 0, n_cycles))
         for level in (0.5, 0.9):
             cells.append(_median_or_miss([first_cycle_at(r, level) for r in seed_rows], 1, n_cycles))
-        paper = "{} / {}".format(*PAPER_CYCLES[task]) if task in PAPER_CYCLES else "-"
+        base = task.split(" ")[0]
+        # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
+        paper = "{} / {}".format(*PAPER_CYCLES[base]) if base in PAPER_CYCLES and "(standard)" not in task else "-"
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper} |")
     table = "\n".join(lines) + "\n"
     (root / (f"{name}.md" if name else "table.md")).write_text(table)

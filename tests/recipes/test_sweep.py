@@ -36,6 +36,7 @@ def test_sweep_runs_resumes_and_aggregates(tmp_path, capsys):
     assert (root / "success.png").stat().st_size > 0
     rows = [line for line in table.splitlines() if line.startswith("| Point2D")]
     assert [row.split(" | ")[1] for row in rows] == ["her", "herdt"]
+    assert all(row.startswith("| Point2D (interval) |") for row in rows)  # the goal distribution is named
     assert all(row.split(" | ")[3] == "2" for row in rows)  # cycles run
     assert (root / "table.md").read_text() == table.rstrip("\n") + "\n"
 
