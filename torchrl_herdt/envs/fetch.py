@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import torch
 from torchrl.envs import EnvBase
 
+from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS, GymGoalEnv
+
 __all__ = [
     "FETCH_TASKS",
     "GOAL_DISTRIBUTIONS",
@@ -21,8 +23,6 @@ __all__ = [
 
 #: Names accepted by ``make_fetch_env(goal_distribution=...)``.
 GOAL_DISTRIBUTIONS: tuple[str, ...] = ("standard", "interval")
-
-_GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
 
 @dataclass(frozen=True)
@@ -167,8 +167,6 @@ def make_fetch_env(
     from torchrl.envs import DoubleToFloat, GymWrapper, TransformedEnv
     from torchrl.envs.libs.gym import default_info_dict_reader
 
-    from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
-
     gym.register_envs(gymnasium_robotics)
     if goal_distribution == "interval":
         from torchrl_herdt.envs.interval_goals import interval_env_id, register_interval_envs
@@ -189,7 +187,7 @@ def make_fetch_env(
         base = GymWrapper(vector, device=device)
         success_spec = Unbounded(shape=(num_envs,), dtype=torch.float32, device=device)
         base.set_info_dict_reader(default_info_dict_reader(["is_success"], spec={"is_success": success_spec}))
-        env = TransformedEnv(base, DoubleToFloat(in_keys=list(_GOAL_KEYS)))
+        env = TransformedEnv(base, DoubleToFloat(in_keys=list(GOAL_KEYS)))
     if seed is not None:
         env.set_seed(seed)
     return env
