@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from omegaconf import OmegaConf
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -82,14 +83,10 @@ def read_metrics(out_dir: Path) -> list[dict]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def task_label(run: dict) -> str:
-    """The run's task, with its goal distribution when the run's ``config.yaml`` names one."""
+def goal_distribution(run: dict) -> str | None:
+    """The goal distribution the run's ``config.yaml`` names (``None`` if it has none yet)."""
     config = Path(run["out_dir"]) / "config.yaml"
-    if config.is_file():
-        for line in config.read_text().splitlines():
-            if line.startswith("goal_distribution:"):
-                return f"{run['task']} ({line.split(':', 1)[1].strip()})"
-    return run["task"]
+    return OmegaConf.load(config).get("goal_distribution") if config.is_file() else None
 
 
 def first_cycle_at(rows: list[dict], level: float):
@@ -117,10 +114,15 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
     runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
     curves: dict[str, dict[str, list]] = {}
     results: dict[tuple[str, str], list[list[dict]]] = {}
+    paper: dict[str, str] = {}
     for run in runs:
         rows = read_metrics(Path(run["out_dir"]))[:max_cycles]
         if rows:
-            panel = task_label(run)
+            dist = goal_distribution(run)
+            panel = run["task"] if dist is None else f"{run['task']} ({dist})"
+            # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
+            known = run["task"] in PAPER_CYCLES and dist != "standard"
+            paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
             results.setdefault((panel, run["label"]), []).append(rows)
     if curves:
@@ -132,16 +134,10 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([r[n_cycles - 1]["success_rate"] for r in seed_rows])
-        cells = []
-        for level in (0.5, 0.9):
-            hits = [first_cycle_at(r, level) for r in seed_rows]
-            cells.append(_median_or_miss(hits, 0, n_cycles))
-        for level in (0.5, 0.9):
-            cells.append(_median_or_miss([first_cycle_at(r, level) for r in seed_rows], 1, n_cycles))
-        base = task.split(" ")[0]
-        # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
-        paper = "{} / {}".format(*PAPER_CYCLES[base]) if base in PAPER_CYCLES and "(standard)" not in task else "-"
-        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper} |")
+        hits = {level: [first_cycle_at(r, level) for r in seed_rows] for level in (0.5, 0.9)}
+        # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
+        cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
+        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper[task]} |")
     table = "\n".join(lines) + "\n"
     (root / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
