@@ -29,10 +29,10 @@ def episode_table(run_dir: Path, *, episode_len: int = 50, warmup_steps: int = 1
         raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
     storage = dumps[-1] / "storage"
     written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
-    capacity = TensorDict.load_memmap(storage).shape[0]
-    if written > capacity:
-        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {capacity} transitions); early cycles are gone.")
-    td = TensorDict.load_memmap(storage)[:written]
+    td = TensorDict.load_memmap(storage)
+    if written > td.shape[0]:
+        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone.")
+    td = td[:written]
     n_ep = written // episode_len
     ag = td["achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
     ag_next = td["next", "achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
