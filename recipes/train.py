@@ -295,8 +295,9 @@ def train(cfg: Config) -> dict:
         total_frames=-1,
         init_random_frames=warmup_left,
         auto_register_policy_transforms=False,
-        # naming every device lets the collector skip a device cast of the whole step's
-        # tensordict (a no-op copy on CPU, 0.3 ms per step: benchmarks/RESULTS.md)
+        # naming every device lets the collector skip casting the step's tensordict to the
+        # env's device (a no-op copy on CPU; 0.13 ms per step with GymGoalEnv:
+        # benchmarks/bench_collector_step.py in benchmarks/RESULTS.md)
         env_device=train_env.device,
         policy_device=device,
         storing_device=train_env.device,
