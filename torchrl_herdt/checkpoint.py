@@ -47,22 +47,15 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
         raise
 
 
-def load_checkpoint(
-    path: str | os.PathLike, *, expected: Mapping[str, Any] | None = None
-) -> dict[str, Any]:
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Loads a checkpoint written by :func:`save_checkpoint` without unpickling arbitrary objects.
 
     Args:
         path (path-like): the checkpoint file.
 
-    Keyword Args:
-        expected (Mapping, optional): entries the checkpoint must hold with equal values
-            (e.g. ``{"config_hash": ...}``), so that a run never resumes from another
-            run's checkpoint.
-
     Raises:
-        CheckpointError: the file is missing, corrupt, not a checkpoint, or does not match
-            ``expected``.
+        CheckpointError: the file is missing, corrupt or not a checkpoint (whether it belongs
+            to the run at hand is the caller's check: ``recipes/train.py`` compares configs).
     """
     path = Path(path)
     if not path.is_file():
@@ -73,12 +66,4 @@ def load_checkpoint(
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch checkpoint: {err}") from err
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, expected a dict.")
-    for key, value in (expected or {}).items():
-        if key not in state:
-            raise CheckpointError(f"checkpoint {path} has no entry {key!r}.")
-        if state[key] != value:
-            raise CheckpointError(
-                f"checkpoint {path} was written by another configuration: {key}={state[key]!r}, "
-                f"this run has {key}={value!r}."
-            )
     return state
