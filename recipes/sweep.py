@@ -12,6 +12,8 @@ Usage::
     python recipes/sweep.py --root runs/push --aggregate
     # an ablation figure from variants that share a root, at an equal budget
     python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60
+    # one figure (a panel per task) and one table from several sweeps' roots
+    python recipes/sweep.py --root runs/push runs/reach --aggregate --labels her herdt --out runs/all --name fig6
 
 Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
 when it already has a checkpoint, so re-running the same command continues a sweep that
@@ -96,19 +98,38 @@ def first_cycle_at(rows: list[dict], level: float):
     return None
 
 
-def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | None = None, max_cycles: int | None = None) -> str:
+def aggregate(
+    root: Path | Sequence[Path],
+    *,
+    out: Path | None = None,
+    labels: Sequence[str] | None = None,
+    name: str | None = None,
+    max_cycles: int | None = None,
+) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
-    With ``name`` the files are ``<name>.png`` and ``<name>.md`` instead.
+    With ``name`` the files are ``<name>.png`` and ``<name>.md`` instead. ``root`` may be
+    several sweeps' roots (e.g. one per task, for a Fig. 6 with a panel per task); the files
+    go to ``out``, which defaults to the root when there is only one.
 
     ``labels`` keeps only those variants, in that order (an ablation figure from a shared
     root); ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
     """
-    runs = json.loads((root / "sweep.json").read_text())["runs"]
+    roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
+    if out is None:
+        if len(roots) != 1:
+            raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for the figure and the table.")
+        out = roots[0]
+    runs = []
+    for r in roots:
+        if not (r / "sweep.json").is_file():
+            raise FileNotFoundError(f"{r} holds no sweep.json: it is not the root of a sweep.")
+        runs += json.loads((r / "sweep.json").read_text())["runs"]
     if labels is not None:
         unknown = set(labels) - {r["label"] for r in runs}
         if unknown:
-            raise ValueError(f"{root} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
+            where = ", ".join(map(str, roots))
+            raise ValueError(f"{where} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
         runs = [r for r in runs if r["label"] in labels]
     order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
     runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
@@ -125,8 +146,9 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
             paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
             results.setdefault((panel, run["label"]), []).append(rows)
+    out.mkdir(parents=True, exist_ok=True)
     if curves:
-        plots.plot_success_bands(curves, root / f"{name or 'success'}.png")
+        plots.plot_success_bands(curves, out / f"{name or 'success'}.png")
     lines = [
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -139,7 +161,7 @@ def aggregate(root: Path, *, labels: Sequence[str] | None = None, name: str | No
         cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper[task]} |")
     table = "\n".join(lines) + "\n"
-    (root / (f"{name}.md" if name else "table.md")).write_text(table)
+    (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
 
 
@@ -152,7 +174,8 @@ def _median_or_miss(hits, index: int, n_cycles: int) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--root", type=Path, required=True)
+    parser.add_argument("--root", type=Path, nargs="+", required=True,
+                        help="the sweep's folder; with --aggregate, one or more sweeps' folders")
     parser.add_argument("--tasks", nargs="+", default=["FetchPush"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
@@ -163,9 +186,15 @@ def main(argv=None) -> None:
     parser.add_argument("--labels", nargs="+", default=None, help="with --aggregate: only these variants, in this order")
     parser.add_argument("--name", default=None, help="with --aggregate: figure and table file stem (default success / table)")
     parser.add_argument("--max-cycles", type=int, default=None, help="with --aggregate: cut runs to their first cycles")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="with --aggregate: folder for the figure and the table (required for several roots)")
     parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
     args = parser.parse_args(argv)
-    root: Path = args.root
+    if not args.aggregate and len(args.root) != 1:
+        parser.error("running a sweep takes one --root; several roots are only for --aggregate.")
+    if args.aggregate and len(args.root) > 1 and args.out is None:
+        parser.error("--aggregate over several roots needs --out, the folder for the figure and the table.")
+    root: Path = args.root[0]
     if not args.aggregate:
         variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
         runs = plan_runs(root, args.tasks, variants, args.seeds, args.extra)
@@ -176,7 +205,8 @@ def main(argv=None) -> None:
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
-    print(aggregate(root, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
+    roots = args.root if args.aggregate else [root]
+    print(aggregate(roots, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
 
 
 if __name__ == "__main__":

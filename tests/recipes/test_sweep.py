@@ -58,16 +58,21 @@ def test_cycles_to_level_is_a_censored_median():
     assert sweep._median_or_miss(hits, 0, 3) == "not reached in 3"
 
 
-def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
-    root = tmp_path / "abl"
+def _fake_sweep(root, task, curves):
+    """A sweep root whose runs (one seed per label) have the given success curves."""
     runs = []
-    for label, curve in [("herdt", [0.1, 0.6, 0.95]), ("n2", [0.0, 0.2, 0.5]), ("her", [0.0, 0.0, 0.0])]:
-        out = root / f"FetchPush-{label}-seed0"
+    for label, curve in curves.items():
+        out = root / f"{task}-{label}-seed0"
         out.mkdir(parents=True)
         lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
         (out / "metrics.csv").write_text("\n".join(lines) + "\n")
-        runs.append({"task": "FetchPush", "label": label, "seed": 0, "out_dir": str(out), "args": []})
+        runs.append({"task": task, "label": label, "seed": 0, "out_dir": str(out), "args": []})
     (root / "sweep.json").write_text(json.dumps({"runs": runs}))
+
+
+def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
+    root = tmp_path / "abl"
+    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95], "n2": [0.0, 0.2, 0.5], "her": [0.0, 0.0, 0.0]})
     table = sweep.aggregate(root, labels=["n2", "herdt"], name="fig7", max_cycles=2)
     rows = [row.split(" | ") for row in table.splitlines() if row.startswith("| FetchPush")]
     assert [r[1] for r in rows] == ["n2", "herdt"]
@@ -76,3 +81,20 @@ def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
     assert (root / "fig7.png").exists() and (root / "fig7.md").read_text() == table
     with pytest.raises(ValueError, match="no runs labelled"):
         sweep.aggregate(root, labels=["n3"])
+
+
+def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
+    _fake_sweep(tmp_path / "push", "FetchPush", {"her": [0.0, 0.1], "herdt": [0.2, 0.9]})
+    _fake_sweep(tmp_path / "reach", "FetchReach", {"her": [0.5, 1.0], "herdt": [0.9, 1.0]})
+    out = tmp_path / "all"
+    sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach"), "--aggregate", "--out", str(out), "--name", "fig6"])
+    rows = [r.split(" | ")[:2] for r in capsys.readouterr().out.splitlines() if r.startswith("| Fetch")]
+    assert rows == [["| FetchPush", "her"], ["| FetchPush", "herdt"], ["| FetchReach", "her"], ["| FetchReach", "herdt"]]
+    assert (out / "fig6.png").stat().st_size > 0 and (out / "fig6.md").is_file()
+    assert not (tmp_path / "push" / "fig6.md").exists()  # nothing written into the sweeps themselves
+    with pytest.raises(ValueError, match="needs `out`"):
+        sweep.aggregate([tmp_path / "push", tmp_path / "reach"])
+    with pytest.raises(FileNotFoundError, match="not the root of a sweep"):
+        sweep.aggregate([tmp_path / "push", tmp_path], out=out)
+    with pytest.raises(SystemExit):  # a sweep runs in one root
+        sweep.main(["--root", str(tmp_path / "a"), str(tmp_path / "b"), "--tasks", "Point2D"])
