@@ -1,14 +1,38 @@
-"""The package's public surface: re-exports, and importability without MuJoCo."""
+"""The package's public surface: re-exports, docstring examples, importability without MuJoCo."""
+import doctest
+import importlib
+import pkgutil
 import subprocess
 import sys
 import textwrap
 
+import pytest
+
 import torchrl_herdt
+
+MODULES = sorted(m.name for m in pkgutil.walk_packages(torchrl_herdt.__path__, "torchrl_herdt."))
 
 
 def test_public_names_resolve():
     for name in torchrl_herdt.__all__:
         assert getattr(torchrl_herdt, name) is not None, name
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples_run(name):
+    # every "Examples:" block is documentation a user copies: it must run as printed
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE, verbose=False)
+    assert result.failed == 0, f"{result.failed} of {result.attempted} examples in {name} failed"
+
+
+def test_every_public_class_has_an_example():
+    missing = []
+    for name in torchrl_herdt.__all__:
+        obj = getattr(torchrl_herdt, name)
+        if isinstance(obj, type) and not issubclass(obj, Exception) and "Examples:" not in (obj.__doc__ or ""):
+            missing.append(name)
+    assert not missing, f"public classes without an Examples block: {missing}"
 
 
 def test_imports_and_runs_without_mujoco():

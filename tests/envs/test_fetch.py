@@ -1,4 +1,3 @@
-import doctest
 import subprocess
 import sys
 
@@ -210,15 +209,6 @@ def test_interval_object_is_at_rest(envs):
     for _ in range(5):
         td = env.step(td)["next"].set("action", torch.zeros(4))
     torch.testing.assert_close(td["achieved_goal"], start, atol=1e-3, rtol=0)
-
-
-def test_docstring_examples():
-    import torchrl_herdt.envs.fetch as fetch_module
-    import torchrl_herdt.envs.interval_goals as interval_module
-
-    for module in (fetch_module, interval_module):
-        result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-        assert result.attempted > 0 and result.failed == 0, module.__name__
 
 
 @pytest.mark.parametrize("dist", GOAL_DISTRIBUTIONS)

@@ -1,11 +1,9 @@
-import doctest
 
 import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-import torchrl_herdt.envs.point as point_module
 from torchrl_herdt.envs.point import PointGoalEnv
 from torchrl_herdt.goals import SparseGoalReward
 
@@ -216,8 +214,3 @@ def test_rollout_with_policy_module():
     td = env.rollout(50, to_goal)
     # A greedy policy reaches every goal in the 2x2 box within 50 steps of 0.05*sqrt(2).
     assert (td["next", "is_success"][:, -1] == 1).all()
-
-
-def test_docstring_examples():
-    result = doctest.testmod(point_module, optionflags=doctest.ELLIPSIS)
-    assert result.attempted > 0 and result.failed == 0

@@ -72,6 +72,15 @@ class EvolutionConfig:
             steps over all agents, any device) or ``"auto"`` (default: numba when importable
             and the tensors are on the CPU). The backends compute the same thing but draw
             their exploration from different random streams.
+
+    Examples:
+        >>> cfg = EvolutionConfig(population_size=10, generations=5, reward="negative_distance")
+        >>> cfg.population_size, cfg.tournament_size
+        (10, 2)
+        >>> EvolutionConfig(crossover_prob=1.5)
+        Traceback (most recent call last):
+            ...
+        ValueError: crossover_prob must lie in [0, 1], got 1.5.
     """
 
     population_size: int = 50
@@ -159,6 +168,15 @@ class WarmupResult:
             (-1 if it never did).
         genotypes (Tensor): long ``[K, L]`` genotypes of the returned trees.
         config (EvolutionConfig): the resolved configuration.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl_herdt.trees import GoalGrid, warm_up
+        >>> grid = GoalGrid([0.0, 0.0], 0.1)
+        >>> starts, targets = torch.tensor([[0.25, 0.25], [0.05, 0.05]]), torch.tensor([[0.45, 0.25], [0.05, 0.35]])
+        >>> result = warm_up(starts, targets, grid, config=EvolutionConfig(population_size=8, generations=3, episodes=5))
+        >>> result.trees.num_tracks, result.reached.shape, result.history.shape[0]
+        (2, torch.Size([2]), 2)
     """
 
     trees: DecisionTree
