@@ -4,9 +4,11 @@ Sparse-reward manipulation only learns once episodes move the object: HER can on
 goals the object actually reached. This reads the last ``replay_buffer-NNNNN`` folder of a
 training run (single env, so episodes are contiguous 50-step blocks) and prints, for the
 warm-up block and every cycle: how often the object moved at least 1 cm and 5 cm, its mean
-displacement along +y (towards the interval goals), how far the episode's desired goal (the
-curriculum goal in a HERDT run) lay from where the object started, and how often that goal
-was reached at the last step.
+displacement along +y (towards FetchPush's interval goals) and along the line from where it
+started to the episode's desired goal (the curriculum goal in a HERDT run; positive: towards
+it, any task), how far that goal lay from where the object started, and how often it was
+reached at the last step. The warm-up length and the episodes per cycle are read from the
+run's ``config.yaml``.
 
 Usage::
 
@@ -20,13 +22,28 @@ import json
 from pathlib import Path
 
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 
 
-def episode_table(run_dir: Path, *, episode_len: int = 50, warmup_steps: int = 10_000, episodes_per_cycle: int = 50):
+def episode_table(
+    run_dir: Path, *, episode_len: int = 50, warmup_steps: int | None = None, episodes_per_cycle: int | None = None
+):
+    """One row per block of episodes (0: warm-up, c: training cycle c) of a run's saved buffer.
+
+    ``warmup_steps`` and ``episodes_per_cycle`` default to the run's ``config.yaml``.
+    """
+    run_dir = Path(run_dir)
     dumps = sorted(run_dir.glob("replay_buffer-*"))
     if not dumps:
         raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
+    if warmup_steps is None or episodes_per_cycle is None:
+        config_file = run_dir / "config.yaml"
+        if not config_file.is_file():
+            raise FileNotFoundError(f"{run_dir} has no config.yaml: pass warmup_steps and episodes_per_cycle.")
+        config = OmegaConf.load(config_file)
+        warmup_steps = config.warmup_steps if warmup_steps is None else warmup_steps
+        episodes_per_cycle = config.episodes_per_cycle if episodes_per_cycle is None else episodes_per_cycle
     storage = dumps[-1] / "storage"
     written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
     td = TensorDict.load_memmap(storage)
@@ -40,6 +57,9 @@ def episode_table(run_dir: Path, *, episode_len: int = 50, warmup_steps: int = 1
     success = td["next", "is_success"][: n_ep * episode_len].reshape(n_ep, episode_len)[:, -1]
     start, end = ag[:, 0], ag_next[:, -1]
     moved = (end - start).norm(dim=-1)
+    to_goal = goal - start
+    direction = to_goal / to_goal.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    towards_goal = ((end - start) * direction).sum(-1)
     # block 0 = warm-up episodes, block c = training cycle c
     warm_eps = warmup_steps // episode_len
     block = torch.where(
@@ -55,6 +75,7 @@ def episode_table(run_dir: Path, *, episode_len: int = 50, warmup_steps: int = 1
                 "moved_1cm": float((moved[m] > 0.01).float().mean()),
                 "moved_5cm": float((moved[m] > 0.05).float().mean()),
                 "dy_mean_cm": float(100 * (end[m, 1] - start[m, 1]).mean()),
+                "towards_goal_cm": float(100 * towards_goal[m].mean()),
                 "goal_from_object_cm": float(100 * (goal[m] - start[m]).norm(dim=-1).mean()),
                 "goal_reached": float(success[m].float().mean()),
             }

@@ -26,8 +26,27 @@ def test_episode_table_matches_the_run(tmp_path):
     assert [r["goal_reached"] for r in rows[1:]] == pytest.approx(trained)
     for r in rows:
         assert 0.0 <= r["moved_5cm"] <= r["moved_1cm"] <= 1.0
+    # the run's own config gives the same blocks when the sizes are not passed
+    assert _analyse_module().episode_table(out) == rows
 
 
 def test_episode_table_needs_a_saved_buffer(tmp_path):
     with pytest.raises(FileNotFoundError, match="replay_buffer"):
         _analyse_module().episode_table(tmp_path)
+
+
+def test_towards_goal_is_the_displacement_along_the_goal_direction(tmp_path):
+    _, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
+    module = _analyse_module()
+    rows = module.episode_table(out)
+    # the point mass is the "object": its displacement projected on the goal direction can not exceed how far it moved
+    from tensordict import TensorDict
+
+    dump = sorted(out.glob("replay_buffer-*"))[-1]
+    td = TensorDict.load_memmap(dump / "storage")[100:250]  # after 2 warm-up episodes, cycle 1's three
+    start = td["achieved_goal"].reshape(3, 50, -1)[:, 0]
+    end = td["next", "achieved_goal"].reshape(3, 50, -1)[:, -1]
+    goal = td["desired_goal"].reshape(3, 50, -1)[:, 0]
+    unit = (goal - start) / (goal - start).norm(dim=-1, keepdim=True)
+    expected = 100 * ((end - start) * unit).sum(-1).mean()
+    assert rows[-1]["towards_goal_cm"] == pytest.approx(float(expected), rel=1e-5)
