@@ -80,6 +80,9 @@ class Config:
     noise_std: float = 0.2
     her_ratio: float = 0.8
     her_strategy: str = "future"
+    # "uniform", or "energy": episodes drawn in proportion to the energy the object gained
+    # (energy-based prioritisation, on by default in the HGG codebase the authors forked)
+    replay_priority: str = "uniform"
     hidden_size: int = 256
     # machinery
     device: str = "cpu"
@@ -161,6 +164,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
+    if cfg.replay_priority not in ("uniform", "energy"):
+        raise ValueError(f"replay_priority must be 'uniform' or 'energy', got {cfg.replay_priority!r}.")
     if cfg.logger not in ("csv", "tensorboard"):
         raise ValueError(f"logger must be 'csv' or 'tensorboard', got {cfg.logger!r}.")
     h = cfg.herdt

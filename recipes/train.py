@@ -44,6 +44,7 @@ from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
@@ -261,7 +262,9 @@ def train(cfg: Config) -> dict:
 
     # replay buffer with HER relabelling on sampling
     her = HERRelabelTransform(SparseGoalReward(THRESHOLD), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
-    rb = make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device)
+    # goals with a height (Fetch) count potential energy too
+    energy = EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
+    rb = make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy)
 
     # environments: the curriculum (HERDT) sits on the training env only
     train_env = make_env(cfg, cfg.num_envs)

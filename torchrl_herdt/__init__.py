@@ -1,6 +1,7 @@
 """torchrl_herdt: HERDT (hindsight experience replay with curriculum goals from evolved
 decision trees) as TorchRL components."""
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_herdt.data import ProportionalSampler
 from torchrl_herdt.envs import FETCH_TASKS, GridWorld, PointGoalEnv, make_fetch_env
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
 from torchrl_herdt.modules import (
@@ -11,7 +12,12 @@ from torchrl_herdt.modules import (
     make_ddpg_actor_critic,
 )
 from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
-from torchrl_herdt.transforms import CurriculumGoalTransform, HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.transforms import (
+    CurriculumGoalTransform,
+    EpisodeEnergyTransform,
+    HERRelabelTransform,
+    make_her_replay_buffer,
+)
 from torchrl_herdt.trees import (
     DecisionTree,
     EvolutionConfig,
@@ -29,6 +35,7 @@ __all__ = [
     "CheckpointError",
     "CurriculumGoalTransform",
     "DecisionTree",
+    "EpisodeEnergyTransform",
     "EvolutionConfig",
     "FETCH_TASKS",
     "ForeachSoftUpdate",
@@ -39,6 +46,7 @@ __all__ = [
     "HERExploration",
     "HERRelabelTransform",
     "PointGoalEnv",
+    "ProportionalSampler",
     "RunningNormalizer",
     "SparseGoalReward",
     "TreePolicy",

@@ -95,6 +95,22 @@ def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
+def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
+    common = ("task=Point2D", "goal_distribution=interval", "replay_priority=energy")
+    first, _ = _run(tmp_path, *common, "cycles=1", name="a")
+    sampler = first["replay_buffer"].sampler
+    assert type(sampler).__name__ == "ProportionalSampler" and sampler.priority[:300].max() > 0
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    again, _ = _run(tmp_path, *common, "cycles=1", "resume=true", name="b")
+    assert torch.equal(again["replay_buffer"].sampler.priority, sampler.priority)
+    for name in ("a", "b"):
+        _run(tmp_path, *common, "cycles=2", "resume=true", name=name)
+    keys = ("cycle", "env_steps", "success_rate", "loss_actor", "loss_value")
+    rows_a, rows_b = _metrics(tmp_path / "a"), _metrics(tmp_path / "b")
+    assert [int(r["cycle"]) for r in rows_a] == [1, 2]
+    assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
+
+
 def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
     _run(tmp_path, "task=Point2D", "cycles=1")
     with pytest.raises(CheckpointError, match="another configuration"):
@@ -116,6 +132,7 @@ def test_fresh_run_refuses_existing_folder(tmp_path):
         ("task=FetchJump", "unknown task"),
         ("algo=sac", "algo"),
         ("her_ratio=1.5", "her_ratio"),
+        ("replay_priority=per", "replay_priority"),
         ("episodes_per_cycle=3", "multiple of num_envs"),
         ("nonsense=1", "nonsense"),
         ("cycles=abc", "cycles"),

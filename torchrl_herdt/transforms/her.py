@@ -598,6 +598,7 @@ def make_her_replay_buffer(
     capacity: int,
     batch_size: int = 256,
     device: torch.device | str | None = None,
+    energy: Transform | None = None,
 ) -> TensorDictReplayBuffer:
     """Builds a circular replay buffer that relabels its samples with ``transform``.
 
@@ -621,11 +622,22 @@ def make_her_replay_buffer(
         batch_size (int, optional): default sample size. Defaults to ``256``.
         device (torch.device or str, optional): device of the storage and of the samples.
             Defaults to the CPU.
+        energy (EpisodeEnergyTransform, optional): energy-based prioritisation: every
+            transition is drawn with probability proportional to its episode's energy
+            (:class:`~torchrl_herdt.transforms.energy.EpisodeEnergyTransform`, run after the
+            HER transform on ``extend``), through a
+            :class:`~torchrl_herdt.data.ProportionalSampler` (no importance weights). Episodes
+            in which the achieved goal gained no energy are drawn only when no episode did.
+            Defaults to ``None`` (uniform sampling).
 
     Examples:
         >>> rb = make_her_replay_buffer(HERRelabelTransform(), capacity=1_000_000)
         >>> rb.storage.max_size
         1000000
+        >>> from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
+        >>> rb = make_her_replay_buffer(HERRelabelTransform(), capacity=1000, energy=EpisodeEnergyTransform())
+        >>> rb.sampler
+        ProportionalSampler(max_capacity=1000, eps=1e-08)
     """
     her = _find_her(transform)
     if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity <= 0:
@@ -633,12 +645,24 @@ def make_her_replay_buffer(
     if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size <= 0:
         raise ValueError(f"batch_size must be a positive int, got {batch_size!r}.")
     storage = LazyTensorStorage(capacity, device=torch.device("cpu") if device is None else device)
+    sampler, priority_key = RandomSampler(), "td_error"
+    if energy is not None:
+        from torchrl_herdt.data.proportional_sampler import ProportionalSampler
+        from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
+
+        if not isinstance(energy, EpisodeEnergyTransform):
+            raise TypeError(f"energy must be an EpisodeEnergyTransform, got {type(energy).__name__}.")
+        # extend runs a Compose backwards: the HER transform groups the episodes, then the energy is scored
+        transform = Compose(energy, transform)
+        # eps: episodes with no energy keep a vanishing share (drawn only if nothing moved at all)
+        sampler, priority_key = ProportionalSampler(capacity, eps=1e-8), energy.out_key
     rb = TensorDictReplayBuffer(
         storage=storage,
-        sampler=RandomSampler(),
+        sampler=sampler,
         writer=TensorDictRoundRobinWriter(),
         transform=transform,
         batch_size=batch_size,
+        priority_key=priority_key,
     )
     her.register_storage(rb.storage)
     return rb
