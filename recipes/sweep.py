@@ -85,10 +85,20 @@ def read_metrics(out_dir: Path) -> list[dict]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def goal_distribution(run: dict) -> str | None:
-    """The goal distribution the run's ``config.yaml`` names (``None`` if it has none yet)."""
+def run_settings(run: dict):
+    """The run's ``config.yaml`` (``None`` if it has none yet)."""
     config = Path(run["out_dir"]) / "config.yaml"
-    return OmegaConf.load(config).get("goal_distribution") if config.is_file() else None
+    return OmegaConf.load(config) if config.is_file() else None
+
+
+def panel_name(task: str, settings) -> str:
+    """``task (goal distribution)``, plus the replay when it is not uniform: what a row compares under."""
+    if settings is None:
+        return task
+    parts = [settings.get("goal_distribution")]
+    if settings.get("replay_priority", "uniform") != "uniform":
+        parts.append(f"{settings.replay_priority} replay")
+    return f"{task} ({', '.join(p for p in parts if p)})"
 
 
 def first_cycle_at(rows: list[dict], level: float):
@@ -139,10 +149,10 @@ def aggregate(
     for run in runs:
         rows = read_metrics(Path(run["out_dir"]))[:max_cycles]
         if rows:
-            dist = goal_distribution(run)
-            panel = run["task"] if dist is None else f"{run['task']} ({dist})"
+            settings = run_settings(run)
+            panel = panel_name(run["task"], settings)
             # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
-            known = run["task"] in PAPER_CYCLES and dist != "standard"
+            known = run["task"] in PAPER_CYCLES and (settings is None or settings.get("goal_distribution") != "standard")
             paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
             results.setdefault((panel, run["label"]), []).append(rows)

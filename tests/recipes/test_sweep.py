@@ -98,3 +98,12 @@ def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
         sweep.aggregate([tmp_path / "push", tmp_path], out=out)
     with pytest.raises(SystemExit):  # a sweep runs in one root
         sweep.main(["--root", str(tmp_path / "a"), str(tmp_path / "b"), "--tasks", "Point2D"])
+
+
+def test_panels_name_the_goal_distribution_and_a_non_uniform_replay():
+    from omegaconf import OmegaConf
+
+    assert sweep.panel_name("FetchPush", None) == "FetchPush"
+    assert sweep.panel_name("FetchPush", OmegaConf.create({"goal_distribution": "interval"})) == "FetchPush (interval)"
+    energy = OmegaConf.create({"goal_distribution": "interval", "replay_priority": "energy"})
+    assert sweep.panel_name("FetchPush", energy) == "FetchPush (interval, energy replay)"
