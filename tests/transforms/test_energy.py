@@ -165,3 +165,13 @@ def test_bad_data_is_named():
 def test_repr_shows_parameters():
     text = repr(EpisodeEnergyTransform(clip_energy=0.25, height_dim=None))
     assert "clip_energy=0.25" in text and "height_dim=None" in text and "dt=0.04" in text
+
+
+def test_batched_shapes_time_last():
+    # a collector with two envs hands over [2, T] batches: each row of the batch is one env's episode
+    td, seqs = episodes([6, 6], scale=0.03)
+    shaped = td.reshape(2, 6).clone()
+    out = EpisodeEnergyTransform().inv(shaped)["episode_energy"]
+    assert out.shape == (2, 6)
+    expected = torch.tensor([reference_energy(s) for s in seqs]).unsqueeze(-1).expand(2, 6).float()
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-7)
