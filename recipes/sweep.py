@@ -82,7 +82,8 @@ def read_metrics(out_dir: Path) -> list[dict]:
     if not path.is_file():
         return []
     with open(path) as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        # a column the recipe added after a run's first cycles is empty in those rows
+        return [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(f)]
 
 
 def run_settings(run: dict):

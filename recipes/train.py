@@ -213,8 +213,9 @@ def save_run(out_dir: Path, cfg: Config, state: dict, rb) -> None:
 def write_metrics(out_dir: Path, history: list[dict]) -> None:
     if not history:
         return
-    keys = list(history[0])
-    lines = [",".join(keys)] + [",".join(str(row[k]) for k in keys) for row in history]
+    # every column any row has (a run resumed by a newer recipe may log more than its first rows)
+    keys = list(dict.fromkeys(k for row in history for k in row))
+    lines = [",".join(keys)] + [",".join(str(row.get(k, "")) for k in keys) for row in history]
     tmp = out_dir / "metrics.csv.tmp"
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(out_dir / "metrics.csv")

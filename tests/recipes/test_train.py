@@ -206,3 +206,14 @@ def test_evaluate_plays_exactly_the_requested_episodes_on_a_batched_env():
     assert evaluate(env, seek, 6) == 1.0
     assert len(calls) == 2  # 6 episodes on 4 copies: two batched rollouts, 6 of 8 episodes counted
     assert evaluate(env, stay, 6) == 0.0  # interval starts lie far from their goals
+
+
+def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
+    from recipes.train import write_metrics
+
+    write_metrics(tmp_path, [{"cycle": 1, "success_rate": 0.5}, {"cycle": 2, "success_rate": 0.7, "train_success_rate": 0.2}])
+    rows = _metrics(tmp_path)
+    assert [r["train_success_rate"] for r in rows] == ["", "0.2"] and [r["success_rate"] for r in rows] == ["0.5", "0.7"]
+    from recipes.sweep import read_metrics
+
+    assert [r["success_rate"] for r in read_metrics(tmp_path)] == [0.5, 0.7]  # the sweep reads such a file
