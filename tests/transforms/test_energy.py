@@ -175,3 +175,13 @@ def test_batched_shapes_time_last():
     assert out.shape == (2, 6)
     expected = torch.tensor([reference_energy(s) for s in seqs]).unsqueeze(-1).expand(2, 6).float()
     torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-7)
+
+
+def test_trajectory_ids_with_a_trailing_dim_are_read_as_the_her_transform_reads_them():
+    td, seqs = episodes([4, 4], scale=0.03)
+    order = torch.arange(8).reshape(2, 4).T.reshape(-1)
+    mixed = td[order].clone()
+    mixed[("collector", "traj_ids")] = mixed["collector", "traj_ids"].unsqueeze(-1).expand(-1, 2).clone()
+    out = EpisodeEnergyTransform().inv(mixed)["episode_energy"]
+    expected = torch.tensor([reference_energy(s) for s in seqs]).repeat(4).float()
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-7)

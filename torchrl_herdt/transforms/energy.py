@@ -21,7 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs.transforms import Transform
 
-from torchrl_herdt.transforms.her import _episode_layout, _next
+from torchrl_herdt.transforms.her import _episode_layout, _next, _row_done, _row_traj
 
 __all__ = ["EpisodeEnergyTransform"]
 
@@ -171,11 +171,11 @@ class EpisodeEnergyTransform(Transform):
                    if flat.get(k, None) is None]
         if missing:
             raise KeyError(f"{type(self).__name__}: the data lacks {missing} (keys: {list(flat.keys(True))}).")
-        traj = None if self.traj_key is None else flat.get(self.traj_key, None)
-        done = flat.get(self.done_key).reshape(flat.shape[0], -1).any(-1)
+        n = flat.shape[0]
+        traj = None if self.traj_key is None else _row_traj(flat.get(self.traj_key, None), n)
         energy = self.episode_energy(
-            flat.get(self.achieved_goal_key), flat.get(self.next_achieved_goal_key), done,
-            None if traj is None else traj.reshape(-1),
+            flat.get(self.achieved_goal_key), flat.get(self.next_achieved_goal_key),
+            _row_done(flat.get(self.done_key), n), traj,
         )
         tensordict.set(self.out_key, energy.reshape(tensordict.shape))
         return tensordict

@@ -71,6 +71,7 @@ from torchrl.data.replay_buffers.storages import Storage
 from torchrl.data.replay_buffers.writers import TensorDictRoundRobinWriter
 from torchrl.envs.transforms import Compose, Transform
 
+from torchrl_herdt.data.proportional_sampler import ProportionalSampler
 from torchrl_herdt.goals import SparseGoalReward
 
 __all__ = ["HERRelabelTransform", "make_her_replay_buffer"]
@@ -116,6 +117,16 @@ def _episode_layout(done: torch.Tensor, traj: torch.Tensor | None) -> dict[str, 
         "steps_left": last - pos,
         "complete": done_s[last],
     }
+
+
+def _row_done(done: torch.Tensor, n: int) -> torch.Tensor:
+    """``[n]`` end-of-episode flags of ``n`` flat rows (any trailing dims of the flag reduced)."""
+    return done.reshape(n, -1).any(-1)
+
+
+def _row_traj(traj: torch.Tensor | None, n: int) -> torch.Tensor | None:
+    """``[n]`` trajectory ids of ``n`` flat rows, or ``None``."""
+    return None if traj is None else traj.reshape(n, -1)[:, 0]
 
 
 _RAND_HIGH = 2**62
@@ -353,14 +364,10 @@ class HERRelabelTransform(Transform):
                 )
 
     def _flat_done(self, td: TensorDictBase) -> torch.Tensor:
-        done = self._get(td, self.done_key)
-        return done.reshape(td.numel(), -1).any(-1)
+        return _row_done(self._get(td, self.done_key), td.numel())
 
     def _flat_traj(self, td: TensorDictBase) -> torch.Tensor | None:
-        if self.traj_key is None:
-            return None
-        traj = td.get(self.traj_key, None)
-        return None if traj is None else traj.reshape(td.numel(), -1)[:, 0]
+        return None if self.traj_key is None else _row_traj(td.get(self.traj_key, None), td.numel())
 
     # ------------------------------------------------------------------ relabelling core
     def _relabel(
@@ -647,8 +654,7 @@ def make_her_replay_buffer(
     storage = LazyTensorStorage(capacity, device=torch.device("cpu") if device is None else device)
     sampler, priority_key = RandomSampler(), "td_error"
     if energy is not None:
-        from torchrl_herdt.data.proportional_sampler import ProportionalSampler
-        from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
+        from torchrl_herdt.transforms.energy import EpisodeEnergyTransform  # energy.py imports this module
 
         if not isinstance(energy, EpisodeEnergyTransform):
             raise TypeError(f"energy must be an EpisodeEnergyTransform, got {type(energy).__name__}.")
