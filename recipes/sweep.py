@@ -216,8 +216,7 @@ def main(argv=None) -> None:
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
-    roots = args.root if args.aggregate else [root]
-    print(aggregate(roots, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
+    print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
 
 
 if __name__ == "__main__":

@@ -77,18 +77,18 @@ class ProportionalSampler(Sampler):
         return self._max_priority
 
     def extend(self, index: torch.Tensor) -> None:
-        self._set(index, self._max_priority)
+        self._set(self._rows(index), self._max_priority)
 
     def add(self, index: int) -> None:
-        self._set(index, self._max_priority)
+        self._set(self._rows(index), self._max_priority)
 
     def mark_update(self, index, *, storage: Storage | None = None) -> None:
-        self._set(index, self._max_priority)
+        self._set(self._rows(index), self._max_priority)
 
     @torch.no_grad()
     def update_priority(self, index, priority, *, storage: Storage | None = None) -> None:
         """Sets the priorities of the rows at ``index`` (a number, or one per row)."""
-        index = torch.as_tensor(index, dtype=torch.long).reshape(-1)
+        index = self._rows(index)
         priority = torch.as_tensor(priority, dtype=torch.float64).detach().cpu().reshape(-1)
         if priority.numel() not in (1, index.numel()):
             raise ValueError(
@@ -100,10 +100,14 @@ class ProportionalSampler(Sampler):
             self._max_priority = max(self._max_priority, float(priority.max()))
         self._set(index, priority)
 
-    def _set(self, index, priority) -> None:
+    def _rows(self, index) -> torch.Tensor:
+        """``index`` as a flat long tensor on the CPU, checked against the capacity."""
         index = torch.as_tensor(index, dtype=torch.long).reshape(-1).cpu()
         if index.numel() and (int(index.min()) < 0 or int(index.max()) >= self._max_capacity):
             raise IndexError(f"{type(self).__name__}: row index out of [0, {self._max_capacity}).")
+        return index
+
+    def _set(self, index: torch.Tensor, priority) -> None:
         self._priority[index] = priority
         self._cumsum = None
 
