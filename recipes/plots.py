@@ -88,13 +88,19 @@ def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None 
 
 
 def plot_success_bands(
-    curves: Mapping[str, Mapping[str, Sequence[np.ndarray]]], path: Path, *, title: str = ""
+    curves: Mapping[str, Mapping[str, Sequence[np.ndarray]]],
+    path: Path,
+    *,
+    title: str = "",
+    ylabel: str = "test success rate",
+    ylim: tuple[float, float] | None = (-0.02, 1.02),
 ) -> None:
     """Figs. 6-8 analogue: per panel (task), per label (algorithm / ablation), the mean success
     over seeds (line) and the inter-quartile range (band).
 
-    ``curves[panel][label]`` is a list of per-seed success arrays indexed by cycle; runs of
-    different lengths are cut to the shortest.
+    ``curves[panel][label]`` is a list of per-seed arrays indexed by cycle; runs of different
+    lengths are cut to the shortest. ``ylim=None`` leaves the y-axis to the data (a metric
+    that is not a rate).
     """
     panels = list(curves)
     fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6), squeeze=False)
@@ -107,8 +113,9 @@ def plot_success_bands(
             ax.fill_between(x, np.percentile(data, 25, 0), np.percentile(data, 75, 0), alpha=0.25)
         ax.set_title(panel)
         ax.set_xlabel("cycle")
-        ax.set_ylabel("test success rate")
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel(ylabel)
+        if ylim is not None:
+            ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     if title:

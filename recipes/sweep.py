@@ -12,6 +12,9 @@ Usage::
     python recipes/sweep.py --root runs/push --aggregate
     # an ablation figure from variants that share a root, at an equal budget
     python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60
+    # the same runs through another metrics.csv column, e.g. success on the curriculum's own goals
+    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7-train \\
+        --metric train_success_rate --max-cycles 60
     # one figure (a panel per task) and one table from several sweeps' roots
     python recipes/sweep.py --root runs/push runs/reach --aggregate --labels her herdt --out runs/all --name fig6
 
@@ -44,6 +47,12 @@ from recipes.config import PRESETS, parse_config
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
 TRAIN = Path(__file__).resolve().parent / "train.py"
+METRIC_LABELS = {
+    "success_rate": "test success rate",
+    "train_success_rate": "training success (curriculum goals)",
+    "curriculum_done": "tracks handed over",
+    "curriculum_q": "critic Q at the curriculum goals",
+}
 
 
 def plan_runs(root: Path, tasks, variants: dict[str, list[str]], seeds, extra: list[str]) -> list[dict]:
@@ -116,6 +125,7 @@ def aggregate(
     labels: Sequence[str] | None = None,
     name: str | None = None,
     max_cycles: int | None = None,
+    metric: str = "success_rate",
 ) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
@@ -125,6 +135,8 @@ def aggregate(
 
     ``labels`` keeps only those variants, in that order (an ablation figure from a shared
     root); ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
+    ``metric`` is the ``metrics.csv`` column the figure shows (e.g. ``train_success_rate``,
+    ``curriculum_done``); the table always reports test success.
     """
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     if out is None:
@@ -155,11 +167,15 @@ def aggregate(
             # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
             known = run["task"] in PAPER_CYCLES and (settings is None or settings.get("goal_distribution") != "standard")
             paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
-            curves.setdefault(panel, {}).setdefault(run["label"], []).append([r["success_rate"] for r in rows])
+            if metric not in rows[0]:
+                raise ValueError(f"{run['out_dir']} logs no {metric!r}; its metrics.csv has {sorted(rows[0])}.")
+            curves.setdefault(panel, {}).setdefault(run["label"], []).append([r[metric] for r in rows])
             results.setdefault((panel, run["label"]), []).append(rows)
     out.mkdir(parents=True, exist_ok=True)
     if curves:
-        plots.plot_success_bands(curves, out / f"{name or 'success'}.png")
+        rate = metric.endswith("success_rate")
+        plots.plot_success_bands(curves, out / f"{name or 'success'}.png", ylabel=METRIC_LABELS.get(metric, metric),
+                                 ylim=(-0.02, 1.02) if rate else None)
     lines = [
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -197,6 +213,8 @@ def main(argv=None) -> None:
     parser.add_argument("--labels", nargs="+", default=None, help="with --aggregate: only these variants, in this order")
     parser.add_argument("--name", default=None, help="with --aggregate: figure and table file stem (default success / table)")
     parser.add_argument("--max-cycles", type=int, default=None, help="with --aggregate: cut runs to their first cycles")
+    parser.add_argument("--metric", default="success_rate",
+                        help="with --aggregate: the metrics.csv column to plot (the table stays on test success)")
     parser.add_argument("--out", type=Path, default=None,
                         help="with --aggregate: folder for the figure and the table (required for several roots)")
     parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
@@ -216,7 +234,8 @@ def main(argv=None) -> None:
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
-    print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles))
+    print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
+                    metric=args.metric))
 
 
 if __name__ == "__main__":

@@ -83,6 +83,21 @@ def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
         sweep.aggregate(root, labels=["n3"])
 
 
+def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_path, monkeypatch):
+    root = tmp_path / "abl"
+    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
+    drawn = {}
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves, **kw))
+    table = sweep.aggregate(root, metric="env_steps", name="steps")
+    assert drawn["curves"] == {"FetchPush": {"herdt": [[2500.0, 5000.0, 7500.0]]}}
+    assert drawn["ylim"] is None and drawn["ylabel"] == "env_steps"  # not a rate: the axis follows the data
+    assert table.splitlines()[2].split(" | ")[4] == "0.95"  # final test success, whatever the figure shows
+    sweep.aggregate(root, metric="success_rate")
+    assert drawn["ylim"] == (-0.02, 1.02) and drawn["ylabel"] == "test success rate"
+    with pytest.raises(ValueError, match="logs no 'curriculum_q'"):
+        sweep.aggregate(root, metric="curriculum_q")
+
+
 def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
     _fake_sweep(tmp_path / "push", "FetchPush", {"her": [0.0, 0.1], "herdt": [0.2, 0.9]})
     _fake_sweep(tmp_path / "reach", "FetchReach", {"her": [0.5, 1.0], "herdt": [0.9, 1.0]})
