@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import fcntl
 import json
+import os
 import subprocess
 import sys
 import time
@@ -84,6 +86,24 @@ def run_one(run: dict, time_limit: float | None) -> str:
         except subprocess.TimeoutExpired:
             return f"{out_dir.name}: stopped at the time limit (resumable)"
     return f"{out_dir.name}: exit {proc.returncode}"
+
+
+def register_runs(root: Path, runs: list[dict]) -> None:
+    """Adds ``runs`` to ``<root>/sweep.json``, replacing entries with the same ``out_dir``.
+
+    Several sweeps may share a root (one per variant, started side by side): the lock makes
+    their read-modify-write one at a time, and the atomic replace means an aggregate never
+    reads a half-written file.
+    """
+    root.mkdir(parents=True, exist_ok=True)
+    index = root / "sweep.json"
+    with open(root / ".sweep.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        known = json.loads(index.read_text())["runs"] if index.exists() else []
+        names = {r["out_dir"] for r in runs}
+        tmp = index.with_suffix(f".tmp{os.getpid()}")
+        tmp.write_text(json.dumps({"runs": [r for r in known if r["out_dir"] not in names] + runs}, indent=1))
+        os.replace(tmp, index)
 
 
 def read_metrics(out_dir: Path) -> list[dict]:
@@ -227,10 +247,7 @@ def main(argv=None) -> None:
     if not args.aggregate:
         variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
         runs = plan_runs(root, args.tasks, variants, args.seeds, args.extra)
-        root.mkdir(parents=True, exist_ok=True)
-        known = json.loads((root / "sweep.json").read_text())["runs"] if (root / "sweep.json").exists() else []
-        names = {r["out_dir"] for r in runs}
-        (root / "sweep.json").write_text(json.dumps({"runs": [r for r in known if r["out_dir"] not in names] + runs}, indent=1))
+        register_runs(root, runs)
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)

@@ -47,6 +47,27 @@ def test_sweep_rejects_a_bad_override_before_running(tmp_path):
     assert not (tmp_path / "s" / "sweep.json").exists()
 
 
+def _register(root, label):
+    for s in range(30):  # one at a time: many read-modify-writes to interleave with the other processes'
+        sweep.register_runs(root, [{"task": "T", "label": label, "seed": s, "out_dir": f"{root}/T-{label}-seed{s}", "args": []}])
+
+
+def test_sweeps_sharing_a_root_keep_each_others_runs(tmp_path):
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")  # the workers only touch files
+    procs = [ctx.Process(target=_register, args=(tmp_path, f"v{i}")) for i in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert all(p.exitcode == 0 for p in procs)
+    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
+    assert sorted({r["label"] for r in runs}) == ["v0", "v1", "v2", "v3"] and len(runs) == 120
+    _register(tmp_path, "v0")  # registering again replaces, it does not duplicate
+    assert len(json.loads((tmp_path / "sweep.json").read_text())["runs"]) == 120
+
+
 def test_cycles_to_level_is_a_censored_median():
     reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
     never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0} for c in (1, 2, 3)]
