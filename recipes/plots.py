@@ -109,7 +109,7 @@ def plot_success_bands(
             n = min(len(r) for r in runs)
             data = np.stack([np.asarray(r[:n], dtype=float) for r in runs])
             x = np.arange(1, n + 1)
-            ax.plot(x, data.mean(0), label=f"{label} ({len(runs)} seeds)")
+            ax.plot(x, data.mean(0), label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
             ax.fill_between(x, np.percentile(data, 25, 0), np.percentile(data, 75, 0), alpha=0.25)
         ax.set_title(panel)
         ax.set_xlabel("cycle")
