@@ -11,7 +11,7 @@ Usage::
     # figures and the table from whatever has finished so far
     python recipes/sweep.py --root runs/push --aggregate
     # an ablation figure from variants that share a root, at an equal budget
-    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60
+    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60 --seeds 0 1
     # the same runs through another metrics.csv column, e.g. success on the curriculum's own goals
     python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7-train \\
         --metric train_success_rate --max-cycles 60
@@ -146,6 +146,7 @@ def aggregate(
     name: str | None = None,
     max_cycles: int | None = None,
     metric: str = "success_rate",
+    seeds: Sequence[int] | None = None,
 ) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
@@ -154,7 +155,8 @@ def aggregate(
     go to ``out``, which defaults to the root when there is only one.
 
     ``labels`` keeps only those variants, in that order (an ablation figure from a shared
-    root); ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
+    root); ``seeds`` keeps only those seeds (compare variants on the same seeds);
+    ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
     ``metric`` is the ``metrics.csv`` column the figure shows (e.g. ``train_success_rate``,
     ``curriculum_done``); the table always reports test success.
     """
@@ -174,6 +176,8 @@ def aggregate(
             where = ", ".join(map(str, roots))
             raise ValueError(f"{where} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
         runs = [r for r in runs if r["label"] in labels]
+    if seeds is not None:
+        runs = [r for r in runs if r["seed"] in set(seeds)]
     order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
     runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
     curves: dict[str, dict[str, list]] = {}
@@ -224,7 +228,8 @@ def main(argv=None) -> None:
     parser.add_argument("--root", type=Path, nargs="+", required=True,
                         help="the sweep's folder; with --aggregate, one or more sweeps' folders")
     parser.add_argument("--tasks", nargs="+", default=["FetchPush"])
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--seeds", nargs="+", type=int, default=None,
+                        help="default 0 1 2; with --aggregate: only these seeds (default all)")
     parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
                         help="a named set of overrides; default: her and herdt")
     parser.add_argument("--jobs", type=int, default=1, choices=(1, 2))
@@ -246,13 +251,13 @@ def main(argv=None) -> None:
     root: Path = args.root[0]
     if not args.aggregate:
         variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
-        runs = plan_runs(root, args.tasks, variants, args.seeds, args.extra)
+        runs = plan_runs(root, args.tasks, variants, args.seeds or [0, 1, 2], args.extra)
         register_runs(root, runs)
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric))
+                    metric=args.metric, seeds=args.seeds if args.aggregate else None))
 
 
 if __name__ == "__main__":

@@ -104,6 +104,19 @@ def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
         sweep.aggregate(root, labels=["n3"])
 
 
+def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
+    root = tmp_path / "abl"
+    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6]})
+    runs = json.loads((root / "sweep.json").read_text())["runs"]
+    seed1 = dict(runs[0], seed=1, out_dir=str(root / "FetchPush-herdt-seed1"))
+    (root / "FetchPush-herdt-seed1").mkdir()
+    (root / "FetchPush-herdt-seed1" / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,2500,1.0\n")
+    (root / "sweep.json").write_text(json.dumps({"runs": runs + [seed1]}))
+    seeds_and_final = lambda table: [r.split(" | ")[2:5] for r in table.splitlines() if r.startswith("| FetchPush")]
+    assert seeds_and_final(sweep.aggregate(root)) == [["2", "1", "0.55"]]  # both seeds, cut to 1 cycle
+    assert seeds_and_final(sweep.aggregate(root, seeds=[0])) == [["1", "2", "0.60"]]
+
+
 def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_path, monkeypatch):
     root = tmp_path / "abl"
     _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
