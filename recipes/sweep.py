@@ -177,7 +177,8 @@ def aggregate(
             raise ValueError(f"{where} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
         runs = [r for r in runs if r["label"] in labels]
     if seeds is not None:
-        runs = [r for r in runs if r["seed"] in set(seeds)]
+        keep = set(seeds)
+        runs = [r for r in runs if r["seed"] in keep]
     order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
     runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
     curves: dict[str, dict[str, list]] = {}
