@@ -70,7 +70,9 @@ def test_inside_collector_with_weight_sync():
 
     grid = GoalGrid([-1.0, -1.0], 0.1)
     policy = TreePolicy(_tree(), grid)
-    collector = Collector(_point_env, _actor(policy), frames_per_batch=20, total_frames=40)
+    # The tree policy is stateless: no InitTracker or primer for the collector to add.
+    collector = Collector(_point_env, _actor(policy), frames_per_batch=20, total_frames=40,
+                          auto_register_policy_transforms=False)
     batches = list(collector)
     assert len(batches) == 2 and batches[0].numel() == 20
     got, _ = policy.act(batches[0]["achieved_goal"])
