@@ -15,6 +15,8 @@ Usage::
     # the same runs through another metrics.csv column, e.g. success on the curriculum's own goals
     python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7-train \\
         --metric train_success_rate --max-cycles 60
+    # one task's figure from a root that holds several tasks
+    python recipes/sweep.py --root runs/slide-pnp --aggregate --tasks FetchSlide --name slide
     # one figure (a panel per task) and one table from several sweeps' roots
     python recipes/sweep.py --root runs/push runs/reach --aggregate --labels her herdt --out runs/all --name fig6
 
@@ -147,6 +149,7 @@ def aggregate(
     max_cycles: int | None = None,
     metric: str = "success_rate",
     seeds: Sequence[int] | None = None,
+    tasks: Sequence[str] | None = None,
 ) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
@@ -155,7 +158,8 @@ def aggregate(
     go to ``out``, which defaults to the root when there is only one.
 
     ``labels`` keeps only those variants, in that order (an ablation figure from a shared
-    root); ``seeds`` keeps only those seeds (compare variants on the same seeds);
+    root); ``seeds`` keeps only those seeds (compare variants on the same seeds) and ``tasks``
+    only those tasks (one task's figure from a root shared by several);
     ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
     ``metric`` is the ``metrics.csv`` column the figure shows (e.g. ``train_success_rate``,
     ``curriculum_done``); the table always reports test success.
@@ -176,6 +180,12 @@ def aggregate(
             where = ", ".join(map(str, roots))
             raise ValueError(f"{where} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
         runs = [r for r in runs if r["label"] in labels]
+    if tasks is not None:
+        unknown = set(tasks) - {r["task"] for r in runs}
+        if unknown:
+            where = ", ".join(map(str, roots))
+            raise ValueError(f"{where} has no runs of {sorted(unknown)}; it has {sorted({r['task'] for r in runs})}.")
+        runs = [r for r in runs if r["task"] in tasks]
     if seeds is not None:
         keep = set(seeds)
         runs = [r for r in runs if r["seed"] in keep]
@@ -228,7 +238,8 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, nargs="+", required=True,
                         help="the sweep's folder; with --aggregate, one or more sweeps' folders")
-    parser.add_argument("--tasks", nargs="+", default=["FetchPush"])
+    parser.add_argument("--tasks", nargs="+", default=None,
+                        help="default FetchPush; with --aggregate: only these tasks (default all)")
     parser.add_argument("--seeds", nargs="+", type=int, default=None,
                         help="default 0 1 2; with --aggregate: only these seeds (default all)")
     parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
@@ -252,13 +263,14 @@ def main(argv=None) -> None:
     root: Path = args.root[0]
     if not args.aggregate:
         variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
-        runs = plan_runs(root, args.tasks, variants, args.seeds or [0, 1, 2], args.extra)
+        runs = plan_runs(root, args.tasks or ["FetchPush"], variants, args.seeds or [0, 1, 2], args.extra)
         register_runs(root, runs)
         with ThreadPoolExecutor(args.jobs) as pool:
             for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
                 print(message, flush=True)
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, seeds=args.seeds if args.aggregate else None))
+                    metric=args.metric, seeds=args.seeds if args.aggregate else None,
+                    tasks=args.tasks if args.aggregate else None))
 
 
 if __name__ == "__main__":

@@ -117,6 +117,23 @@ def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
     assert seeds_and_final(sweep.aggregate(root, seeds=[0])) == [["1", "2", "0.60"]]
 
 
+def test_aggregate_keeps_only_the_requested_tasks(tmp_path, monkeypatch):
+    root = tmp_path / "mixed"
+    _fake_sweep(root, "FetchPush", {"her": [0.0, 0.1]})
+    push = json.loads((root / "sweep.json").read_text())["runs"]
+    _fake_sweep(root, "FetchSlide", {"her": [0.2, 0.3]})  # rewrites sweep.json with Slide alone
+    slide = json.loads((root / "sweep.json").read_text())["runs"]
+    (root / "sweep.json").write_text(json.dumps({"runs": push + slide}))
+    drawn = {}
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves))
+    tasks = lambda table: [r.split(" | ")[0] for r in table.splitlines() if r.startswith("| Fetch")]
+    assert tasks(sweep.aggregate(root)) == ["| FetchPush", "| FetchSlide"]
+    assert tasks(sweep.aggregate(root, tasks=["FetchSlide"])) == ["| FetchSlide"]
+    assert list(drawn["curves"]) == ["FetchSlide"]  # one panel
+    with pytest.raises(ValueError, match="no runs of \\['FetchReach'\\]"):
+        sweep.aggregate(root, tasks=["FetchReach"])
+
+
 def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_path, monkeypatch):
     root = tmp_path / "abl"
     _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
