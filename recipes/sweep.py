@@ -140,6 +140,15 @@ def first_cycle_at(rows: list[dict], level: float):
     return None
 
 
+def _keep(runs: list[dict], field: str, wanted: Sequence, missing: str) -> list[dict]:
+    """The runs whose ``field`` is one of ``wanted``; a wanted value no run has is an error."""
+    have = {r[field] for r in runs}
+    unknown = set(wanted) - have
+    if unknown:
+        raise ValueError(f"{missing} {sorted(unknown)}; it has {sorted(have)}.")
+    return [r for r in runs if r[field] in wanted]
+
+
 def aggregate(
     root: Path | Sequence[Path],
     *,
@@ -174,18 +183,11 @@ def aggregate(
         if not (r / "sweep.json").is_file():
             raise FileNotFoundError(f"{r} holds no sweep.json: it is not the root of a sweep.")
         runs += json.loads((r / "sweep.json").read_text())["runs"]
+    where = ", ".join(map(str, roots))
     if labels is not None:
-        unknown = set(labels) - {r["label"] for r in runs}
-        if unknown:
-            where = ", ".join(map(str, roots))
-            raise ValueError(f"{where} has no runs labelled {sorted(unknown)}; it has {sorted({r['label'] for r in runs})}.")
-        runs = [r for r in runs if r["label"] in labels]
+        runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
     if tasks is not None:
-        unknown = set(tasks) - {r["task"] for r in runs}
-        if unknown:
-            where = ", ".join(map(str, roots))
-            raise ValueError(f"{where} has no runs of {sorted(unknown)}; it has {sorted({r['task'] for r in runs})}.")
-        runs = [r for r in runs if r["task"] in tasks]
+        runs = _keep(runs, "task", tasks, f"{where} has no runs of")
     if seeds is not None:
         keep = set(seeds)
         runs = [r for r in runs if r["seed"] in keep]
