@@ -25,6 +25,8 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
+from torchrl_herdt.goals import episode_progress
+
 
 def episode_table(
     run_dir: Path, *, episode_len: int = 50, warmup_steps: int | None = None, episodes_per_cycle: int | None = None
@@ -56,10 +58,7 @@ def episode_table(
     goal = td["desired_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)[:, 0]
     success = td["next", "is_success"][: n_ep * episode_len].reshape(n_ep, episode_len)[:, -1]
     start, end = ag[:, 0], ag_next[:, -1]
-    moved = (end - start).norm(dim=-1)
-    to_goal = goal - start
-    direction = to_goal / to_goal.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-    towards_goal = ((end - start) * direction).sum(-1)
+    moved, towards_goal = episode_progress(start, end, goal)
     # block 0 = warm-up episodes, block c = training cycle c
     warm_eps = warmup_steps // episode_len
     block = torch.where(

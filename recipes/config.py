@@ -83,6 +83,13 @@ class Config:
     # "uniform", or "energy": episodes drawn in proportion to the energy the object gained
     # (energy-based prioritisation, on by default in the HGG codebase the authors forked)
     replay_priority: str = "uniform"
+    # The reference-faithful switches (the authors' HGG-based code does the second of each):
+    # what feeds the normaliser after each round: "episode", every transition of the new
+    # episodes (the HER baselines), or "buffer", one HER-relabelled batch_size sample drawn
+    # from the buffer (observations and next observations with the relabelled goal)
+    normalizer_feed: str = "episode"
+    init: str = "torch"  # "torch" (PyTorch's default) or "xavier" (Xavier-uniform, zero biases)
+    clip_placement: str = "target"  # "target": clip(r + gamma Q'); "bootstrap": r + gamma clip(Q')
     hidden_size: int = 256
     # machinery
     device: str = "cpu"
@@ -113,6 +120,20 @@ PRESETS: dict[str, dict[str, Any]] = {
         "herdt": {"num_tracks": 25, "population": 20, "generations": 10, "episodes_per_evaluation": 10},
     },
 }
+
+
+# The workers-equivalent protocol: WORKERS episodes side by side per round in one batched
+# env, then updates_per_episode updates of batch WORKERS x 256 (what averaging the
+# gradients of WORKERS HER workers amounts to), one target update per round. The samples
+# per env step equal the single-worker protocol's (20 x 256 per episode); published
+# DDPG+HER curves on the object tasks come from 8-19 such workers. ``preset=FetchPush-workers``
+# is the task's preset under it, over a budget of ~500k env steps for Push.
+WORKERS = 8
+_WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
+_WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
+PRESETS.update(
+    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles} for task, cycles in _WORKERS_CYCLES.items()}
+)
 
 
 def parse_config(argv: Sequence[str] = ()) -> Config:
@@ -166,6 +187,13 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
     if cfg.replay_priority not in ("uniform", "energy"):
         raise ValueError(f"replay_priority must be 'uniform' or 'energy', got {cfg.replay_priority!r}.")
+    for name, valid in (
+        ("normalizer_feed", ("episode", "buffer")),
+        ("init", ("torch", "xavier")),
+        ("clip_placement", ("target", "bootstrap")),
+    ):
+        if getattr(cfg, name) not in valid:
+            raise ValueError(f"{name} must be one of {valid}, got {getattr(cfg, name)!r}.")
     if cfg.logger not in ("csv", "tensorboard"):
         raise ValueError(f"logger must be 'csv' or 'tensorboard', got {cfg.logger!r}.")
     h = cfg.herdt

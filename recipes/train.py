@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase, SerialEnv
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
@@ -40,7 +40,7 @@ if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m
 from recipes.config import Config, config_differences, config_hash, default_out_dir, parse_config
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from torchrl_herdt.goals import SparseGoalReward
+from torchrl_herdt.goals import SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
@@ -50,6 +50,7 @@ from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_bu
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
 EPISODE_LENGTH = 50
 THRESHOLD = 0.05
+MOVED_DISTANCE = 0.05  # an episode "moved the object" when its achieved goal moved this far (metres)
 
 
 # --------------------------------------------------------------------------- environments
@@ -76,10 +77,6 @@ def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBa
     return make_fetch_env(task, goal_distribution=goal_distribution, num_envs=num_envs)
 
 
-def make_env(cfg: Config, num_envs: int) -> EnvBase:
-    if num_envs == 1:
-        return make_base_env(cfg.task, cfg.goal_distribution)
-    return SerialEnv(num_envs, make_base_env, create_env_kwargs={"task": cfg.task, "goal_distribution": cfg.goal_distribution})
 
 
 def task_grid_dims(task: str) -> int:
@@ -252,9 +249,11 @@ def train(cfg: Config) -> dict:
     action_dim = probe.action_spec.shape[-1]
     probe.close()
     actor, critic, normalizer = make_ddpg_actor_critic(
-        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, device=device
+        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, device=device
     )
-    loss_module = HERDDPGLoss(actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2)
+    loss_module = HERDDPGLoss(
+        actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement
+    )
     target_updater = ForeachSoftUpdate(loss_module, tau=1.0 - cfg.polyak)
     # the fused kernel does the same Adam step as the default per-tensor loop on CPU, at a
     # third of its cost (0.9 vs 2.9 ms for both nets: benchmarks/RESULTS.md, DDPG section)
@@ -267,8 +266,10 @@ def train(cfg: Config) -> dict:
     energy = EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
     rb = make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy)
 
-    # environments: the curriculum (HERDT) sits on the training env only
-    train_env = make_env(cfg, cfg.num_envs)
+    # environments: the curriculum (HERDT) sits on the training env only. With num_envs > 1
+    # the copies step in this process as one batched env (the workers-equivalent protocol:
+    # num_envs episodes side by side per round, then the round's updates)
+    train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
     train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
     # one batched env for the test episodes: a policy call and a TorchRL step per time step
     # serve TEST_BATCH episodes at once
@@ -286,6 +287,8 @@ def train(cfg: Config) -> dict:
         train_env.train()
 
     env_steps = ckpt["env_steps"] if ckpt else 0
+    # the run's cumulative wall time (warm-up included), carried across resumes
+    wall_start = time.perf_counter() - (ckpt.get("wall_s", 0.0) if ckpt else 0.0)
     warmup_left = max(0, cfg.warmup_steps - env_steps)
     frames_per_batch = cfg.num_envs * EPISODE_LENGTH
     if curriculum is not None and warmup_left:
@@ -328,7 +331,7 @@ def train(cfg: Config) -> dict:
         while env_steps < cfg.warmup_steps:
             batch = next(collected)
             env_steps += batch.numel()
-            store(batch, rb, normalizer)
+            store(batch, rb, normalizer, cfg.normalizer_feed)
     if curriculum is not None:
         curriculum.train()
 
@@ -339,14 +342,20 @@ def train(cfg: Config) -> dict:
         cycles = tqdm(cycles, desc=f"{cfg.task} {cfg.algo} seed {cfg.seed}", initial=start_cycle, total=cfg.cycles)
     for cycle in cycles:
         t0 = time.perf_counter()
-        losses, train_success = [], []
+        losses, train_success, moved, towards = [], [], [], []
         for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
             batch = next(collected)
             env_steps += batch.numel()
             # success at the episode's last step, on the goal it was trained for (the
-            # curriculum goal under HERDT)
-            train_success.append(batch["next", "is_success"][..., -1].float().mean())
-            store(batch, rb, normalizer)
+            # curriculum goal under HERDT), and the leading indicators of a run that does not
+            # succeed yet: did the episode move the object (the achieved goal), which way
+            train_success.append(batch["next", "is_success"][..., -1].float().reshape(-1))
+            episode_moved, episode_towards = episode_progress(
+                batch["achieved_goal"][..., 0, :], batch["next", "achieved_goal"][..., -1, :], batch["desired_goal"][..., 0, :]
+            )
+            moved.append(episode_moved.reshape(-1))
+            towards.append(episode_towards.reshape(-1))
+            store(batch, rb, normalizer, cfg.normalizer_feed)
             for _ in range(cfg.updates_per_episode):
                 sample = rb.sample().to(device)
                 loss = loss_module(sample)
@@ -364,11 +373,14 @@ def train(cfg: Config) -> dict:
             "cycle": cycle + 1,
             "env_steps": env_steps,
             "success_rate": round(success, 4),
-            "train_success_rate": round(float(torch.stack(train_success).mean()), 4),
+            "train_success_rate": round(float(torch.cat(train_success).mean()), 4),
+            "moved_5cm": round(float((torch.cat(moved) > MOVED_DISTANCE).float().mean()), 4),
+            "towards_goal_cm": round(100 * float(torch.cat(towards).mean()), 3),
             "loss_actor": float(torch.stack([l["loss_actor"] for l in losses]).mean()) if losses else float("nan"),
             "loss_value": float(torch.stack([l["loss_value"] for l in losses]).mean()) if losses else float("nan"),
             "train_time_s": round(train_time, 2),
             "cycle_time_s": round(time.perf_counter() - t0, 2),
+            "wall_s": round(time.perf_counter() - wall_start, 1),
         }
         if curriculum is not None:
             goals = curriculum.pop_issued_goals()
@@ -385,6 +397,7 @@ def train(cfg: Config) -> dict:
             "config": dataclasses.asdict(cfg),
             "cycle": cycle + 1,
             "env_steps": env_steps,
+            "wall_s": row["wall_s"],
             "actor": actor.state_dict(),
             "critic": critic.state_dict(),
             "loss": loss_module.state_dict(),
@@ -419,11 +432,24 @@ def train(cfg: Config) -> dict:
     }
 
 
-def store(batch: TensorDictBase, rb, normalizer) -> None:
-    """Adds a collector batch of whole episodes to the buffer and the normaliser statistics."""
+def store(batch: TensorDictBase, rb, normalizer, feed: str) -> None:
+    """Adds a collector batch of whole episodes to the buffer, then feeds the normaliser.
+
+    ``feed="episode"``: every transition of the new episodes (observation, desired and
+    achieved goal). ``feed="buffer"``: one HER-relabelled sample from the buffer, as the
+    authors' code does after each episode: the observations and next observations, each
+    with its relabelled goal, so the goal statistics see the goals the networks train on.
+    """
     batch = batch.reshape(-1)
-    normalizer.update(batch)
     rb.extend(batch)
+    if feed == "episode":
+        normalizer.update(batch)
+        return
+    sample = rb.sample()
+    goal = sample["desired_goal"]
+    normalizer.update_tensors(
+        torch.cat([sample["observation"], sample["next", "observation"]]), torch.cat([goal, goal])
+    )
 
 
 def _load_warmup(out_dir: Path):

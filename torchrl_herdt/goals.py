@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["goal_distance", "SparseGoalReward"]
+__all__ = ["goal_distance", "episode_progress", "SparseGoalReward"]
 
 
 def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
@@ -26,6 +26,37 @@ def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> to
             f"{tuple(achieved_goal.shape)} and {tuple(desired_goal.shape)}."
         )
     return torch.linalg.vector_norm(achieved_goal - desired_goal, dim=-1)
+
+
+def episode_progress(
+    start_goal: torch.Tensor, end_goal: torch.Tensor, desired_goal: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """How far each episode moved its achieved goal, and how much of that went towards its goal.
+
+    The leading indicators of a manipulation run that has not succeeded yet: HER can only
+    relabel goals the object reached, so episodes must first move it (``moved``), then
+    move it the right way (``towards``: the displacement projected on the line from where
+    it started to the desired goal; positive towards it).
+
+    Args:
+        start_goal (torch.Tensor): achieved goal at each episode's first step, ``[..., goal_dim]``.
+        end_goal (torch.Tensor): achieved goal after its last step, same shape.
+        desired_goal (torch.Tensor): the goal the episode pursued, same shape.
+
+    Returns:
+        ``(moved, towards)``, two tensors of shape ``[...]`` in the goals' units.
+
+    Examples:
+        >>> start = torch.zeros(2, 3)
+        >>> end = torch.tensor([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])
+        >>> moved, towards = episode_progress(start, end, torch.tensor([[1.0, 0.0, 0.0]]).expand(2, 3))
+        >>> moved, towards
+        (tensor([0.1000, 0.2000]), tensor([0.1000, 0.0000]))
+    """
+    displacement = end_goal - start_goal
+    to_goal = desired_goal - start_goal
+    direction = to_goal / torch.linalg.vector_norm(to_goal, dim=-1, keepdim=True).clamp_min(1e-6)
+    return torch.linalg.vector_norm(displacement, dim=-1), (displacement * direction).sum(-1)
 
 
 class SparseGoalReward:

@@ -156,3 +156,20 @@ def test_tensor_output_module_matches_tensordict_module():
     # out-of-place use still goes through TensorDictModule's own path
     out = ours(td.clone(), tensordict_out=TensorDict(batch_size=[4]))
     assert set(out.keys(True, True)) == {("nested", "y")}
+
+
+def test_xavier_init_gives_xavier_weights_and_zero_biases():
+    torch.manual_seed(0)
+    actor, critic, _ = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(64, 64), init="xavier")
+    layers = [m for net in (actor, critic) for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert len(layers) == 6
+    for layer in layers:
+        fan_out, fan_in = layer.weight.shape
+        bound = (6.0 / (fan_in + fan_out)) ** 0.5
+        assert layer.weight.abs().max() <= bound and layer.weight.abs().max() > 0.9 * bound
+        assert torch.count_nonzero(layer.bias) == 0
+    # PyTorch's default keeps non-zero biases
+    default, _, _ = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(64, 64))
+    assert any(torch.count_nonzero(m.bias) for m in default.modules() if isinstance(m, torch.nn.Linear))
+    with pytest.raises(ValueError, match="init"):
+        make_ddpg_actor_critic(OBS, GOAL, ACT, init="orthogonal")

@@ -45,15 +45,19 @@ def _nets(hidden=(8,), spread=30.0):
     return actor, critic, normalizer
 
 
-def _hand_losses(actor_net, critic_net, target_actor, target_critic, td, *, gamma, action_l2, clip):
+def _hand_losses(
+    actor_net, critic_net, target_actor, target_critic, td, *, gamma, action_l2, clip, placement="target"
+):
     obs, goal, act = td["observation"], td["desired_goal"], td["action"]
     nobs, ngoal = td["next", "observation"], td["next", "desired_goal"]
     r = td["next", "reward"].squeeze(-1)
     not_term = (~td["next", "terminated"]).float().squeeze(-1)
     with torch.no_grad():
         q_next = target_critic(nobs, ngoal, target_actor(nobs, ngoal)).squeeze(-1)
+        if clip and placement == "bootstrap":
+            q_next = q_next.clamp(-1 / (1 - gamma), 0.0)
         y = r + gamma * not_term * q_next
-        if clip:
+        if clip and placement == "target":
             y = y.clamp(-1 / (1 - gamma), 0.0)
     q = critic_net(obs, goal, act).squeeze(-1)
     loss_value = ((q - y) ** 2).mean()
@@ -88,6 +92,27 @@ def test_loss_matches_hand_computation(clip, action_l2):
         # the batch really exercises both clip bounds
         assert (exp_y == 0).any() and (exp_y == -10.0).any()
         assert out["target_value"].min() >= -10.0 and out["target_value"].max() <= 0.0
+
+
+def test_bootstrap_clip_placement_clips_only_the_bootstrapped_value():
+    torch.manual_seed(0)
+    actor, critic, normalizer = _nets()
+    normalizer.update(_batch(100))
+    gamma = 0.9
+    td = _batch(64, terminated=(torch.rand(64, 1) < 0.2))
+    target_actor, target_critic = copy.deepcopy(actor.module), copy.deepcopy(critic.module)
+    loss = HERDDPGLoss(actor, critic, gamma=gamma, clip_placement="bootstrap")
+    _, exp_value, exp_y = _hand_losses(
+        actor.module, critic.module, target_actor, target_critic, td,
+        gamma=gamma, action_l2=1.0, clip=True, placement="bootstrap",
+    )
+    out = loss(td.clone())
+    torch.testing.assert_close(out["target_value"], exp_y)
+    torch.testing.assert_close(out["loss_value"], exp_value)
+    # where Q' > 0 and r = -1 the placements differ: -1 here, clip(-1 + gamma Q') there
+    at_target = HERDDPGLoss(actor, critic, gamma=gamma)(td.clone())["target_value"]
+    assert not torch.equal(out["target_value"], at_target)
+    assert "clip_placement='bootstrap'" in repr(loss)
 
 
 def test_clip_and_l2_change_the_loss_exactly():
@@ -265,6 +290,7 @@ def test_nan_q_fails_early():
         ({"loss_function": "huber"}, ValueError, "loss_function"),
         ({"target_clip_range": (0.0, -1.0)}, ValueError, "target_clip_range"),
         ({"reduction": "max"}, ValueError, "reduction"),
+        ({"clip_placement": "reward"}, ValueError, "clip_placement"),
     ],
 )
 def test_bad_arguments(kwargs, exc, match):

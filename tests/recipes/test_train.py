@@ -217,3 +217,54 @@ def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
     from recipes.sweep import read_metrics
 
     assert [r["success_rate"] for r in read_metrics(tmp_path)] == [0.5, 0.7]  # the sweep reads such a file
+
+
+def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
+    common = ("task=Point2D", "goal_distribution=interval")
+    _run(tmp_path, *common, "cycles=1")
+    _run(tmp_path, *common, "cycles=2", "resume=true")
+    rows = _metrics(tmp_path / "run")
+    for row in rows:
+        assert 0.0 <= float(row["moved_5cm"]) <= 1.0
+        assert abs(float(row["towards_goal_cm"])) < 100 * 4  # within the point env's box
+    # wall time is the run's, carried over the resume: it grows by at least the cycle's time
+    walls = [float(r["wall_s"]) for r in rows]
+    assert walls[0] > 0 and walls[1] >= walls[0] + float(rows[1]["cycle_time_s"]) - 0.1
+
+
+def test_workers_protocol_plays_episodes_side_by_side_in_one_batched_env(tmp_path):
+    # 2 episodes per round, one target update and `updates_per_episode` updates per round
+    result, out = _run(tmp_path, "task=Point2D", "num_envs=2", "episodes_per_cycle=4")
+    assert [int(r["env_steps"]) for r in _metrics(out)] == [300, 500]
+    assert len(result["replay_buffer"]) == 500
+
+
+def test_workers_presets_scale_the_batch_with_the_episodes_per_round():
+    cfg = parse_config(["preset=FetchPush-workers"])
+    assert (cfg.task, cfg.goal_distribution) == ("FetchPush", "interval")
+    assert cfg.batch_size == cfg.num_envs * 256 and cfg.episodes_per_cycle % cfg.num_envs == 0
+    # the paper's single-worker protocol stays the task's plain preset
+    assert parse_config(["preset=FetchPush"]).num_envs == 1
+
+
+@pytest.mark.parametrize("feed", ["episode", "buffer"])
+def test_normalizer_feed(tmp_path, feed):
+    result, _ = _run(tmp_path, "task=Point2D", "cycles=1", f"normalizer_feed={feed}")
+    normalizer = result["actor"].module.normalizer
+    # 2 warm-up rounds + 2 training rounds of one 50-step episode each
+    if feed == "episode":
+        assert int(normalizer.observation.count) == 4 * 50
+        assert int(normalizer.goal.count) == 2 * 4 * 50  # desired and achieved goals
+    else:
+        # one relabelled buffer sample (batch_size 32) per round: observations and next
+        # observations, each with its goal
+        assert int(normalizer.observation.count) == int(normalizer.goal.count) == 4 * 2 * 32
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [("normalizer_feed=all", "normalizer_feed"), ("init=orthogonal", "init"), ("clip_placement=none", "clip_placement")],
+)
+def test_bad_reference_switch_is_rejected(override, message):
+    with pytest.raises(ValueError, match=message):
+        parse_config([override])

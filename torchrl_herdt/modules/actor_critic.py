@@ -56,6 +56,10 @@ class TensorOutputModule(TensorDictModule):
         return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
 
 
+#: Names accepted by ``make_ddpg_actor_critic(init=...)``.
+INITIALISATIONS: tuple[str, ...] = ("torch", "xavier")
+
+
 def _mlp(in_features: int, hidden_sizes: Sequence[int], out_features: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     for size in hidden_sizes:
@@ -158,6 +162,7 @@ def make_ddpg_actor_critic(
     achieved_goal_key: NestedKey = "achieved_goal",
     action_key: NestedKey = "action",
     value_key: NestedKey = "state_action_value",
+    init: str = "torch",
     device: torch.device | str | None = None,
 ) -> tuple[TensorOutputModule, TensorOutputModule, GoalObservationNormalizer]:
     """Builds the HER-paper goal-conditioned DDPG actor and critic sharing one normaliser.
@@ -193,6 +198,9 @@ def make_ddpg_actor_critic(
             Defaults to ``"achieved_goal"``.
         action_key (NestedKey, optional): defaults to ``"action"``.
         value_key (NestedKey, optional): defaults to ``"state_action_value"``.
+        init (str, optional): weight initialisation of every linear layer: ``"torch"``
+            (PyTorch's default, Kaiming-uniform) or ``"xavier"`` (Xavier-uniform weights and
+            zero biases, what the authors' HGG-based code uses). Defaults to ``"torch"``.
         device (torch.device, optional): where the networks live. Defaults to ``None``.
 
     Returns:
@@ -225,6 +233,8 @@ def make_ddpg_actor_critic(
         raise ValueError(f"hidden_sizes must be positive ints, got {hidden_sizes!r}.")
     if not max_action > 0:
         raise ValueError(f"max_action must be > 0, got {max_action}.")
+    if init not in INITIALISATIONS:
+        raise ValueError(f"init must be one of {INITIALISATIONS}, got {init!r}.")
     goal_keys = (goal_key,) if achieved_goal_key is None else (goal_key, achieved_goal_key)
     normalizer = GoalObservationNormalizer(
         observation_dim,
@@ -241,6 +251,11 @@ def make_ddpg_actor_critic(
     critic_net = GoalConditionedCriticNet(
         normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action
     ).to(device)
+    if init == "xavier":
+        for layer in (*actor_net.modules(), *critic_net.modules()):
+            if isinstance(layer, nn.Linear):
+                nn.init.xavier_uniform_(layer.weight)
+                nn.init.zeros_(layer.bias)
     actor = TensorOutputModule(
         actor_net, in_keys=[observation_key, goal_key], out_keys=[action_key]
     )

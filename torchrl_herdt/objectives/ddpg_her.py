@@ -15,6 +15,10 @@ from torchrl.objectives.utils import distance_loss
 __all__ = ["HERDDPGLoss", "ForeachSoftUpdate"]
 
 
+#: Names accepted by ``HERDDPGLoss(clip_placement=...)``.
+CLIP_PLACEMENTS: tuple[str, ...] = ("target", "bootstrap")
+
+
 def _check_gamma(gamma) -> float:
     if isinstance(gamma, torch.Tensor):
         gamma = gamma.item()
@@ -62,6 +66,10 @@ class HERDDPGLoss(DDPGLoss):
         action_l2 (float, optional): weight (``>= 0``) of the action penalty.
             Defaults to ``1.0``.
         clip_target (bool, optional): clip the TD target. Defaults to ``True``.
+        clip_placement (str, optional): what is clipped: ``"target"`` clips the whole
+            target ``r + gamma * Q'`` (the HER baselines), ``"bootstrap"`` clips only the
+            bootstrapped value, ``r + gamma * clip(Q')`` (the authors' HGG-based code). The
+            two differ where ``Q' > 0`` and ``r = -1``. Defaults to ``"target"``.
         target_clip_range (tuple of float, optional): ``(low, high)`` used instead of
             ``(-1 / (1 - gamma), 0)`` for rewards other than ``{-1, 0}``. Defaults to ``None``.
         max_action (float, optional): action bound used to scale the penalty.
@@ -129,6 +137,7 @@ class HERDDPGLoss(DDPGLoss):
         gamma: float = 0.98,
         action_l2: float = 1.0,
         clip_target: bool = True,
+        clip_placement: str = "target",
         target_clip_range: tuple[float, float] | None = None,
         max_action: float = 1.0,
         check_finite: bool = True,
@@ -158,6 +167,8 @@ class HERDDPGLoss(DDPGLoss):
                     f"got {target_clip_range!r}."
                 )
             target_clip_range = (low, high)
+        if clip_placement not in CLIP_PLACEMENTS:
+            raise ValueError(f"clip_placement must be one of {CLIP_PLACEMENTS}, got {clip_placement!r}.")
         if reduction not in (None, "mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         super().__init__(
@@ -175,6 +186,7 @@ class HERDDPGLoss(DDPGLoss):
         self.gamma = gamma
         self.action_l2 = float(action_l2)
         self.clip_target = bool(clip_target)
+        self.clip_placement = clip_placement
         self._target_clip_range = target_clip_range
         self.max_action = float(max_action)
         self.check_finite = bool(check_finite)
@@ -268,11 +280,20 @@ class HERDDPGLoss(DDPGLoss):
             self.value_network(td_copy)
         pred_val = td_copy.get(value_key).squeeze(-1)
         with torch.no_grad():
+            low, high = self.target_clip_range
+            next_value = None
+            if self.clip_target and self.clip_placement == "bootstrap":
+                # the estimator's own target-net evaluation of Q'(s', pi'(s')), clipped, then
+                # handed back through value_estimate's public next_value argument
+                next_value = self.value_estimator._next_value(
+                    tensordict, self._cached_target_params, kwargs={}
+                ).clamp(low, high)
             target_value = self.value_estimator.value_estimate(
-                tensordict, target_params=self._cached_target_params
+                tensordict,
+                target_params=None if next_value is not None else self._cached_target_params,
+                next_value=next_value,
             ).squeeze(-1)
-            if self.clip_target:
-                low, high = self.target_clip_range
+            if self.clip_target and self.clip_placement == "target":
                 target_value = target_value.clamp(low, high)
         self._check_finite(pred_val, "critic prediction Q(s, a)")
         self._check_finite(target_value, "critic target")
@@ -324,6 +345,7 @@ class HERDDPGLoss(DDPGLoss):
     def extra_repr(self) -> str:
         return (
             f"gamma={self.gamma}, action_l2={self.action_l2}, clip_target={self.clip_target}, "
+            f"clip_placement={self.clip_placement!r}, "
             f"target_clip_range={self.target_clip_range}, max_action={self.max_action}, "
             f"loss_function={self.loss_function!r}, delay_actor={self.delay_actor}, "
             f"delay_value={self.delay_value}"
