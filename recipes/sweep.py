@@ -19,6 +19,9 @@ Usage::
     python recipes/sweep.py --root runs/slide-pnp --aggregate --tasks FetchSlide --name slide
     # one figure (a panel per task) and one table from several sweeps' roots
     python recipes/sweep.py --root runs/push runs/reach --aggregate --labels her herdt --out runs/all --name fig6
+    # commit a run's data (metrics.csv, config.yaml) under benchmarks/learning, then figure it
+    python recipes/sweep.py --root benchmarks/learning --publish runs/push/FetchPush-her-seed0
+    python recipes/sweep.py --root benchmarks/learning --aggregate --tasks FetchPush --out benchmarks/figures --name push
 
 Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
 when it already has a checkpoint, so re-running the same command continues a sweep that
@@ -32,6 +35,7 @@ import csv
 import fcntl
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -133,6 +137,60 @@ def panel_name(task: str, settings) -> str:
     return f"{task} ({', '.join(p for p in parts if p)})"
 
 
+# settings that make a protocol differ from the paper's, and the word each adds to its name
+_LEVER_WORDS = {
+    ("normalizer_feed", "buffer"): "bufferfeed",
+    ("init", "xavier"): "xavier",
+    ("clip_placement", "bootstrap"): "bootclip",
+    ("replay_priority", "energy"): "energy",
+}
+
+
+def protocol_name(settings) -> str:
+    """``single`` (the paper's one worker) or ``workers<N>``, then a word per non-default lever.
+
+    Examples: ``single``, ``workers8``, ``workers8-bufferfeed-xavier``.
+    """
+    num_envs = int(settings.get("num_envs", 1))
+    words = ["single" if num_envs == 1 else f"workers{num_envs}"]
+    words += [word for (key, value), word in _LEVER_WORDS.items() if settings.get(key) == value]
+    return "-".join(words)
+
+
+def run_name(settings) -> str:
+    """``<task>-<goals>-<algo>-<protocol>-seed<k>``: the folder a run's data is committed under."""
+    s = settings
+    return f"{s.task}-{s.goal_distribution}-{s.algo}-{protocol_name(s)}-seed{s.seed}"
+
+
+def discover_runs(root: Path) -> list[dict]:
+    """The runs in ``root``'s sub-folders that hold a ``config.yaml`` (committed learning data).
+
+    Each is labelled ``<algo>-<protocol>`` (the goal distribution goes into the panel name).
+    """
+    runs = []
+    for config in sorted(Path(root).glob("*/config.yaml")):
+        s = OmegaConf.load(config)
+        runs.append({"task": s.task, "label": f"{s.algo}-{protocol_name(s)}", "seed": int(s.seed), "out_dir": str(config.parent)})
+    return runs
+
+
+def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
+    """Copies each run's ``metrics.csv`` and ``config.yaml`` to ``dest/<run_name>/``: the small
+    files behind a learning figure, for committing (``benchmarks/learning``)."""
+    written = []
+    for run_dir in map(Path, run_dirs):
+        missing = [n for n in ("metrics.csv", "config.yaml") if not (run_dir / n).is_file()]
+        if missing:
+            raise FileNotFoundError(f"{run_dir} has no {' or '.join(missing)}: it is not a training run (yet).")
+        target = Path(dest) / run_name(OmegaConf.load(run_dir / "config.yaml"))
+        target.mkdir(parents=True, exist_ok=True)
+        for n in ("metrics.csv", "config.yaml"):
+            shutil.copyfile(run_dir / n, target / n)
+        written.append(target)
+    return written
+
+
 def first_cycle_at(rows: list[dict], level: float):
     for row in rows:
         if row["success_rate"] >= level:
@@ -180,9 +238,13 @@ def aggregate(
         out = roots[0]
     runs = []
     for r in roots:
-        if not (r / "sweep.json").is_file():
-            raise FileNotFoundError(f"{r} holds no sweep.json: it is not the root of a sweep.")
-        runs += json.loads((r / "sweep.json").read_text())["runs"]
+        if (r / "sweep.json").is_file():
+            runs += json.loads((r / "sweep.json").read_text())["runs"]
+            continue
+        found = discover_runs(r)  # a folder of committed run data (benchmarks/learning)
+        if not found:
+            raise FileNotFoundError(f"{r} holds no sweep.json and no run folders with a config.yaml.")
+        runs += found
     where = ", ".join(map(str, roots))
     if labels is not None:
         runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
@@ -256,8 +318,14 @@ def main(argv=None) -> None:
                         help="with --aggregate: the metrics.csv column to plot (the table stays on test success)")
     parser.add_argument("--out", type=Path, default=None,
                         help="with --aggregate: folder for the figure and the table (required for several roots)")
+    parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
+                        help="copy these runs' metrics.csv and config.yaml to <root>/<task>-<goals>-<algo>-<protocol>-seed<k>/")
     parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
     args = parser.parse_args(argv)
+    if args.publish:
+        for target in publish(args.publish, args.root[0]):
+            print(target)
+        return
     if not args.aggregate and len(args.root) != 1:
         parser.error("running a sweep takes one --root; several roots are only for --aggregate.")
     if args.aggregate and len(args.root) > 1 and args.out is None:

@@ -160,7 +160,7 @@ def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
     assert not (tmp_path / "push" / "fig6.md").exists()  # nothing written into the sweeps themselves
     with pytest.raises(ValueError, match="needs `out`"):
         sweep.aggregate([tmp_path / "push", tmp_path / "reach"])
-    with pytest.raises(FileNotFoundError, match="not the root of a sweep"):
+    with pytest.raises(FileNotFoundError, match="no sweep.json and no run folders"):
         sweep.aggregate([tmp_path / "push", tmp_path], out=out)
     with pytest.raises(SystemExit):  # a sweep runs in one root
         sweep.main(["--root", str(tmp_path / "a"), str(tmp_path / "b"), "--tasks", "Point2D"])
@@ -173,3 +173,34 @@ def test_panels_name_the_goal_distribution_and_a_non_uniform_replay():
     assert sweep.panel_name("FetchPush", OmegaConf.create({"goal_distribution": "interval"})) == "FetchPush (interval)"
     energy = OmegaConf.create({"goal_distribution": "interval", "replay_priority": "energy"})
     assert sweep.panel_name("FetchPush", energy) == "FetchPush (interval, energy replay)"
+
+
+def test_protocol_names_say_workers_and_every_non_default_lever():
+    from omegaconf import OmegaConf
+
+    from recipes.config import parse_config
+
+    settings = lambda *overrides: OmegaConf.structured(parse_config(list(overrides)))
+    assert sweep.protocol_name(settings("preset=FetchPush")) == "single"
+    assert sweep.protocol_name(settings("preset=FetchPush-workers")) == "workers8"
+    levers = settings("preset=FetchPush-workers", "normalizer_feed=buffer", "init=xavier", "clip_placement=bootstrap",
+                      "replay_priority=energy", "seed=2", "goal_distribution=standard")
+    assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
+
+
+def test_published_runs_aggregate_without_a_sweep_index(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    common = ["--root", str(runs), "--tasks", "Point2D", "--seeds", "0", "--variant", "her", "algo=her", "--"]
+    sweep.main([*common, *TINY, "goal_distribution=interval", "num_envs=2", "episodes_per_cycle=2"])
+    learning = tmp_path / "learning"
+    sweep.main(["--root", str(learning), "--publish", str(runs / "Point2D-her-seed0")])
+    published = learning / "Point2D-interval-her-workers2-seed0"
+    assert sorted(p.name for p in published.iterdir()) == ["config.yaml", "metrics.csv"]
+    assert published.joinpath("metrics.csv").read_text() == (runs / "Point2D-her-seed0" / "metrics.csv").read_text()
+    capsys.readouterr()
+    table = sweep.aggregate(learning, out=tmp_path / "figures", name="point")
+    rows = [r.split(" | ")[:3] for r in table.splitlines() if r.startswith("| Point2D")]
+    assert rows == [["| Point2D (interval)", "her-workers2", "1"]]
+    assert (tmp_path / "figures" / "point.png").stat().st_size > 0
+    with pytest.raises(FileNotFoundError, match="not a training run"):
+        sweep.publish([tmp_path], learning)
