@@ -9,10 +9,12 @@ this recipe keeps one explicit ``out_dir`` per run that ``resume=true`` continue
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
+import sys
 import json
 from dataclasses import dataclass, field
-from typing import Any, Optional, Sequence
+from typing import Any, NoReturn, Optional, Sequence
 
 from omegaconf import OmegaConf
 
@@ -20,86 +22,111 @@ FETCH_TASK_NAMES = ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace"
 POINT_TASK_NAMES = ("Point2D", "Point3D")
 
 
+def setting(default: Any, help: str):
+    """A config field with its one-line description (printed by ``--help``)."""
+    if isinstance(default, type):  # a nested settings dataclass
+        return field(default_factory=default, metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass
 class HERDTConfig:
     """Curriculum settings (used when ``algo=herdt``)."""
 
-    num_tracks: int = 50
-    step: Optional[float] = None  # metres; None = the task's preset (0.01, Slide 0.015)
-    c: float = -1.0
-    q_scale: Optional[float] = None  # None = 1 / (1 - gamma)
-    n_recursive: int = 1
-    feedback: bool = True
+    num_tracks: int = setting(50, "curriculum tracks: start/target pairs, one evolved tree each")
+    step: Optional[float] = setting(None, "curriculum goal increment in metres (None: the task's, 0.01; Slide 0.015)")
+    c: float = setting(-1.0, "Q-value feedback offset of Eq. 7")
+    q_scale: Optional[float] = setting(None, "Q normalisation of Eq. 7 (None: 1 / (1 - gamma))")
+    n_recursive: int = setting(1, "tree steps per curriculum update (the paper's recursive goals n)")
+    feedback: bool = setting(True, "scale each step by the critic's Q at the goal (Eq. 7); false: fixed steps")
     # "authors": cell = ceil(10 x) (10 cm cells in world coordinates, the authors' mapping);
-    # "fit": grid_cells cells over the start/target box, widened by grid_padding of its
-    # extent. None = "authors" on Fetch (world coordinates 0..2 m), "fit" on the point env.
-    grid: Optional[str] = None
-    grid_cells: int = 20
-    grid_padding: float = 0.1
-    # grid reward during evolution: "negative_distance" (-||s - g||, what the authors' code
-    # uses without obstacles; it evolves trees that reach far more targets than Eq. 5, see
-    # benchmarks/RESULTS.md) or "inverse_distance" (Eq. 5 as DESIGN 4.3 reads it)
-    grid_reward: str = "negative_distance"
-    # "cell": a track is done once its point is in the target's grid cell (else, with the
-    # authors' 10 cm cells, most tracks circle their target forever: benchmarks/RESULTS.md);
-    # "distance": only once within the success threshold (DESIGN 4.7 literally)
-    handover: str = "cell"
-    # "track": hand out the track's point p (DESIGN 4.7); "episode": hand out p - start added
-    # to the episode's own achieved goal at reset (the track's progress from this episode's
-    # object position; an ablation, see the transform's docstring)
-    anchor: str = "track"
-    population: int = 50
-    generations: Optional[int] = None  # None = 40 for 2-D grids, 50 for 3-D
-    episodes_per_evaluation: int = 50
+    # "fit": grid_cells cells over the start/target box, widened by grid_padding of its extent
+    grid: Optional[str] = setting(None, "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)")
+    grid_cells: int = setting(20, "cells per axis of a fit grid")
+    grid_padding: float = setting(0.1, "a fit grid's margin, as a share of the start/target box")
+    # -||s - g|| is what the authors' code uses without obstacles; it evolves trees that
+    # reach far more targets than Eq. 5 (benchmarks/RESULTS.md, warm-up quality)
+    grid_reward: str = setting("negative_distance", "grid reward during evolution: negative_distance or inverse_distance (Eq. 5)")
+    # with the authors' 10 cm cells most tracks circle their target forever under "distance"
+    handover: str = setting("cell", "a track is done when its point is in the target's cell (cell) or within the threshold (distance)")
+    anchor: str = setting("track", "hand out the track's point (track) or its progress added to the episode's start (episode)")
+    population: int = setting(50, "grammatical-evolution population per track")
+    generations: Optional[int] = setting(None, "generations (None: 40 for 2-D grids, 50 for 3-D)")
+    episodes_per_evaluation: int = setting(50, "leaf Q-learning episodes per individual")
 
 
 @dataclass
 class Config:
     """Everything a run depends on; ``out_dir`` holds its logs, checkpoint and figures."""
 
-    task: str = "FetchReach"
-    algo: str = "her"  # "her" or "herdt"
-    goal_distribution: str = "standard"  # "standard" or "interval" (the HGG protocol)
-    seed: int = 0
-    # protocol (DESIGN 4.10): a cycle = episodes_per_cycle episodes, updates after each
-    cycles: int = 15
-    episodes_per_cycle: int = 50
-    updates_per_episode: int = 20
-    batch_size: int = 256
-    warmup_steps: int = 10_000
-    test_rollouts: int = 100
-    num_envs: int = 1
-    # DDPG + HER (DESIGN 4.9)
-    buffer_size: int = 1_000_000
-    gamma: float = 0.98
-    polyak: float = 0.95
-    lr_actor: float = 1e-3
-    lr_critic: float = 1e-3
-    action_l2: float = 1.0
-    random_action_prob: float = 0.3
-    noise_std: float = 0.2
-    her_ratio: float = 0.8
-    her_strategy: str = "future"
-    # "uniform", or "energy": episodes drawn in proportion to the energy the object gained
-    # (energy-based prioritisation, on by default in the HGG codebase the authors forked)
-    replay_priority: str = "uniform"
-    # The reference-faithful switches (the authors' HGG-based code does the second of each):
-    # what feeds the normaliser after each round: "episode", every transition of the new
-    # episodes (the HER baselines), or "buffer", one HER-relabelled batch_size sample drawn
-    # from the buffer (observations and next observations with the relabelled goal)
-    normalizer_feed: str = "episode"
-    init: str = "torch"  # "torch" (PyTorch's default) or "xavier" (Xavier-uniform, zero biases)
-    clip_placement: str = "target"  # "target": clip(r + gamma Q'); "bootstrap": r + gamma clip(Q')
-    hidden_size: int = 256
+    task: str = setting("FetchReach", f"the task: one of {FETCH_TASK_NAMES + POINT_TASK_NAMES}")
+    algo: str = setting("her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)")
+    goal_distribution: str = setting("standard", "standard (the env's) or interval (the HGG protocol the paper uses)")
+    seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
+    # a cycle (the paper's epoch) = episodes_per_cycle episodes, updates after each round
+    cycles: int = setting(15, "training cycles (the paper's epochs)")
+    episodes_per_cycle: int = setting(50, "training episodes per cycle")
+    updates_per_episode: int = setting(20, "DDPG updates after each round of num_envs episodes")
+    batch_size: int = setting(256, "transitions per update")
+    warmup_steps: int = setting(10_000, "random-action steps that fill the buffer before any update")
+    test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each cycle")
+    num_envs: int = setting(1, "episodes played side by side per round in one batched env")
+    # DDPG + HER, the HER paper's values
+    buffer_size: int = setting(1_000_000, "replay capacity in transitions")
+    gamma: float = setting(0.98, "discount")
+    polyak: float = setting(0.95, "target networks: target <- polyak * target + (1 - polyak) * online, once per round")
+    lr_actor: float = setting(1e-3, "actor Adam learning rate")
+    lr_critic: float = setting(1e-3, "critic Adam learning rate")
+    action_l2: float = setting(1.0, "weight of the actor's action penalty")
+    random_action_prob: float = setting(0.3, "share of uniformly random actions while training")
+    noise_std: float = setting(0.2, "Gaussian action noise while training")
+    her_ratio: float = setting(0.8, "share of sampled transitions whose goal is relabelled")
+    her_strategy: str = setting("future", "HER relabelling: future, final or episode")
+    replay_priority: str = setting("uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)")
+    # The reference-faithful switches (the authors' HGG-based code does the second of each)
+    normalizer_feed: str = setting(
+        "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)"
+    )
+    init: str = setting("torch", "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)")
+    clip_placement: str = setting("target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)")
+    hidden_size: int = setting(256, "width of the 3 hidden layers of both networks")
     # machinery
-    device: str = "cpu"
-    threads: int = 1
-    logger: str = "csv"  # "csv" or "tensorboard"
-    out_dir: Optional[str] = None  # None = runs/<task>-<algo>-<goal_distribution>-seed<seed>
-    resume: bool = False
-    checkpoint_buffer: bool = True
-    progress: bool = True
-    herdt: HERDTConfig = field(default_factory=HERDTConfig)
+    device: str = setting("cpu", "torch device of the networks and the buffer")
+    threads: int = setting(1, "torch threads")
+    logger: str = setting("csv", "csv or tensorboard (pip install 'torchrl_herdt[tensorboard]')")
+    out_dir: Optional[str] = setting(None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>)")
+    resume: bool = setting(False, "continue the run in out_dir from its checkpoint")
+    checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
+    progress: bool = setting(True, "show a progress bar")
+    herdt: HERDTConfig = setting(HERDTConfig, "curriculum settings")
+
+
+def help_text() -> str:
+    """Every setting with its default and description, as ``python recipes/train.py --help`` prints it."""
+    lines = [
+        "usage: python recipes/train.py [preset=NAME ...] [key=value ...]",
+        "",
+        f"presets: {', '.join(PRESETS)}",
+        "",
+        "settings (key=value; nested as herdt.key=value):",
+    ]
+
+    def walk(cls, prefix: str) -> None:
+        for f in dataclasses.fields(cls):
+            if f.name == "herdt":
+                walk(HERDTConfig, f"{prefix}{f.name}.")
+                continue
+            default = f.default if f.default is not dataclasses.MISSING else None
+            lines.append(f"  {prefix + f.name:<30} {default!s:<20} {f.metadata.get('help', '')}")
+
+    walk(Config, "")
+    return "\n".join(lines)
+
+
+def setting_names() -> list[str]:
+    """Every valid ``key`` of a ``key=value`` override, nested ones dotted."""
+    top = [f.name for f in dataclasses.fields(Config) if f.name != "herdt"]
+    return top + [f"herdt.{f.name}" for f in dataclasses.fields(HERDTConfig)]
 
 
 # Per-task protocol presets: the paper's cycle counts, and the goal distribution its
@@ -139,6 +166,8 @@ PRESETS.update(
 def parse_config(argv: Sequence[str] = ()) -> Config:
     """Builds a :class:`Config` from ``key=value`` overrides; ``preset=NAME`` applies a preset first.
 
+    A key given twice takes its last value (a sweep's shared overrides after a variant's).
+
     Raises:
         ValueError: an unknown key, preset or value, or an override of the wrong type.
     """
@@ -146,7 +175,14 @@ def parse_config(argv: Sequence[str] = ()) -> Config:
     presets = [a.split("=", 1)[1] for a in argv if a.startswith("preset=")]
     bad = [a for a in overrides if "=" not in a]
     if bad:
-        raise ValueError(f"arguments must be key=value overrides, got {bad}.")
+        raise ValueError(f"arguments must be key=value overrides, got {bad} (--help lists the settings).")
+    keys = [a.split("=", 1)[0] for a in overrides]
+    valid = setting_names()
+    unknown = [k for k in keys if k not in valid and k != "herdt"]
+    if unknown:
+        hints = [f"{k!r} (did you mean {' or '.join(map(repr, close))}?)" if (close := difflib.get_close_matches(k, valid, 2))
+                 else repr(k) for k in unknown]
+        raise ValueError(f"unknown setting {', '.join(hints)}; valid settings: {', '.join(valid)}.")
     cfg = OmegaConf.structured(Config)
     for name in presets:
         if name not in PRESETS:
@@ -159,6 +195,30 @@ def parse_config(argv: Sequence[str] = ()) -> Config:
     config: Config = OmegaConf.to_object(cfg)
     validate_config(config)
     return config
+
+
+def exit_with_error(err: BaseException) -> NoReturn:
+    """Prints ``error: <message>`` on one line to stderr and exits with status 2 (bad usage)."""
+    print(f"error: {err}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def cli_config(argv: Sequence[str]) -> Config:
+    """The command line's config: ``--help`` prints the settings and exits 0; a bad setting
+    prints one line naming it and exits 2 (called before the recipe's heavy imports)."""
+    if any(a in ("-h", "--help") for a in argv):
+        print(help_text())
+        raise SystemExit(0)
+    # on the command line a repeated key is a slip; programmatic callers (the sweep, the
+    # tests) may override an earlier value with a later one
+    keys = [a.split("=", 1)[0] for a in argv if "=" in a and not a.startswith("preset=")]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    try:
+        if repeated:
+            raise ValueError(f"{', '.join(repeated)} given more than once; give each setting once.")
+        return parse_config(argv)
+    except ValueError as err:
+        exit_with_error(err)
 
 
 def validate_config(cfg: Config) -> None:

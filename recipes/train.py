@@ -19,12 +19,21 @@ the figures.
 """
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+if __name__ == "__main__":
+    # the command line is checked first: a bad setting is named before seconds of imports
+    from recipes.config import cli_config
+
+    CLI_CONFIG = cli_config(sys.argv[1:])
+
 import dataclasses
 import random
 import shutil
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,10 +43,8 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
-if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.config import Config, config_differences, config_hash, default_out_dir, parse_config
+from recipes.config import Config, config_differences, config_hash, default_out_dir, exit_with_error
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.goals import SparseGoalReward, episode_progress
@@ -470,4 +477,7 @@ def _yaml(cfg: Config) -> str:
 
 
 if __name__ == "__main__":
-    train(parse_config(sys.argv[1:]))
+    try:
+        train(CLI_CONFIG)
+    except (CheckpointError, FileExistsError) as err:  # a run folder that cannot be used as asked
+        exit_with_error(err)

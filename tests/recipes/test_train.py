@@ -268,3 +268,46 @@ def test_normalizer_feed(tmp_path, feed):
 def test_bad_reference_switch_is_rejected(override, message):
     with pytest.raises(ValueError, match=message):
         parse_config([override])
+
+
+def _cli(*args, timeout=120):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    train_py = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
+    return subprocess.run([sys.executable, str(train_py), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_cli_help_lists_every_setting_with_its_default():
+    from recipes.config import setting_names
+
+    proc = _cli("--help")
+    assert proc.returncode == 0
+    lines = proc.stdout.splitlines()
+    for name in setting_names():
+        assert any(line.split()[:1] == [name] for line in lines), name
+    assert any(line.split()[:2] == ["batch_size", "256"] for line in lines)
+    assert "FetchPush-workers" in proc.stdout  # the presets are listed too
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("cycels=3",), "did you mean 'cycles'"),
+        (("cycles=-1", "cycles=1"), "cycles given more than once"),
+        (("algo=sac",), "algo must be"),
+        (("--verbose",), "key=value"),
+    ],
+)
+def test_cli_bad_setting_is_one_line_and_exit_status_2(args, message):
+    proc = _cli(*args, timeout=30)  # checked before the heavy imports: well within the timeout
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: ") and message in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
+    _run(tmp_path, "task=Point2D", "cycles=1")
+    proc = _cli("task=Point2D", f"out_dir={tmp_path / 'run'}", "progress=false")
+    assert proc.returncode == 2 and "resume=true" in proc.stderr and "Traceback" not in proc.stderr
