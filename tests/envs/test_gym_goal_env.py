@@ -1,4 +1,5 @@
 """GymGoalEnv: the lean gymnasium goal-env wrapper gives exactly what GymEnv + DoubleToFloat give."""
+import numpy as np
 import pytest
 import torch
 
@@ -65,3 +66,49 @@ def test_success_is_read_from_info():
 def test_rejects_a_non_goal_env():
     with pytest.raises(TypeError, match="goal env"):
         GymGoalEnv(gym.make("CartPole-v1"))
+
+
+class _SuccessGoalEnv(gym.Env):
+    """A point in the plane that names its success ``info["success"]`` and pays +1 / 0, like
+    gymnasium-robotics' mazes (not ``is_success`` and -1 / 0, like Fetch)."""
+
+    def __init__(self):
+        box = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float64)
+        self.observation_space = gym.spaces.Dict(observation=box, achieved_goal=box, desired_goal=box)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+    def _obs(self):
+        return {"observation": self.pos.copy(), "achieved_goal": self.pos.copy(), "desired_goal": self.goal.copy()}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.pos, self.goal = np.zeros(2), np.array([0.5, 0.0])
+        return self._obs(), {"success": False}
+
+    def step(self, action):
+        self.pos = np.clip(self.pos + 0.1 * np.asarray(action, dtype=np.float64), -1, 1)
+        success = bool(np.linalg.norm(self.pos - self.goal) <= 0.05)
+        return self._obs(), float(success), False, False, {"success": success}
+
+
+def _walk_to_goal(env):
+    env.set_seed(0)
+    return env.rollout(8, lambda td: td.set("action", torch.tensor([1.0, 0.0])), break_when_any_done=False)
+
+
+def test_success_is_read_from_a_configurable_info_entry():
+    env = GymGoalEnv(_SuccessGoalEnv(), success_key="success")
+    check_env_specs(env)
+    success = _walk_to_goal(env)["next", "is_success"]
+    assert success.tolist() == [0, 0, 0, 0, 1, 0, 0, 0]  # at x = 0.5 after 5 steps, then past it
+    assert "success_key='success'" in repr(env)
+
+
+def test_a_missing_success_entry_is_an_error_or_computed_from_the_goals():
+    with pytest.raises(KeyError, match=r"no 'is_success' entry \(its keys: \['success'\]\).*success_key="):
+        _walk_to_goal(GymGoalEnv(_SuccessGoalEnv()))
+    # with a threshold the goals decide where the info says nothing
+    computed = GymGoalEnv(_SuccessGoalEnv(), success_key="reached", success_threshold=0.05)
+    assert _walk_to_goal(computed)["next", "is_success"].tolist() == [0, 0, 0, 0, 1, 0, 0, 0]
+    with pytest.raises(ValueError, match="success_threshold"):
+        GymGoalEnv(_SuccessGoalEnv(), success_threshold=0.0)

@@ -584,3 +584,28 @@ def test_episode_anchor_applies_track_progress_from_the_episode_start():
     torch.testing.assert_close(td["desired_goal"], track_anchor.current[0])
     with pytest.raises(ValueError, match="anchor"):
         make_transform(anchor="object")
+
+
+@pytest.mark.parametrize("batch_size", [(), (3,)])
+def test_env_without_success_gets_it_from_the_reward_function(batch_size):
+    from torchrl.envs import ExcludeTransform
+
+    def without_success(transform):
+        return TransformedEnv(make_point_env(batch_size), Compose(ExcludeTransform("is_success"), transform))
+
+    assert "is_success" not in without_success(StepCounter()).observation_spec.keys()
+    env = without_success(make_transform()).train()
+    check_env_specs(env)  # the key the transform writes is in its spec
+    td = env.rollout(2 * EP_LEN, break_when_any_done=False)
+    _assert_reward_against_goal(td)  # success against the curriculum goal
+    assert td["next", "is_success"].dtype == torch.float32 and td["is_success"].shape == td["done"].shape[:-1]
+    # eval mode: against the env's own goal
+    env.eval()
+    check_env_specs(env)
+    td = env.rollout(EP_LEN)
+    own = SparseGoalReward(0.05).success(td["next", "achieved_goal"], td["env_desired_goal"]).float()
+    torch.testing.assert_close(td["next", "is_success"], own)
+    # success_key=None: nothing added, nothing recomputed
+    plain = without_success(make_transform(success_key=None)).train()
+    check_env_specs(plain)
+    assert "is_success" not in plain.rollout(EP_LEN).keys(True)

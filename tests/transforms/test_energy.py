@@ -7,6 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
 
@@ -136,7 +137,7 @@ def test_energy_transform_inside_compose_with_nothing_to_write_passes_none():
     td[("next", "done")] = torch.zeros(4, 1, dtype=torch.bool)  # an unfinished episode: held back
     td["desired_goal"] = td["achieved_goal"].clone()
     td[("next", "desired_goal")] = td["achieved_goal"].clone()
-    td[("next", "reward")] = -torch.ones(4, 1)
+    td[("next", "reward")] = SparseGoalReward(0.05)(td["next", "achieved_goal"], td["desired_goal"]).unsqueeze(-1)
     assert rb.extend(td).numel() == 0 and len(rb) == 0 and her.pending.shape == (4,)
 
 

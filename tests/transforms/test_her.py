@@ -1,6 +1,8 @@
 """Tests of HERRelabelTransform and make_her_replay_buffer (transform checklist + HER invariants)."""
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -166,7 +168,8 @@ def test_buffer_sampling_invariants(strategy):
 
 
 def test_her_ratio_respected_and_untouched_rows():
-    rb = make_her_replay_buffer(HERRelabelTransform(her_ratio=0.3), capacity=500, batch_size=20_000)
+    her = HERRelabelTransform(her_ratio=0.3, recompute_reward=False)
+    rb = make_her_replay_buffer(her, capacity=500, batch_size=20_000)
     data = episodes([10] * 40)
     # markers that no reward function would produce: untouched rows must keep them
     data["next", "reward"] = torch.full((400, 1), -7.0)
@@ -379,3 +382,21 @@ def test_bad_data():
     unbound.extend(td)
     with pytest.raises(RuntimeError, match="register_storage"):
         unbound.sample(4)
+
+
+def test_extend_keeps_one_reward_convention():
+    data = episodes([10] * 4)
+    own_reward = data["next", "reward"].clone()
+    # an env paying +1 / 0 (gymnasium-robotics' mazes) instead of SparseGoalReward's -1 / 0
+    data["next", "reward"] = own_reward + 1.0
+    rb = make_her_replay_buffer(HERRelabelTransform(her_ratio=0.0), capacity=100, batch_size=40)
+    with pytest.warns(UserWarning, match="100% of the stored rewards differ"):
+        rb.extend(data)
+    assert torch.equal(rb[:40]["next", "reward"], own_reward)
+    assert "recompute_reward=True" in repr(rb.transform[0])
+    # data already in reward_fn's convention passes silently and unchanged
+    rb = make_her_replay_buffer(HERRelabelTransform(her_ratio=0.0), capacity=100, batch_size=40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rb.extend(episodes([10] * 4))
+    assert torch.equal(rb[:40]["next", "reward"], own_reward)

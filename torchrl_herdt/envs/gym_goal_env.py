@@ -22,16 +22,28 @@ class GymGoalEnv(EnvBase):
     Seeding follows ``GymEnv``: ``set_seed(s)`` resets the simulator with ``seed=s`` and
     later resets draw from that stream, so both wrappers produce the same episodes.
 
+    Success comes from the step info's ``success_key`` (gymnasium-robotics' Fetch tasks write
+    ``"is_success"``, its mazes ``"success"``). Where the info has no such entry, it is
+    computed from the goals, ``||achieved_goal - desired_goal|| <= success_threshold``, when a
+    threshold is given; otherwise the step fails with a ``KeyError`` that names the info's
+    keys: a missing entry never reads as a silent 0. Before the first step (the reset) an info
+    without the entry gives the goals' success when a threshold is given, else 0.
+
     Args:
         env (gymnasium.Env): a goal env whose observation space is a ``Dict`` with the three
-            goal keys and whose ``step`` info holds ``"is_success"``.
+            goal keys.
 
     Keyword Args:
+        success_key (str, optional): the info entry that holds success. Defaults to
+            ``"is_success"``.
+        success_threshold (float, optional): the goal distance of success, used where the
+            info has no ``success_key``. Defaults to ``None`` (the info must have it).
         device (torch.device or str, optional): device of the output tensors (the simulation
             runs on the CPU). Defaults to ``"cpu"``.
 
     Raises:
         TypeError: if ``env``'s observation space lacks a goal key.
+        ValueError: if ``success_threshold`` is not positive.
 
     Examples:
         >>> import gymnasium as gym, gymnasium_robotics
@@ -41,9 +53,21 @@ class GymGoalEnv(EnvBase):
         >>> check_env_specs(env)
         >>> env.rollout(3)["next", "desired_goal"].dtype
         torch.float32
+        >>> maze = GymGoalEnv(gym.make("PointMaze_UMaze-v3"), success_key="success")
+        >>> maze.rollout(3)["next", "is_success"].shape
+        torch.Size([3])
     """
 
-    def __init__(self, env, *, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        env,
+        *,
+        success_key: str = "is_success",
+        success_threshold: float | None = None,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        if success_threshold is not None and not success_threshold > 0:
+            raise ValueError(f"success_threshold must be positive, got {success_threshold!r}.")
         space = getattr(env, "observation_space", None)
         keys = set(getattr(space, "spaces", {}) or {})
         if not set(GOAL_KEYS) <= keys:
@@ -53,6 +77,8 @@ class GymGoalEnv(EnvBase):
             )
         super().__init__(device=device, batch_size=())
         self._env = env
+        self.success_key = success_key
+        self.success_threshold = None if success_threshold is None else float(success_threshold)
         self.observation_spec = Composite(
             **{k: Unbounded(space[k].shape, dtype=torch.float32, device=self.device) for k in GOAL_KEYS},
             is_success=Unbounded((), dtype=torch.float32, device=self.device),
@@ -84,14 +110,28 @@ class GymGoalEnv(EnvBase):
         out["done"] = torch.tensor([bool(terminated) or bool(truncated)])
         return out
 
+    def _success(self, obs: dict, info: dict, *, first: bool) -> float:
+        success = info.get(self.success_key)
+        if success is not None:
+            return float(success)
+        if self.success_threshold is not None:
+            distance = np.linalg.norm(np.asarray(obs["achieved_goal"]) - np.asarray(obs["desired_goal"]), axis=-1)
+            return float(distance <= self.success_threshold)
+        if first:  # a reset's info rarely reports success; nothing has happened yet
+            return 0.0
+        raise KeyError(
+            f"{self!r}: the step info has no {self.success_key!r} entry (its keys: {sorted(info)}); pass "
+            f"success_key= the entry that holds success, or success_threshold= the goal distance of success."
+        )
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         obs, info = self._env.reset()
-        return TensorDict(self._out(obs, info.get("is_success", 0.0), False, False), batch_size=(), device=self.device)
+        return TensorDict(self._out(obs, self._success(obs, info, first=True), False, False), batch_size=(), device=self.device)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().numpy()
         obs, reward, terminated, truncated, info = self._env.step(action)
-        out = self._out(obs, info.get("is_success", 0.0), terminated, truncated)
+        out = self._out(obs, self._success(obs, info, first=False), terminated, truncated)
         out["reward"] = torch.tensor([float(reward)])
         return TensorDict(out, batch_size=(), device=self.device)
 
@@ -104,4 +144,6 @@ class GymGoalEnv(EnvBase):
         super().close(raise_if_closed=raise_if_closed)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(env={self._env.spec.id if self._env.spec else self._env!r}, device={self.device})"
+        env = self._env.spec.id if self._env.spec else self._env
+        threshold = f", success_threshold={self.success_threshold}" if self.success_threshold is not None else ""
+        return f"{type(self).__name__}(env={env}, success_key={self.success_key!r}{threshold}, device={self.device})"

@@ -35,6 +35,15 @@ def _keys_of(td: TensorDictBase) -> set:
     return {unravel_key(k) for k in td.keys(include_nested=True, leaves_only=True)}
 
 
+def _set_like(td: TensorDictBase, key: NestedKey, value: torch.Tensor) -> None:
+    """Sets ``value`` at ``key`` in the shape and dtype of the entry there, float32 if none."""
+    old = td.get(key, None)
+    if old is None:
+        td.set(key, value.to(torch.float32))
+    else:
+        td.set(key, value.reshape(old.shape).to(old.dtype))
+
+
 class CurriculumGoalTransform(Transform):
     """Replaces the env's desired goal by a curriculum goal proposed by decision trees.
 
@@ -128,8 +137,10 @@ class CurriculumGoalTransform(Transform):
         env_goal_key (NestedKey): where the env's own goal is kept. Defaults to
             ``"env_desired_goal"``.
         reward_key (NestedKey): defaults to ``"reward"``.
-        success_key (NestedKey, optional): recomputed when present in the env's output.
-            Defaults to ``"is_success"``.
+        success_key (NestedKey, optional): success (float, ``1.0`` at the goal): recomputed
+            against the curriculum goal when the env reports it, and added (computed from
+            ``reward_fn``'s success against the episode's goal, the env's own in eval mode)
+            when the env does not. ``None``: neither. Defaults to ``"is_success"``.
         value_key (NestedKey, optional): the critic's output. Defaults to the critic's only
             ``out_keys`` entry, else ``"state_action_value"``.
         track_key (NestedKey, optional): if given, the track of each env's episode is written
@@ -529,6 +540,7 @@ class CurriculumGoalTransform(Transform):
                 tensordict_reset.set(
                     self.track_key, torch.full(batch_shape, -1, dtype=torch.long, device=env_goal.device)
                 )
+            self._add_missing_success(tensordict_reset, env_goal)
             return tensordict_reset
 
         for key in (self.achieved_goal_key,) + ((self.observation_key,) if self.feedback else ()):
@@ -577,13 +589,22 @@ class CurriculumGoalTransform(Transform):
         tensordict_reset.set(self.desired_goal_key, goals)
         if self.track_key is not None:
             tensordict_reset.set(self.track_key, tracks_flat.reshape(batch_shape))
-        old_success = (
-            tensordict_reset.get(self.success_key, None) if self.success_key is not None else None
-        )
-        if old_success is not None:
+        if self.success_key is not None:
             success = self._success(tensordict_reset.get(self.achieved_goal_key), goals)
-            tensordict_reset.set(self.success_key, success.reshape(old_success.shape).to(old_success.dtype))
+            _set_like(tensordict_reset, self.success_key, success)
         return tensordict_reset
+
+    def _add_missing_success(self, td: TensorDictBase, goal: torch.Tensor) -> None:
+        """Writes success against ``goal`` where the env reports none (the spec promises it)."""
+        if self.success_key is None or td.get(self.success_key, None) is not None:
+            return
+        achieved = td.get(self.achieved_goal_key, None)
+        if achieved is None:
+            raise KeyError(
+                f"CurriculumGoalTransform adds {self.success_key!r} (success_key), computed from "
+                f"{self.achieved_goal_key!r}, which the env's output lacks; pass success_key=None."
+            )
+        td.set(self.success_key, self._success(achieved, goal).to(torch.float32))
 
     def _success(self, achieved: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         success_fn = getattr(self.reward_fn, "success", None)
@@ -616,6 +637,7 @@ class CurriculumGoalTransform(Transform):
                 track = torch.full(env_goal.shape[:-1], -1, dtype=torch.long, device=env_goal.device)
             next_tensordict.set(self.track_key, track.clone())
         if not self.training:
+            self._add_missing_success(next_tensordict, env_goal)
             return next_tensordict
         goal = tensordict.get(_STASH_KEY, None)
         if goal is None:
@@ -639,13 +661,10 @@ class CurriculumGoalTransform(Transform):
             raise KeyError(
                 f"CurriculumGoalTransform: the env's step output has no {self.reward_key!r} (reward_key)."
             )
-        old_success = (
-            next_tensordict.get(self.success_key, None) if self.success_key is not None else None
-        )
-        reward, success = self._reward_and_success(achieved, goal, old_success is not None)
+        reward, success = self._reward_and_success(achieved, goal, self.success_key is not None)
         next_tensordict.set(self.reward_key, reward.reshape(old_reward.shape).to(old_reward.dtype))
-        if old_success is not None:
-            next_tensordict.set(self.success_key, success.reshape(old_success.shape).to(old_success.dtype))
+        if self.success_key is not None:
+            _set_like(next_tensordict, self.success_key, success)
         return next_tensordict
 
     def _reward_and_success(self, achieved, goal, need_success: bool):
@@ -679,6 +698,11 @@ class CurriculumGoalTransform(Transform):
                 "another env_goal_key."
             )
         observation_spec[self.env_goal_key] = goal_spec.clone()
+        if self.success_key is not None and self.success_key not in observation_spec.keys(True, True):
+            # the env reports no success: the transform adds it (float, 1.0 at the goal)
+            observation_spec[self.success_key] = Unbounded(
+                shape=observation_spec.shape, dtype=torch.float32, device=goal_spec.device
+            )
         if self.track_key is not None:
             observation_spec[self.track_key] = Unbounded(
                 shape=observation_spec.shape, dtype=torch.long, device=goal_spec.device

@@ -58,6 +58,7 @@ Examples:
 """
 from __future__ import annotations
 
+import warnings
 import weakref
 from collections.abc import Callable
 from typing import Any
@@ -205,6 +206,13 @@ class HERRelabelTransform(Transform):
             ``"index"``.
         storage (Storage or ReplayBuffer, optional): storage to gather relabel goals from
             (see :meth:`register_storage`). Defaults to ``None``.
+        recompute_reward (bool, optional): on ``extend``, rewrite every row's reward (and
+            success) with ``reward_fn`` against its own goal, so that the buffer holds one
+            reward convention: the relabelled rows get ``reward_fn``'s, and an env that pays
+            differently (gymnasium-robotics' mazes pay +1 / 0, ``SparseGoalReward`` -1 / 0)
+            would otherwise leave the other convention in the rows HER does not relabel. A
+            warning says so once when more than 1% of a batch's rewards change. Defaults to
+            ``True``.
 
     Examples:
         >>> import torch
@@ -239,6 +247,7 @@ class HERRelabelTransform(Transform):
         traj_key: NestedKey | None = ("collector", "traj_ids"),
         index_key: NestedKey = "index",
         storage: Storage | ReplayBuffer | None = None,
+        recompute_reward: bool = True,
     ) -> None:
         if reward_fn is None:
             reward_fn = SparseGoalReward(0.05)
@@ -269,6 +278,8 @@ class HERRelabelTransform(Transform):
         self.success_fn = success_fn if success_fn is not None else getattr(reward_fn, "success", None)
         self.strategy = strategy
         self.her_ratio = her_ratio
+        self.recompute_reward = bool(recompute_reward)
+        self.__dict__["_warned_convention"] = False
         self.register_buffer("episode_count", torch.zeros((), dtype=torch.long))
         self.__dict__["_pending"] = None
         self.__dict__["_storage_ref"] = None
@@ -519,6 +530,18 @@ class HERRelabelTransform(Transform):
         td = tensordict.reshape(-1) if tensordict.ndim != 1 else tensordict
         self._check_goals(td)
         td = td.exclude(self.bookkeeping_key, self.index_key)
+        if self.recompute_reward:
+            stored = td.get(self.reward_key)
+            td = self._relabel(td, td.get(self.desired_goal_key), torch.ones(td.shape[0], dtype=torch.bool, device=td.device))
+            changed = (stored != td.get(self.reward_key)).float().mean()
+            if not self._warned_convention and float(changed) > 0.01:
+                self.__dict__["_warned_convention"] = True
+                warnings.warn(
+                    f"{type(self).__name__}: {float(changed):.0%} of the stored rewards differ from "
+                    f"reward_fn={self.reward_fn!r} against the rows' own goals (another reward "
+                    "convention?); the buffer keeps reward_fn's, as for the relabelled rows.",
+                    stacklevel=2,
+                )
         pending = self._pending
         if pending is not None:
             try:
@@ -582,7 +605,8 @@ class HERRelabelTransform(Transform):
             f"reward_fn={self.reward_fn!r}, achieved_goal_key={self.achieved_goal_key!r}, "
             f"desired_goal_key={self.desired_goal_key!r}, reward_key={self.reward_key!r}, "
             f"success_key={self.success_key!r}, done_key={self.done_key!r}, "
-            f"traj_key={self.traj_key!r}, storage_bound={self.storage is not None})"
+            f"traj_key={self.traj_key!r}, recompute_reward={self.recompute_reward}, "
+            f"storage_bound={self.storage is not None})"
         )
 
 
