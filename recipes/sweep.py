@@ -71,19 +71,27 @@ def plan_runs(root: Path, tasks, variants: dict[str, list[str]], seeds, extra: l
                 args = [f"preset={task}"] if task in PRESETS else [f"task={task}"]
                 args += [*overrides, *extra, f"seed={seed}"]
                 out_dir = root / f"{task}-{label}-seed{seed}"
-                args.append(f"out_dir={out_dir}")
+                args = _last_of_each_key([*args, f"out_dir={out_dir}"])
                 parse_config(args)  # a typo fails here, before hours of runs
                 runs.append({"task": task, "label": label, "seed": seed, "out_dir": str(out_dir), "args": args})
     return runs
 
 
+def _last_of_each_key(args: list[str]) -> list[str]:
+    """A later ``key=value`` replaces an earlier one (the shared overrides after a variant's):
+    the command line the run gets names each key once. Presets stay, in order."""
+    last = {a.split("=", 1)[0]: i for i, a in enumerate(args) if not a.startswith("preset=")}
+    return [a for i, a in enumerate(args) if a.startswith("preset=") or last[a.split("=", 1)[0]] == i]
+
+
 def run_one(run: dict, time_limit: float | None) -> str:
     out_dir = Path(run["out_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
-    args = list(run["args"])
-    if (out_dir / "checkpoint.pt").exists():
-        args.append("resume=true")
-    cmd = [sys.executable, str(TRAIN), *args, "progress=false"]
+    # the command line takes each key once: the sweep's own settings replace any given
+    own = ["progress=false"] + (["resume=true"] if (out_dir / "checkpoint.pt").exists() else [])
+    mine = {a.split("=", 1)[0] for a in own}
+    args = [a for a in run["args"] if a.split("=", 1)[0] not in mine] + own
+    cmd = [sys.executable, str(TRAIN), *args]
     with open(out_dir / "stdout.log", "a") as log:
         log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
         log.flush()
