@@ -30,7 +30,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_ddpg_update import PlainUpdate, make_batch  # noqa: E402
 from recipes.config import parse_config  # noqa: E402
-from recipes.train import EPISODE_LENGTH, train  # noqa: E402
+from recipes.train import train  # noqa: E402
+from torchrl_herdt.envs.tasks import get_task  # noqa: E402
 
 
 def raw_sim_seconds(task: str, goal_distribution: str, steps: int) -> float:
@@ -48,9 +49,10 @@ def raw_sim_seconds(task: str, goal_distribution: str, steps: int) -> float:
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(steps, env.action_space.shape[0])).astype(np.float32)
     start = time.perf_counter()
+    episode_length = get_task(task).episode_length
     for t in range(steps):
         env.step(actions[t])
-        if (t + 1) % EPISODE_LENGTH == 0:
+        if (t + 1) % episode_length == 0:
             env.reset()
     elapsed = time.perf_counter() - start
     env.close()
@@ -87,8 +89,9 @@ def main() -> None:
         ])
         history = train(cfg)["history"]
     cycle = history[-1]
-    train_steps = args.episodes * EPISODE_LENGTH
-    test_steps = args.test_rollouts * EPISODE_LENGTH
+    episode_length = get_task(args.task).episode_length
+    train_steps = args.episodes * episode_length
+    test_steps = args.test_rollouts * episode_length
     updates = args.episodes * args.updates
     sim = raw_sim_seconds(args.task, args.goal_distribution, train_steps + test_steps)
     upd = plain_update_seconds(updates)

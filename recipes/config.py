@@ -18,8 +18,6 @@ from typing import Any, NoReturn, Optional, Sequence
 
 from omegaconf import OmegaConf
 
-FETCH_TASK_NAMES = ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")
-POINT_TASK_NAMES = ("Point2D", "Point3D")
 
 
 def setting(default: Any, help: str):
@@ -59,7 +57,10 @@ class HERDTConfig:
 class Config:
     """Everything a run depends on; ``out_dir`` holds its logs, checkpoint and figures."""
 
-    task: str = setting("FetchReach", f"the task: one of {FETCH_TASK_NAMES + POINT_TASK_NAMES}")
+    task: str = setting(
+        "FetchReach", "a registered task (FetchReach/Push/Slide/PickAndPlace, Point2D/3D, PointMaze_UMaze-v3, "
+        "AntMaze_UMaze-v5) or any gymnasium goal env id"
+    )
     algo: str = setting("her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)")
     goal_distribution: str = setting("standard", "standard (the env's) or interval (the HGG protocol the paper uses)")
     seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
@@ -223,8 +224,10 @@ def cli_config(argv: Sequence[str]) -> Config:
 
 def validate_config(cfg: Config) -> None:
     """Raises ``ValueError`` naming the first setting that cannot work."""
-    if cfg.task not in FETCH_TASK_NAMES + POINT_TASK_NAMES:
-        raise ValueError(f"unknown task {cfg.task!r}; choose one of {FETCH_TASK_NAMES + POINT_TASK_NAMES}.")
+    # the task itself is looked up in the task registry when the run starts (it may be any
+    # gymnasium id, which needs gymnasium to check)
+    if not cfg.task:
+        raise ValueError("task must name a task.")
     if cfg.algo not in ("her", "herdt"):
         raise ValueError(f"algo must be 'her' or 'herdt', got {cfg.algo!r}.")
     if cfg.goal_distribution not in ("standard", "interval"):

@@ -47,6 +47,7 @@ from torchrl.record.loggers import get_logger
 from recipes.config import Config, config_differences, config_hash, default_out_dir, exit_with_error
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
 from torchrl_herdt.goals import SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
@@ -55,52 +56,14 @@ from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
-EPISODE_LENGTH = 50
-THRESHOLD = 0.05
 MOVED_DISTANCE = 0.05  # an episode "moved the object" when its achieved goal moved this far (metres)
 
 
 # --------------------------------------------------------------------------- environments
 def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBase:
-    """The task's environment (Fetch through gymnasium-robotics, or the point mass); with
-    ``num_envs > 1`` one batched env of that many copies in this process."""
-    if task.startswith("Point"):
-        from torchrl_herdt.envs.point import PointGoalEnv
-
-        dim = int(task[len("Point")])
-        # goals in the upper part of the box, starts in the lower part: far apart, like
-        # the interval protocol, so a curriculum has something to do
-        far = goal_distribution == "interval"
-        return PointGoalEnv(
-            dim,
-            episode_length=EPISODE_LENGTH,
-            threshold=THRESHOLD,
-            start_high=-0.5 if far else 1.0,
-            goal_low=0.5 if far else -1.0,
-            batch_size=() if num_envs == 1 else (num_envs,),
-        )
-    from torchrl_herdt.envs.fetch import make_fetch_env
-
-    return make_fetch_env(task, goal_distribution=goal_distribution, num_envs=num_envs)
-
-
-
-
-def task_grid_dims(task: str) -> int:
-    """Dimensions the curriculum moves in: the table plane for Push/Slide, 3-D otherwise."""
-    if task.startswith("Point"):
-        return int(task[len("Point")])
-    from torchrl_herdt.envs.fetch import FETCH_TASKS
-
-    return FETCH_TASKS[task].grid_dims
-
-
-def task_curriculum_step(task: str) -> float:
-    if task.startswith("Point"):
-        return 0.05
-    from torchrl_herdt.envs.fetch import FETCH_TASKS
-
-    return FETCH_TASKS[task].curriculum_step
+    """The task's environment from the task registry; with ``num_envs > 1`` one batched env
+    of that many copies."""
+    return get_task(task).make(goal_distribution, num_envs=num_envs)
 
 
 # --------------------------------------------------------------------------- warm-up (HERDT)
@@ -111,12 +74,13 @@ def run_warmup(cfg: Config, out_dir: Path):
     from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
 
     h = cfg.herdt
-    env = make_base_env(cfg.task, cfg.goal_distribution)
+    task = get_task(cfg.task)
+    env = task.make(cfg.goal_distribution)
     env.set_seed(cfg.seed + 50_000)
     starts, targets = sample_start_target_pairs(env, h.num_tracks)  # full goal space [K, G]
     env.close()
-    dims = task_grid_dims(cfg.task)
-    grid_kind = h.grid or ("fit" if cfg.task.startswith("Point") else "authors")
+    dims = task.grid_dims
+    grid_kind = h.grid or task.grid
     if grid_kind == "authors":
         grid = GoalGrid.authors_preset(dims, cells=h.grid_cells)
     else:
@@ -141,19 +105,20 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
     from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
 
     h = cfg.herdt
+    task = get_task(cfg.task)
     return CurriculumGoalTransform(
         TreePolicy(trees, grid),
         starts,
         targets,
         actor=actor,
         critic=critic,
-        step=h.step if h.step is not None else task_curriculum_step(cfg.task),
+        step=h.step if h.step is not None else task.curriculum_step,
         c=h.c,
         q_scale=h.q_scale,
         gamma=cfg.gamma,
         n_recursive=h.n_recursive,
         feedback=h.feedback,
-        threshold=THRESHOLD,
+        threshold=task.threshold,
         handover=h.handover,
         anchor=h.anchor,
     )
@@ -161,7 +126,7 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
 
 # --------------------------------------------------------------------------- evaluation
 @torch.no_grad()
-def evaluate(env: EnvBase, actor, num_rollouts: int) -> float:
+def evaluate(env: EnvBase, actor, num_rollouts: int, episode_length: int) -> float:
     """Success rate of the deterministic actor on the env's own goals (success at the last step).
 
     ``env`` may be batched: each rollout then plays one episode per copy, and the rate is
@@ -170,7 +135,7 @@ def evaluate(env: EnvBase, actor, num_rollouts: int) -> float:
     successes = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         while sum(s.numel() for s in successes) < num_rollouts:
-            rollout = env.rollout(EPISODE_LENGTH, actor, break_when_any_done=False)
+            rollout = env.rollout(episode_length, actor, break_when_any_done=False)
             successes.append(rollout["next", "is_success"][..., -1].float().reshape(-1))
     return torch.cat(successes)[:num_rollouts].mean().item()
 
@@ -229,6 +194,9 @@ def write_metrics(out_dir: Path, history: list[dict]) -> None:
 def train(cfg: Config) -> dict:
     """Runs (or resumes) one training run; returns its history and the trained components."""
     torch.set_num_threads(cfg.threads)
+    task = get_task(cfg.task)  # an unknown task fails before anything is built
+    if cfg.goal_distribution not in task.goal_distributions:
+        raise UnknownTaskError(f"{task.name} offers the goal distributions {list(task.goal_distributions)}, not {cfg.goal_distribution!r}.")
     out_dir = Path(cfg.out_dir or default_out_dir(cfg))
     out_dir.mkdir(parents=True, exist_ok=True)
     run_hash = config_hash(cfg)
@@ -268,7 +236,7 @@ def train(cfg: Config) -> dict:
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, fused=True)
 
     # replay buffer with HER relabelling on sampling
-    her = HERRelabelTransform(SparseGoalReward(THRESHOLD), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
+    her = HERRelabelTransform(SparseGoalReward(task.threshold), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
     # goals with a height (Fetch) count potential energy too
     energy = EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
     rb = make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy)
@@ -297,7 +265,7 @@ def train(cfg: Config) -> dict:
     # the run's cumulative wall time (warm-up included), carried across resumes
     wall_start = time.perf_counter() - (ckpt.get("wall_s", 0.0) if ckpt else 0.0)
     warmup_left = max(0, cfg.warmup_steps - env_steps)
-    frames_per_batch = cfg.num_envs * EPISODE_LENGTH
+    frames_per_batch = cfg.num_envs * task.episode_length
     if curriculum is not None and warmup_left:
         # random-action warm-up episodes run on the env's own goals: the curriculum starts
         # with the first training episode, not with a critic that has never been trained
@@ -375,7 +343,7 @@ def train(cfg: Config) -> dict:
             target_updater.step()
         train_time = time.perf_counter() - t0
         test_env.set_seed(episode_seed(cfg, cycle, 1))
-        success = evaluate(test_env, actor, cfg.test_rollouts)
+        success = evaluate(test_env, actor, cfg.test_rollouts, task.episode_length)
         row = {
             "cycle": cycle + 1,
             "env_steps": env_steps,
@@ -479,5 +447,5 @@ def _yaml(cfg: Config) -> str:
 if __name__ == "__main__":
     try:
         train(CLI_CONFIG)
-    except (CheckpointError, FileExistsError) as err:  # a run folder that cannot be used as asked
+    except (CheckpointError, FileExistsError, UnknownTaskError) as err:  # a task or run folder that cannot be used as asked
         exit_with_error(err)

@@ -129,7 +129,6 @@ def test_fresh_run_refuses_existing_folder(tmp_path):
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("task=FetchJump", "unknown task"),
         ("algo=sac", "algo"),
         ("her_ratio=1.5", "her_ratio"),
         ("replay_priority=per", "replay_priority"),
@@ -311,3 +310,31 @@ def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
     _run(tmp_path, "task=Point2D", "cycles=1")
     proc = _cli("task=Point2D", f"out_dir={tmp_path / 'run'}", "progress=false")
     assert proc.returncode == 2 and "resume=true" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.fetch
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+def test_point_maze_run_end_to_end(tmp_path, algo):
+    pytest.importorskip("gymnasium_robotics")
+    with pytest.warns(UserWarning, match="stored rewards differ"):  # the maze's own +1 / 0
+        result, out = _run(
+            tmp_path, "task=PointMaze_UMaze-v3", f"algo={algo}", "cycles=1", "episodes_per_cycle=1", "test_rollouts=1"
+        )
+    rows = _metrics(out)
+    assert [int(r["env_steps"]) for r in rows] == [600]  # 300-step episodes: 1 warm-up, 1 training
+    rb = result["replay_buffer"]
+    # the maze pays +1 / 0; the buffer holds one convention, SparseGoalReward(0.45)'s -1 / 0
+    rewards = rb[: len(rb)]["next", "reward"].unique()
+    assert set(rewards.tolist()) <= {-1.0, 0.0}
+    if algo == "herdt":
+        assert (out / "tree.txt").stat().st_size > 0
+        assert torch.load(out / "warmup.pt", weights_only=True)["starts"].shape == (4, 2)
+
+
+def test_unknown_task_is_named_when_the_run_starts(tmp_path):
+    from torchrl_herdt.envs.tasks import UnknownTaskError
+
+    with pytest.raises(UnknownTaskError, match="unknown task 'FetchJump'.*register_task"):
+        _run(tmp_path, "task=FetchJump")
+    with pytest.raises(UnknownTaskError, match="offers the goal distributions"):
+        _run(tmp_path, "task=PointMaze_UMaze-v3", "goal_distribution=interval")

@@ -1,0 +1,317 @@
+"""The task registry: one entry per goal task, holding every fact the recipe and HERDT need.
+
+A :class:`GoalTask` names the env factory, the success threshold, the episode length, the
+goal dimensions the curriculum moves in, its step size, the info entry that reports
+success and the warm-up's default goal grid. The four Fetch tasks (their facts live in
+:data:`~torchrl_herdt.envs.fetch.FETCH_TASKS`), the pure-torch point mass and
+gymnasium-robotics' U-maze tasks are registered here; :func:`get_task` also accepts any
+other gymnasium goal env id (see :func:`gym_goal_task` for the defaults it then assumes),
+and :func:`register_task` adds a task of one's own.
+
+Importing this module imports neither gymnasium nor MuJoCo: the factories do, when called.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+from torchrl.envs import EnvBase
+
+from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS
+
+__all__ = ["GOAL_TASKS", "GRID_KINDS", "GoalTask", "UnknownTaskError", "get_task", "gym_goal_task", "register_task"]
+
+#: The warm-up's goal grids: ``"authors"`` (10 cm cells in world coordinates, the authors'
+#: mapping for Fetch) and ``"fit"`` (cells over the box of the tracks' starts and targets).
+GRID_KINDS: tuple[str, ...] = ("authors", "fit")
+
+
+class UnknownTaskError(ValueError):
+    """A task name that is neither registered nor a gymnasium goal env id."""
+
+
+@dataclass(frozen=True)
+class GoalTask:
+    """What the recipe and the HERDT components need to know about one goal task.
+
+    Args:
+        name (str): the registry name (``"FetchPush"``, ``"PointMaze_UMaze-v3"``).
+        factory (callable): ``factory(goal_distribution, num_envs, device) -> EnvBase``, an env
+            with ``"observation"``, ``"achieved_goal"``, ``"desired_goal"`` and float
+            ``"is_success"``, batched ``[num_envs]`` when ``num_envs > 1``.
+        goal_dim (int): size of the achieved and desired goals.
+        grid_dims (int): how many leading goal coordinates the curriculum moves in (2 for the
+            table plane of Push and Slide).
+        curriculum_step (float): the curriculum's goal increment, in goal units.
+
+    Keyword Args:
+        threshold (float): the goal distance of success (the sparse reward's). Defaults to ``0.05``.
+        episode_length (int): steps per episode (the env truncates there). Defaults to ``50``.
+        success_key (str, optional): the info entry where the env reports success (``None``:
+            computed from the goals and ``threshold``). Defaults to ``"is_success"``.
+        grid (str): the warm-up's default goal grid, one of :data:`GRID_KINDS`.
+            Defaults to ``"fit"``.
+        goal_distributions (tuple of str): the goal distributions ``make`` accepts.
+            Defaults to ``("standard",)``.
+        gym_id (str, optional): the gymnasium id, also accepted by :func:`get_task`.
+
+    Examples:
+        >>> task = get_task("Point2D")
+        >>> task.threshold, task.episode_length, task.grid_dims
+        (0.05, 50, 2)
+        >>> task.make("interval", num_envs=4).batch_size
+        torch.Size([4])
+    """
+
+    name: str
+    factory: Callable[[str, int, torch.device | str], EnvBase]
+    goal_dim: int
+    grid_dims: int
+    curriculum_step: float
+    threshold: float = 0.05
+    episode_length: int = 50
+    success_key: str | None = "is_success"
+    grid: str = "fit"
+    goal_distributions: tuple[str, ...] = ("standard",)
+    gym_id: str | None = None
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.grid_dims <= self.goal_dim:
+            raise ValueError(f"{self.name}: grid_dims must lie in [1, goal_dim={self.goal_dim}], got {self.grid_dims}.")
+        for field, value in (("threshold", self.threshold), ("curriculum_step", self.curriculum_step)):
+            if not value > 0:
+                raise ValueError(f"{self.name}: {field} must be positive, got {value}.")
+        if self.episode_length < 1:
+            raise ValueError(f"{self.name}: episode_length must be positive, got {self.episode_length}.")
+        if self.grid not in GRID_KINDS:
+            raise ValueError(f"{self.name}: grid must be one of {GRID_KINDS}, got {self.grid!r}.")
+
+    def make(self, goal_distribution: str = "standard", *, num_envs: int = 1, device: torch.device | str = "cpu") -> EnvBase:
+        """The task's env; batched ``[num_envs]`` for ``num_envs > 1``.
+
+        Raises:
+            ValueError: for a goal distribution the task does not offer, or ``num_envs < 1``.
+        """
+        if goal_distribution not in self.goal_distributions:
+            raise ValueError(
+                f"{self.name} offers the goal distributions {list(self.goal_distributions)}, not {goal_distribution!r}."
+            )
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}.")
+        return self.factory(goal_distribution, num_envs, device)
+
+
+GOAL_TASKS: dict[str, GoalTask] = {}
+
+
+def register_task(task: GoalTask, *, replace: bool = False) -> GoalTask:
+    """Adds ``task`` to :data:`GOAL_TASKS` (under its name) and returns it.
+
+    Raises:
+        ValueError: if the name is taken and ``replace`` is false.
+    """
+    if task.name in GOAL_TASKS and not replace:
+        raise ValueError(f"a task named {task.name!r} is already registered; pass replace=True to replace it.")
+    GOAL_TASKS[task.name] = task
+    return task
+
+
+def get_task(name: str) -> GoalTask:
+    """The registered task called ``name`` (or with that gymnasium id); else, for a gymnasium
+    goal env id, :func:`gym_goal_task` with its defaults (registered on first use).
+
+    Raises:
+        UnknownTaskError: for a name that is neither.
+    """
+    if name in GOAL_TASKS:
+        return GOAL_TASKS[name]
+    for task in GOAL_TASKS.values():
+        if task.gym_id == name:
+            return task
+    if _is_gym_id(name):
+        family = next((facts for prefix, facts in _GYM_FAMILIES.items() if name.startswith(prefix)), {})
+        return register_task(gym_goal_task(name, **family))
+    raise UnknownTaskError(
+        f"unknown task {name!r}: neither registered ({', '.join(GOAL_TASKS)}) nor a gymnasium env id; "
+        "register your own with torchrl_herdt.envs.register_task(gym_goal_task(...))."
+    )
+
+
+def _gym():
+    """gymnasium with gymnasium-robotics' envs registered (when installed)."""
+    import gymnasium as gym
+
+    try:
+        import gymnasium_robotics
+    except ImportError:
+        return gym
+    gym.register_envs(gymnasium_robotics)
+    return gym
+
+
+def _is_gym_id(name: str) -> bool:
+    try:
+        gym = _gym()
+    except ImportError:
+        return False
+    return name in gym.registry
+
+
+# --------------------------------------------------------------------------- gymnasium goal envs
+def _make_gym_goal_env(env_id: str, success_key, threshold: float, goal_distribution: str, num_envs: int, device):
+    from torchrl.envs import SerialEnv
+
+    from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
+
+    def one():
+        return GymGoalEnv(_gym().make(env_id), success_key=success_key or "is_success", success_threshold=threshold, device=device)
+
+    return one() if num_envs == 1 else SerialEnv(num_envs, one)
+
+
+def gym_goal_task(
+    env_id: str,
+    *,
+    name: str | None = None,
+    threshold: float = 0.05,
+    success_key: str | None = None,
+    grid_dims: int | None = None,
+    curriculum_step: float | None = None,
+    episode_length: int | None = None,
+) -> GoalTask:
+    """A :class:`GoalTask` for any gymnasium goal env (a ``Dict`` observation with the goal keys).
+
+    Read off the env: the goal size and, unless given, the episode length (its
+    ``max_episode_steps``) and the success entry (``"is_success"`` or ``"success"``, whichever
+    its first step's info has; with neither, success is computed from the goals and
+    ``threshold``). Success is then also computed from the goals on any step whose info
+    lacks the entry. The curriculum moves in every goal dimension by default, in steps of a
+    fifth of ``threshold``; the warm-up fits its grid to the tracks. Several copies
+    (``num_envs > 1``) step in a :class:`~torchrl.envs.SerialEnv`.
+
+    Keyword Args:
+        name (str, optional): the registry name. Defaults to ``env_id``.
+        threshold (float, optional): the goal distance of success. Defaults to ``0.05``.
+        success_key (str, optional): the info entry that reports success. Defaults to
+            ``None`` (read off the env).
+        grid_dims (int, optional): goal dims the curriculum moves in. Defaults to all.
+        curriculum_step (float, optional): the curriculum's step. Defaults to ``threshold / 5``.
+        episode_length (int, optional): defaults to the env's ``max_episode_steps``.
+
+    Raises:
+        TypeError: if the env is not a goal env.
+        ValueError: if it sets no episode length and none is given.
+    """
+    gym = _gym()
+    env = gym.make(env_id)
+    try:
+        spaces = getattr(env.observation_space, "spaces", {}) or {}
+        if not {"observation", "achieved_goal", "desired_goal"} <= set(spaces):
+            raise TypeError(f"{env_id} is not a goal env: its observation space is {env.observation_space!r}.")
+        goal_dim = int(spaces["desired_goal"].shape[-1])
+        if episode_length is None:
+            episode_length = env.spec.max_episode_steps if env.spec is not None else None
+            if episode_length is None:
+                raise ValueError(f"{env_id} sets no max_episode_steps: pass episode_length=.")
+        if success_key is None:
+            env.reset(seed=0)
+            info = env.step(env.action_space.sample())[-1]
+            success_key = next((k for k in ("is_success", "success") if k in info), None)
+    finally:
+        env.close()
+    return GoalTask(
+        name=name or env_id,
+        factory=functools.partial(_make_gym_goal_env, env_id, success_key, threshold),
+        goal_dim=goal_dim,
+        grid_dims=grid_dims or goal_dim,
+        curriculum_step=curriculum_step or threshold / 5,
+        threshold=threshold,
+        episode_length=int(episode_length),
+        success_key=success_key,
+        grid="fit",
+        gym_id=env_id,
+    )
+
+
+def _lazy_gym_goal_task(env_id: str, **facts) -> GoalTask:
+    """A gymnasium task registered without making its env (facts given, not read off)."""
+    threshold = facts.pop("threshold")
+    success_key = facts.pop("success_key")
+    return GoalTask(
+        name=env_id,
+        factory=functools.partial(_make_gym_goal_env, env_id, success_key, threshold),
+        threshold=threshold,
+        success_key=success_key,
+        grid="fit",
+        gym_id=env_id,
+        **facts,
+    )
+
+
+# Facts shared by a family of gymnasium ids: gymnasium-robotics' mazes (1 m cells, success
+# within 0.45 m reported as info["success"], rewards +1 / 0 that the replay buffer
+# recomputes as -1 / 0, see HERRelabelTransform).
+_MAZE = {"threshold": 0.45, "success_key": "success", "curriculum_step": 0.1}
+_GYM_FAMILIES = {"PointMaze_": _MAZE, "AntMaze_": _MAZE}
+
+
+# --------------------------------------------------------------------------- the entries
+def _make_fetch(task: str, goal_distribution: str, num_envs: int, device) -> EnvBase:
+    from torchrl_herdt.envs.fetch import make_fetch_env
+
+    return make_fetch_env(task, goal_distribution=goal_distribution, num_envs=num_envs, device=device)
+
+
+def _make_point(dim: int, goal_distribution: str, num_envs: int, device) -> EnvBase:
+    from torchrl_herdt.envs.point import PointGoalEnv
+
+    # interval: goals in the upper part of the box, starts in the lower part, far apart
+    # like the HGG protocol, so that a curriculum has something to do
+    far = goal_distribution == "interval"
+    return PointGoalEnv(
+        dim,
+        episode_length=POINT_EPISODE_LENGTH,
+        threshold=POINT_THRESHOLD,
+        start_high=-0.5 if far else 1.0,
+        goal_low=0.5 if far else -1.0,
+        batch_size=() if num_envs == 1 else (num_envs,),
+        device=device,
+    )
+
+
+POINT_EPISODE_LENGTH = 50
+POINT_THRESHOLD = 0.05
+
+for _name, _info in FETCH_TASKS.items():
+    register_task(
+        GoalTask(
+            name=_name,
+            factory=functools.partial(_make_fetch, _name),
+            goal_dim=_info.goal_dim,
+            grid_dims=_info.grid_dims,
+            curriculum_step=_info.curriculum_step,
+            threshold=_info.threshold,
+            episode_length=_info.max_episode_steps,
+            grid="authors",
+            goal_distributions=GOAL_DISTRIBUTIONS,
+            gym_id=_info.env_id,
+        )
+    )
+for _dim in (2, 3):
+    register_task(
+        GoalTask(
+            name=f"Point{_dim}D",
+            factory=functools.partial(_make_point, _dim),
+            goal_dim=_dim,
+            grid_dims=_dim,
+            curriculum_step=0.05,
+            threshold=POINT_THRESHOLD,
+            episode_length=POINT_EPISODE_LENGTH,
+            grid="fit",
+            goal_distributions=("standard", "interval"),
+        )
+    )
+for _id, _length in (("PointMaze_UMaze-v3", 300), ("AntMaze_UMaze-v5", 700)):
+    register_task(_lazy_gym_goal_task(_id, goal_dim=2, grid_dims=2, episode_length=_length, **_MAZE))
