@@ -31,6 +31,7 @@ if __name__ == "__main__":
     CLI_CONFIG = cli_config(sys.argv[1:])
 
 import dataclasses
+import logging
 import random
 import shutil
 import time
@@ -54,6 +55,9 @@ from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+
+# keep the output to what a user needs: not torchrl's INFO lines (storage initialised, ...)
+logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
 MOVED_DISTANCE = 0.05  # an episode "moved the object" when its achieved goal moved this far (metres)
@@ -298,7 +302,14 @@ def train(cfg: Config) -> dict:
         if curriculum is not None:
             curriculum.load_state_dict(ckpt["curriculum"])
         if ckpt["replay_buffer_dir"]:
-            rb.loads(out_dir / ckpt["replay_buffer_dir"])
+            rb_dir = out_dir / ckpt["replay_buffer_dir"]
+            if not (rb_dir / "storage").is_dir():
+                raise CheckpointError(
+                    f"{out_dir / 'checkpoint.pt'} names the replay buffer {rb_dir}, which is missing or incomplete: "
+                    "restore that folder, or start a new run in another out_dir (a resume without its buffer "
+                    "would not continue the same run)."
+                )
+            rb.loads(rb_dir)
         history = list(ckpt["history"])
         start_cycle = ckpt["cycle"]
         set_rng_state(ckpt["rng"])
@@ -388,13 +399,11 @@ def train(cfg: Config) -> dict:
 
     collector.shutdown()
     test_env.close()
-    plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
-    if cfg.algo == "herdt":
-        plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
-        trees = _load_warmup(out_dir)[1]
-        (out_dir / "tree.txt").write_text(trees.to_text(track=0))
-        trees.plot(out_dir / "tree.png", track=0)
-        plots.plot_warmup_convergence(out_dir / "warmup.pt", out_dir / "warmup_convergence.png")
+    if start_cycle >= cfg.cycles:
+        # a resume with nothing left to do: the figures are the finished run's already
+        print(f"{out_dir} is already complete ({start_cycle} of {cfg.cycles} cycles); pass a larger cycles= to continue it.")
+    else:
+        write_figures(cfg, out_dir, history)
     return {
         "history": history,
         "out_dir": str(out_dir),
@@ -405,6 +414,17 @@ def train(cfg: Config) -> dict:
         "replay_buffer": rb,
         "curriculum": curriculum,
     }
+
+
+def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
+    """The run's figures: curves; with HERDT the curriculum, the tree of track 0, the warm-up."""
+    plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
+    if cfg.algo == "herdt":
+        plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
+        trees = _load_warmup(out_dir)[1]
+        (out_dir / "tree.txt").write_text(trees.to_text(track=0))
+        trees.plot(out_dir / "tree.png", track=0)
+        plots.plot_warmup_convergence(out_dir / "warmup.pt", out_dir / "warmup_convergence.png")
 
 
 def store(batch: TensorDictBase, rb, normalizer, feed: str) -> None:
@@ -432,8 +452,11 @@ def _load_warmup(out_dir: Path):
     from torchrl_herdt.trees.goal_grid import GoalGrid
     from torchrl_herdt.trees.tree import DecisionTree
 
-    trees = DecisionTree.load(out_dir / "trees.pt")
-    saved = load_checkpoint(out_dir / "warmup.pt")  # a clear CheckpointError if it is corrupt
+    try:
+        trees = DecisionTree.load(out_dir / "trees.pt")
+    except (OSError, ValueError) as err:
+        raise CheckpointError(f"the run's evolved trees cannot be read ({err}); restore trees.pt or start a new run.") from err
+    saved = load_checkpoint(out_dir / "warmup.pt")  # a clear CheckpointError if it is missing or corrupt
     grid = GoalGrid(saved["grid_low"], saved["grid_cell_size"], saved["grid_cells"], rounding=saved["grid_rounding"])
     return grid, trees, saved["starts"], saved["targets"]
 
@@ -444,8 +467,26 @@ def _yaml(cfg: Config) -> str:
     return OmegaConf.to_yaml(OmegaConf.structured(cfg))
 
 
+def report_interrupt(cfg: Config, argv: list[str]) -> None:
+    """What Ctrl-C left: the last completed cycle's checkpoint and how to resume from it."""
+    out_dir = Path(cfg.out_dir or default_out_dir(cfg))
+    if not (out_dir / "checkpoint.pt").is_file():
+        print(f"\ninterrupted before the first cycle completed: {out_dir} has nothing to resume yet.", file=sys.stderr)
+        return
+    cycle = load_checkpoint(out_dir / "checkpoint.pt")["cycle"]
+    args = [a for a in argv if not a.startswith(("resume=", "out_dir="))] + [f"out_dir={out_dir}", "resume=true"]
+    print(
+        f"\ninterrupted: the unfinished cycle is discarded, {out_dir} keeps the checkpoint of cycle {cycle}. "
+        f"Resume with:\n  python recipes/train.py {' '.join(args)}",
+        file=sys.stderr,
+    )
+
+
 if __name__ == "__main__":
     try:
         train(CLI_CONFIG)
     except (CheckpointError, FileExistsError, UnknownTaskError) as err:  # a task or run folder that cannot be used as asked
         exit_with_error(err)
+    except KeyboardInterrupt:
+        report_interrupt(CLI_CONFIG, sys.argv[1:])
+        raise SystemExit(130)

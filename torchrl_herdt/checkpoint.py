@@ -60,10 +60,13 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint at {path}.")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"checkpoint {path} is empty (was its write interrupted?); restore it or start a new run.")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises several types for truncated or foreign files
-        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch checkpoint: {err}") from err
+        cause = f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch checkpoint ({cause}).") from err
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {path} holds a {type(state).__name__}, expected a dict.")
     return state

@@ -202,9 +202,9 @@ def test_evaluate_plays_exactly_the_requested_episodes_on_a_batched_env():
     calls = []
     rollout = env.rollout
     env.rollout = lambda *a, **k: calls.append(1) or rollout(*a, **k)
-    assert evaluate(env, seek, 6) == 1.0
+    assert evaluate(env, seek, 6, 50) == 1.0
     assert len(calls) == 2  # 6 episodes on 4 copies: two batched rollouts, 6 of 8 episodes counted
-    assert evaluate(env, stay, 6) == 0.0  # interval starts lie far from their goals
+    assert evaluate(env, stay, 6, 50) == 0.0  # interval starts lie far from their goals
 
 
 def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
@@ -338,3 +338,62 @@ def test_unknown_task_is_named_when_the_run_starts(tmp_path):
         _run(tmp_path, "task=FetchJump")
     with pytest.raises(UnknownTaskError, match="offers the goal distributions"):
         _run(tmp_path, "task=PointMaze_UMaze-v3", "goal_distribution=interval")
+
+
+
+def test_damaged_run_folders_name_the_file_and_what_to_do(tmp_path):
+    common = ("task=Point2D", "goal_distribution=interval")
+    _run(tmp_path, *common, "algo=herdt", "cycles=1")
+    run = tmp_path / "run"
+    (run / "warmup.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match="warmup.pt is empty"):
+        _run(tmp_path, *common, "algo=herdt", "cycles=2", "resume=true")
+    _run(tmp_path, *common, "cycles=1", name="her")
+    for folder in (tmp_path / "her").glob("replay_buffer-*"):
+        shutil.rmtree(folder)
+    with pytest.raises(CheckpointError, match="replay buffer .*replay_buffer-00001, which is missing.*another out_dir"):
+        _run(tmp_path, *common, "cycles=2", "resume=true", name="her")
+
+
+def test_a_finished_run_says_so_instead_of_redrawing(tmp_path, capsys):
+    _run(tmp_path, "task=Point2D", "cycles=1")
+    curves = tmp_path / "run" / "curves.png"
+    stamp = curves.stat().st_mtime_ns
+    capsys.readouterr()
+    _run(tmp_path, "task=Point2D", "cycles=1", "resume=true")
+    assert "already complete (1 of 1 cycles)" in capsys.readouterr().out
+    assert curves.stat().st_mtime_ns == stamp
+
+
+def _interrupt_when(tmp_path, ready, *args):
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    train_py = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
+    proc = subprocess.Popen([sys.executable, str(train_py), *args], stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not ready() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err
+
+
+def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
+    out = tmp_path / "run"
+    args = ["task=Point2D", "cycles=10000", *[a for a in TINY if not a.startswith("cycles=")], f"out_dir={out}"]
+    code, err = _interrupt_when(tmp_path, lambda: (out / "metrics.csv").is_file(), *args)
+    assert code == 130 and "Traceback" not in err
+    assert "keeps the checkpoint of cycle" in err and f"out_dir={out} resume=true" in err
+    cycle = int(err.split("checkpoint of cycle ")[1].split(".")[0])
+    assert len(_metrics(out)) == cycle  # the interrupted cycle left nothing half-written
+    _run(tmp_path, "task=Point2D", f"cycles={cycle + 1}", "resume=true")
+    assert len(_metrics(out)) == cycle + 1
+    # before the first checkpoint there is nothing to resume
+    early = tmp_path / "early"
+    args = ["task=Point2D", "warmup_steps=1000000", *[a for a in TINY if not a.startswith("warmup_steps=")], f"out_dir={early}"]
+    code, err = _interrupt_when(tmp_path, lambda: (early / "config.yaml").is_file(), *args)
+    assert code == 130 and "nothing to resume yet" in err

@@ -12,6 +12,7 @@ import torch
 from torchrl.envs import EnvBase
 
 from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS, GymGoalEnv
+from torchrl_herdt.envs.robotics import robotics_gym
 
 __all__ = [
     "FETCH_TASKS",
@@ -151,23 +152,14 @@ def make_fetch_env(
             f"Unknown goal_distribution {goal_distribution!r}; valid names are "
             f"{list(GOAL_DISTRIBUTIONS)}."
         )
-    missing = (
-        "make_fetch_env needs gymnasium and gymnasium-robotics with mujoco<3.12 "
-        "(pip install 'torchrl_herdt[fetch]')."
-    )
     try:
-        import gymnasium as gym
+        gym = robotics_gym()
     except ImportError as err:
-        raise ImportError(missing) from err
-    try:
-        import gymnasium_robotics
-    except (ImportError, gym.error.DependencyNotInstalled) as err:
-        raise ImportError(missing) from err
+        raise ImportError(f"make_fetch_env: {err}") from err
     from torchrl.data import Unbounded
     from torchrl.envs import DoubleToFloat, GymWrapper, TransformedEnv
     from torchrl.envs.libs.gym import default_info_dict_reader
 
-    gym.register_envs(gymnasium_robotics)
     if goal_distribution == "interval":
         from torchrl_herdt.envs.interval_goals import interval_env_id, register_interval_envs
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from torchrl_herdt.envs.robotics import robotics_gym
+
 __all__ = [
     "INTERVAL_LAYOUTS",
     "IntervalGoalMixin",
@@ -142,11 +144,9 @@ def interval_env_class(task: str) -> type:
     name = _base_name(task)
     cls = _CLASSES.get(name)
     if cls is None:
-        import gymnasium as gym
-        import gymnasium_robotics
         from gymnasium.envs.registration import load_env_creator
 
-        gym.register_envs(gymnasium_robotics)
+        gym = robotics_gym()
         base = load_env_creator(gym.spec(f"{name}-{_VERSION}").entry_point)
         cls = type(
             f"Interval{base.__name__}",
@@ -190,10 +190,7 @@ def register_interval_envs() -> list[str]:
         >>> "torchrl_herdt/FetchPushInterval-v4" in register_interval_envs()
         True
     """
-    import gymnasium as gym
-    import gymnasium_robotics
-
-    gym.register_envs(gymnasium_robotics)
+    gym = robotics_gym()
     ids = []
     for name in INTERVAL_LAYOUTS:
         env_id = interval_env_id(name)

@@ -20,6 +20,7 @@ import torch
 from torchrl.envs import EnvBase
 
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS
+from torchrl_herdt.envs.robotics import robotics_gym
 
 __all__ = ["GOAL_TASKS", "GRID_KINDS", "GoalTask", "UnknownTaskError", "get_task", "gym_goal_task", "register_task"]
 
@@ -140,15 +141,13 @@ def get_task(name: str) -> GoalTask:
 
 
 def _gym():
-    """gymnasium with gymnasium-robotics' envs registered (when installed)."""
-    import gymnasium as gym
-
+    """gymnasium, with gymnasium-robotics' envs registered when it is installed."""
     try:
-        import gymnasium_robotics
+        return robotics_gym()
     except ImportError:
-        return gym
-    gym.register_envs(gymnasium_robotics)
-    return gym
+        import gymnasium
+
+        return gymnasium
 
 
 def _is_gym_id(name: str) -> bool:
