@@ -98,7 +98,7 @@ def main() -> None:
     floor = sim + upd
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
-    print(f"| task | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
+    print("| task | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
     print("|---|---|---|---|---|---|---|---|---|")
     print(
         f"| {args.task} ({args.goal_distribution}) | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "

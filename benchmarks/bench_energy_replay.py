@@ -2,7 +2,7 @@
 
 The recipe writes one 50-step episode and then draws 20 batches of 256 (``updates_per_episode``)
 before the next. This times exactly that unit on a full buffer of Fetch-like transitions, for
-:func:`~torchrl_herdt.transforms.her.make_her_replay_buffer` with uniform sampling and with
+:func:`~torchrl_herdt.data.make_her_replay_buffer` with uniform sampling and with
 ``energy=EpisodeEnergyTransform()`` (the energy scored on ``extend``, draws through
 :class:`~torchrl_herdt.data.ProportionalSampler`), interleaved block by block in one process.
 
@@ -24,7 +24,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source checkout
 from benchmarks.bench_her_sampling import T, fetch_like_chunk  # noqa: E402
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform  # noqa: E402
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer  # noqa: E402
+from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
+from torchrl_herdt.transforms.her import HERRelabelTransform  # noqa: E402
 
 UPDATES_PER_EPISODE = 20
 

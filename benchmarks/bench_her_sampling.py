@@ -1,7 +1,7 @@
 """Time HER sampling (batch 256) from 1e5 and 1e6 Fetch-like transitions.
 
 Compares, on the same data in the same run, the buffer of
-:func:`torchrl_herdt.transforms.her.make_her_replay_buffer` (exact ``future`` goals,
+:func:`torchrl_herdt.data.make_her_replay_buffer` (exact ``future`` goals,
 ``ag_{t+1..T}``) with ``torchrl.data.HERReplayBuffer`` (``future`` on the root achieved goal)
 and a plain ``TensorDictReplayBuffer`` sample (no relabelling) as the floor. Data: episodes
 of 50 steps, observation 25, goals 3, action 4, ``her_ratio`` 0.8, torch threads pinned to 1.
@@ -30,7 +30,8 @@ from torchrl.data import HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source checkout
 from torchrl_herdt.goals import SparseGoalReward
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 T = 50
 OBS, GOAL, ACT = 25, 3, 4

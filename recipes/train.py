@@ -54,7 +54,8 @@ from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.data import make_her_replay_buffer
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 # keep the output to what a user needs: not torchrl's INFO lines (storage initialised, ...)
 logging.getLogger("torchrl").setLevel(logging.WARNING)

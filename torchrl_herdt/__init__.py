@@ -1,7 +1,7 @@
 """torchrl_herdt: HERDT (hindsight experience replay with curriculum goals from evolved
 decision trees) as TorchRL components."""
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from torchrl_herdt.data import ProportionalSampler
+from torchrl_herdt.data import ProportionalSampler, make_her_replay_buffer
 from torchrl_herdt.envs import FETCH_TASKS, GridWorld, PointGoalEnv, make_fetch_env
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
 from torchrl_herdt.modules import (
@@ -16,7 +16,6 @@ from torchrl_herdt.transforms import (
     CurriculumGoalTransform,
     EpisodeEnergyTransform,
     HERRelabelTransform,
-    make_her_replay_buffer,
 )
 from torchrl_herdt.trees import (
     DecisionTree,

@@ -9,7 +9,8 @@ from tensordict import TensorDict
 
 from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.data import make_her_replay_buffer
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 
 def reference_energy(ag_seq, clip=0.5, dt=0.04, g=9.81, m=1.0, height=2):

@@ -12,7 +12,8 @@ from torchrl.envs import Compose, SerialEnv
 
 from torchrl_herdt.envs.point import PointGoalEnv
 from torchrl_herdt.goals import SparseGoalReward
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.data import make_her_replay_buffer
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 FAR = 1000.0  # original desired goals sit far from every achieved goal
 

@@ -1,4 +1,5 @@
-"""Replay-buffer components: samplers."""
+"""Replay-buffer components: the HER replay buffer and the proportional sampler."""
+from torchrl_herdt.data.her_buffer import make_her_replay_buffer
 from torchrl_herdt.data.proportional_sampler import ProportionalSampler
 
-__all__ = ["ProportionalSampler"]
+__all__ = ["ProportionalSampler", "make_her_replay_buffer"]

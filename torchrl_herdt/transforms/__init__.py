@@ -1,6 +1,6 @@
 """TorchRL transforms: hindsight relabelling and episode energy for replay buffers, curriculum goals for envs."""
 from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
-from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
-__all__ = ["CurriculumGoalTransform", "EpisodeEnergyTransform", "HERRelabelTransform", "make_her_replay_buffer"]
+__all__ = ["CurriculumGoalTransform", "EpisodeEnergyTransform", "HERRelabelTransform"]

@@ -8,7 +8,7 @@ The HGG codebase (which the HERDT authors forked) turns it on by default for bot
 its curriculum.
 
 :class:`EpisodeEnergyTransform` computes that energy on ``rb.extend`` and writes it, per
-row, under a priority key; :func:`~torchrl_herdt.transforms.her.make_her_replay_buffer`
+row, under a priority key; :func:`~torchrl_herdt.data.make_her_replay_buffer`
 with ``energy=`` pairs it with TorchRL's
 :class:`~torchrl.data.replay_buffers.PrioritizedSampler` (``alpha=1``, ``beta=0``: sampling
 proportional to the energy, no importance weights), so each transition is drawn with its
@@ -21,7 +21,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs.transforms import Transform
 
-from torchrl_herdt.transforms.her import _episode_layout, _next, _row_done, _row_traj
+from torchrl_herdt.episodes import episode_layout, next_key, row_done, row_traj
 
 __all__ = ["EpisodeEnergyTransform"]
 
@@ -44,7 +44,7 @@ class EpisodeEnergyTransform(Transform):
     :class:`~torchrl_herdt.transforms.HERRelabelTransform` has grouped them into whole
     episodes (put it *before* the HER transform in a :class:`~torchrl.envs.transforms.Compose`,
     since ``extend`` runs the chain backwards, or let
-    :func:`~torchrl_herdt.transforms.her.make_her_replay_buffer` do it with ``energy=``).
+    :func:`~torchrl_herdt.data.make_her_replay_buffer` do it with ``energy=``).
     Episodes are told apart by ``traj_key`` when present and by ``done_key`` flags otherwise;
     on sample it passes data through.
 
@@ -105,7 +105,7 @@ class EpisodeEnergyTransform(Transform):
         if height_dim is not None and (isinstance(height_dim, bool) or not isinstance(height_dim, int) or height_dim < 0):
             raise ValueError(f"height_dim must be a goal coordinate (an int >= 0) or None, got {height_dim!r}.")
         self.achieved_goal_key = unravel_key(achieved_goal_key)
-        self.next_achieved_goal_key = _next(achieved_goal_key)
+        self.next_achieved_goal_key = next_key(achieved_goal_key)
         self.done_key = unravel_key(done_key)
         self.traj_key = None if traj_key is None else unravel_key(traj_key)
         self.out_key = unravel_key(out_key)
@@ -143,7 +143,7 @@ class EpisodeEnergyTransform(Transform):
                 f"{type(self).__name__}: height_dim={self.height_dim} but the goals have "
                 f"{achieved_goal.shape[-1]} coordinates; pass height_dim=None for goals without a height."
             )
-        layout = _episode_layout(done, traj)
+        layout = episode_layout(done, traj)
         perm, step, episode = layout["perm"], layout["step"], layout["episode"]
         ag, ag_next = achieved_goal[perm].double(), next_achieved_goal[perm].double()
         speed2 = (ag_next - ag).pow(2).sum(-1) / self.dt**2
@@ -172,10 +172,10 @@ class EpisodeEnergyTransform(Transform):
         if missing:
             raise KeyError(f"{type(self).__name__}: the data lacks {missing} (keys: {list(flat.keys(True))}).")
         n = flat.shape[0]
-        traj = None if self.traj_key is None else _row_traj(flat.get(self.traj_key, None), n)
+        traj = None if self.traj_key is None else row_traj(flat.get(self.traj_key, None), n)
         energy = self.episode_energy(
             flat.get(self.achieved_goal_key), flat.get(self.next_achieved_goal_key),
-            _row_done(flat.get(self.done_key), n), traj,
+            row_done(flat.get(self.done_key), n), traj,
         )
         tensordict.set(self.out_key, energy.reshape(tensordict.shape))
         return tensordict

@@ -7,7 +7,7 @@ goal reward function. It works in two places:
 * **On a collector batch** (``transform(batch)``): the batch holds whole (or partial)
   episodes; episodes are found from ``("collector", "traj_ids")`` when present and from the
   done flags otherwise, and the relabel goals are gathered inside the batch.
-* **As a replay-buffer transform** (:func:`make_her_replay_buffer`). Gathering whole
+* **As a replay-buffer transform** (:func:`~torchrl_herdt.data.make_her_replay_buffer`). Gathering whole
   episodes for every sample would be slow, so the transform is *storage-aware*:
 
   - On ``rb.extend(data)`` TorchRL calls the transform's inverse pass (``_inv_call``) before
@@ -40,7 +40,8 @@ goal reward function. It works in two places:
 Examples:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from torchrl_herdt.transforms.her import HERRelabelTransform, make_her_replay_buffer
+    >>> from torchrl_herdt.data import make_her_replay_buffer
+    >>> from torchrl_herdt.transforms.her import HERRelabelTransform
     >>> T, E = 5, 4
     >>> ag = torch.randn(E * T, 3)
     >>> done = (torch.arange(E * T) % T == T - 1).unsqueeze(-1)
@@ -66,68 +67,16 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.data import LazyTensorStorage, ReplayBuffer, TensorDictReplayBuffer
-from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import Storage
-from torchrl.data.replay_buffers.writers import TensorDictRoundRobinWriter
-from torchrl.envs.transforms import Compose, Transform
+from torchrl.envs.transforms import Transform
 
-from torchrl_herdt.data.proportional_sampler import ProportionalSampler
+from torchrl_herdt.episodes import episode_layout, next_key, row_done, row_traj
 from torchrl_herdt.goals import SparseGoalReward
 
-__all__ = ["HERRelabelTransform", "make_her_replay_buffer"]
+__all__ = ["HERRelabelTransform"]
 
 _STRATEGIES = ("future", "final", "episode")
-
-
-def _next(key: NestedKey) -> tuple[str, ...]:
-    key = unravel_key(key)
-    return ("next",) + (key if isinstance(key, tuple) else (key,))
-
-
-def _episode_layout(done: torch.Tensor, traj: torch.Tensor | None) -> dict[str, torch.Tensor]:
-    """Episode bookkeeping of a flat batch of ``n`` transitions (vectorised).
-
-    Rows are ordered by a stable sort on ``traj`` (when given) so that each episode is
-    contiguous and in time order; an episode ends where the trajectory id changes, at a
-    done flag, or at the end of the batch. All outputs but ``perm`` refer to the sorted
-    order.
-    """
-    n = done.shape[0]
-    pos = torch.arange(n, device=done.device)
-    if traj is not None:
-        perm = torch.argsort(traj, stable=True)
-        traj_s = traj[perm]
-        done_s = done[perm]
-        new_traj = traj_s[1:] != traj_s[:-1]
-    else:
-        perm = pos
-        done_s = done
-        new_traj = torch.zeros(max(n - 1, 0), dtype=torch.bool, device=done.device)
-    start = torch.ones(n, dtype=torch.bool, device=done.device)
-    start[1:] = new_traj | done_s[:-1]
-    end = torch.ones(n, dtype=torch.bool, device=done.device)
-    end[:-1] = start[1:]
-    episode = start.cumsum(0) - 1
-    first = pos[start][episode]
-    last = pos[end][episode]
-    return {
-        "perm": perm,
-        "episode": episode,
-        "step": pos - first,
-        "steps_left": last - pos,
-        "complete": done_s[last],
-    }
-
-
-def _row_done(done: torch.Tensor, n: int) -> torch.Tensor:
-    """``[n]`` end-of-episode flags of ``n`` flat rows (any trailing dims of the flag reduced)."""
-    return done.reshape(n, -1).any(-1)
-
-
-def _row_traj(traj: torch.Tensor | None, n: int) -> torch.Tensor | None:
-    """``[n]`` trajectory ids of ``n`` flat rows, or ``None``."""
-    return None if traj is None else traj.reshape(n, -1)[:, 0]
 
 
 _RAND_HIGH = 2**62
@@ -174,7 +123,7 @@ class HERRelabelTransform(Transform):
     Called on a tensordict of transitions (e.g. a collector batch of any batch shape, time
     last), the relabel goals come from the same batch (for an episode the batch holds only
     part of, from that part). Inside a replay buffer built by
-    :func:`make_her_replay_buffer` (or after :meth:`register_storage`), the inverse pass
+    :func:`~torchrl_herdt.data.make_her_replay_buffer` (or after :meth:`register_storage`), the inverse pass
     run by ``extend`` writes per-row episode bookkeeping and the relabel goals are gathered
     from the storage at sample time; see the module docstring for the design.
 
@@ -255,11 +204,11 @@ class HERRelabelTransform(Transform):
             raise TypeError(f"reward_fn must be callable, got {type(reward_fn).__name__}.")
         self.achieved_goal_key = unravel_key(achieved_goal_key)
         self.desired_goal_key = unravel_key(desired_goal_key)
-        self.next_achieved_goal_key = _next(achieved_goal_key)
-        self.next_desired_goal_key = _next(desired_goal_key)
-        self.reward_key = _next(reward_key)
+        self.next_achieved_goal_key = next_key(achieved_goal_key)
+        self.next_desired_goal_key = next_key(desired_goal_key)
+        self.reward_key = next_key(reward_key)
         self.success_key = None if success_key is None else unravel_key(success_key)
-        self.next_success_key = None if success_key is None else _next(success_key)
+        self.next_success_key = None if success_key is None else next_key(success_key)
         self.done_key = unravel_key(done_key)
         self.traj_key = None if traj_key is None else unravel_key(traj_key)
         self.index_key = unravel_key(index_key)
@@ -320,7 +269,7 @@ class HERRelabelTransform(Transform):
     def register_storage(self, storage: Storage | ReplayBuffer) -> None:
         """Binds the storage that sampled rows come from (a 1-D TorchRL tensor storage).
 
-        :func:`make_her_replay_buffer` calls it. The storage is held by weak reference (the
+        :func:`~torchrl_herdt.data.make_her_replay_buffer` calls it. The storage is held by weak reference (the
         replay buffer owns it); binding another storage replaces the previous one.
 
         Args:
@@ -375,10 +324,10 @@ class HERRelabelTransform(Transform):
                 )
 
     def _flat_done(self, td: TensorDictBase) -> torch.Tensor:
-        return _row_done(self._get(td, self.done_key), td.numel())
+        return row_done(self._get(td, self.done_key), td.numel())
 
     def _flat_traj(self, td: TensorDictBase) -> torch.Tensor | None:
-        return None if self.traj_key is None else _row_traj(td.get(self.traj_key, None), td.numel())
+        return None if self.traj_key is None else row_traj(td.get(self.traj_key, None), td.numel())
 
     # ------------------------------------------------------------------ relabelling core
     def _relabel(
@@ -478,7 +427,7 @@ class HERRelabelTransform(Transform):
 
     def _sample_in_batch(self, td: TensorDictBase) -> TensorDictBase:
         n = td.shape[0]
-        layout = _episode_layout(self._flat_done(td), self._flat_traj(td))
+        layout = episode_layout(self._flat_done(td), self._flat_traj(td))
         perm = layout["perm"]
         mask = torch.rand(n, device=perm.device) < self.her_ratio
         bits = torch.randint(_RAND_HIGH, (n,), device=perm.device)
@@ -551,7 +500,7 @@ class HERRelabelTransform(Transform):
                     f"{type(self).__name__}: cannot continue the {pending.shape[0]} held-back "
                     f"rows of unfinished episodes with this batch (different keys or shapes): {err}"
                 ) from err
-        layout = _episode_layout(self._flat_done(td), self._flat_traj(td))
+        layout = episode_layout(self._flat_done(td), self._flat_traj(td))
         perm = layout["perm"]
         if not torch.equal(perm, torch.arange(perm.numel(), device=perm.device)):
             td = td[perm]
@@ -608,91 +557,3 @@ class HERRelabelTransform(Transform):
             f"traj_key={self.traj_key!r}, recompute_reward={self.recompute_reward}, "
             f"storage_bound={self.storage is not None})"
         )
-
-
-def _find_her(transform: Transform) -> HERRelabelTransform:
-    if isinstance(transform, HERRelabelTransform):
-        return transform
-    if isinstance(transform, Compose):
-        found = [t for t in transform.transforms if isinstance(t, HERRelabelTransform)]
-        if len(found) == 1:
-            return found[0]
-    raise TypeError(
-        "make_her_replay_buffer expects a HERRelabelTransform or a Compose holding exactly one, "
-        f"got {transform!r}."
-    )
-
-
-def make_her_replay_buffer(
-    transform: HERRelabelTransform | Compose,
-    *,
-    capacity: int,
-    batch_size: int = 256,
-    device: torch.device | str | None = None,
-    energy: Transform | None = None,
-) -> TensorDictReplayBuffer:
-    """Builds a circular replay buffer that relabels its samples with ``transform``.
-
-    A :class:`~torchrl.data.TensorDictReplayBuffer` over a
-    :class:`~torchrl.data.LazyTensorStorage` of ``capacity`` transitions with a uniform
-    sampler and TorchRL's :class:`~torchrl.data.replay_buffers.TensorDictRoundRobinWriter`;
-    the HER transform is bound to the storage. ``rb.extend(collector_batch)`` accepts
-    batches of any batch shape (time last) and episodes split over several batches;
-    ``rb.sample()`` returns ``[batch_size]`` relabelled transitions (plus ``"index"`` and
-    the ``"her_episode"`` bookkeeping). ``rb.state_dict()`` / ``rb.load_state_dict()`` and
-    ``rb.dumps(path)`` / ``rb.loads(path)`` save and restore the data, the cursor and the
-    HER state (held-back rows, episode counter).
-
-    Args:
-        transform (HERRelabelTransform or Compose): the relabel transform, or a
-            :class:`~torchrl.envs.transforms.Compose` holding exactly one (first in the chain,
-            since it may withhold unfinished episodes from ``extend``).
-
-    Keyword Args:
-        capacity (int): number of transitions kept (oldest overwritten first).
-        batch_size (int, optional): default sample size. Defaults to ``256``.
-        device (torch.device or str, optional): device of the storage and of the samples.
-            Defaults to the CPU.
-        energy (EpisodeEnergyTransform, optional): energy-based prioritisation: every
-            transition is drawn with probability proportional to its episode's energy
-            (:class:`~torchrl_herdt.transforms.energy.EpisodeEnergyTransform`, run after the
-            HER transform on ``extend``), through a
-            :class:`~torchrl_herdt.data.ProportionalSampler` (no importance weights). Episodes
-            in which the achieved goal gained no energy are drawn only when no episode did.
-            Defaults to ``None`` (uniform sampling).
-
-    Examples:
-        >>> rb = make_her_replay_buffer(HERRelabelTransform(), capacity=1_000_000)
-        >>> rb.storage.max_size
-        1000000
-        >>> from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
-        >>> rb = make_her_replay_buffer(HERRelabelTransform(), capacity=1000, energy=EpisodeEnergyTransform())
-        >>> rb.sampler
-        ProportionalSampler(max_capacity=1000, eps=1e-08)
-    """
-    her = _find_her(transform)
-    if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity <= 0:
-        raise ValueError(f"capacity must be a positive int, got {capacity!r}.")
-    if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size <= 0:
-        raise ValueError(f"batch_size must be a positive int, got {batch_size!r}.")
-    storage = LazyTensorStorage(capacity, device=torch.device("cpu") if device is None else device)
-    sampler, priority_key = RandomSampler(), "td_error"
-    if energy is not None:
-        from torchrl_herdt.transforms.energy import EpisodeEnergyTransform  # energy.py imports this module
-
-        if not isinstance(energy, EpisodeEnergyTransform):
-            raise TypeError(f"energy must be an EpisodeEnergyTransform, got {type(energy).__name__}.")
-        # extend runs a Compose backwards: the HER transform groups the episodes, then the energy is scored
-        transform = Compose(energy, transform)
-        # eps: episodes with no energy keep a vanishing share (drawn only if nothing moved at all)
-        sampler, priority_key = ProportionalSampler(capacity, eps=1e-8), energy.out_key
-    rb = TensorDictReplayBuffer(
-        storage=storage,
-        sampler=sampler,
-        writer=TensorDictRoundRobinWriter(),
-        transform=transform,
-        batch_size=batch_size,
-        priority_key=priority_key,
-    )
-    her.register_storage(rb.storage)
-    return rb
