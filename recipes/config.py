@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import hashlib
+import importlib.util
 import sys
 import json
 from dataclasses import dataclass, field
@@ -259,6 +260,8 @@ def validate_config(cfg: Config) -> None:
             raise ValueError(f"{name} must be one of {valid}, got {getattr(cfg, name)!r}.")
     if cfg.logger not in ("csv", "tensorboard"):
         raise ValueError(f"logger must be 'csv' or 'tensorboard', got {cfg.logger!r}.")
+    if cfg.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
+        raise ValueError("logger=tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'.")
     h = cfg.herdt
     if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2:
         raise ValueError(f"herdt settings out of range: {h}.")

@@ -13,7 +13,7 @@ with random actions before any update. ``algo=herdt`` adds the warm-up stage (de
 trees evolved for ``herdt.num_tracks`` start/target pairs of the task) and the curriculum
 transform; everything else is identical, so HER and HERDT compare fairly.
 
-The run folder holds ``metrics.csv``, torchrl logger files, ``checkpoint.pt`` (written after
+The run folder holds ``metrics.csv`` (and tensorboard files with ``logger=tensorboard``), ``checkpoint.pt`` (written after
 every cycle; ``resume=true`` continues from it exactly), the replay buffer, the trees and
 the figures.
 """
@@ -30,10 +30,13 @@ if __name__ == "__main__":
 
     CLI_CONFIG = cli_config(sys.argv[1:])
 
+import contextlib
 import dataclasses
 import logging
 import random
 import shutil
+import signal
+import threading
 import time
 
 import numpy as np
@@ -184,6 +187,23 @@ def save_run(out_dir: Path, cfg: Config, state: dict, rb) -> None:
             shutil.rmtree(old, ignore_errors=True)
 
 
+@contextlib.contextmanager
+def interrupts_deferred():
+    """Holds back Ctrl-C (SIGINT) inside the block and raises it after: a checkpoint is never
+    left half-written. Outside the main thread (signals go to it alone) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda *_: received.append(True))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
+
+
 def write_metrics(out_dir: Path, history: list[dict]) -> None:
     if not history:
         return
@@ -291,17 +311,17 @@ def train(cfg: Config) -> dict:
     )
     collected = iter(collector)
 
-    logger = get_logger(cfg.logger, logger_name=str(out_dir), experiment_name="logs")
+    # metrics.csv is the run's record; tensorboard, when asked for, gets the same rows
+    logger = get_logger("tensorboard", logger_name=str(out_dir), experiment_name="logs") if cfg.logger == "tensorboard" else None
+    # everything whose state a checkpoint saves and a resume restores, by checkpoint key
+    stateful = {"actor": actor, "critic": critic, "loss": loss_module, "actor_opt": actor_opt, "critic_opt": critic_opt}
+    if curriculum is not None:
+        stateful["curriculum"] = curriculum
     history: list[dict] = []
     start_cycle = 0
     if ckpt is not None:  # restore after everything is built, so construction-time RNG use doesn't matter
-        actor.load_state_dict(ckpt["actor"])
-        critic.load_state_dict(ckpt["critic"])
-        loss_module.load_state_dict(ckpt["loss"])
-        actor_opt.load_state_dict(ckpt["actor_opt"])
-        critic_opt.load_state_dict(ckpt["critic_opt"])
-        if curriculum is not None:
-            curriculum.load_state_dict(ckpt["curriculum"])
+        for key, component in stateful.items():
+            component.load_state_dict(ckpt[key])
         if ckpt["replay_buffer_dir"]:
             rb_dir = out_dir / ckpt["replay_buffer_dir"]
             if not (rb_dir / "storage").is_dir():
@@ -375,26 +395,23 @@ def train(cfg: Config) -> dict:
             row["curriculum_q"] = round(float(goals["q"].nanmean()), 4) if goals.numel() else float("nan")
             torch.save(goals.to_dict(), out_dir / f"curriculum-{cycle + 1:05d}.pt")
         history.append(row)
-        for key, value in row.items():
-            if key != "cycle":
-                logger.log_scalar(key, value, step=cycle + 1)
-        write_metrics(out_dir, history)
+        if logger is not None:
+            for key, value in row.items():
+                if key != "cycle":
+                    logger.log_scalar(key, value, step=cycle + 1)
         state = {
             "config_hash": run_hash,
             "config": dataclasses.asdict(cfg),
             "cycle": cycle + 1,
             "env_steps": env_steps,
             "wall_s": row["wall_s"],
-            "actor": actor.state_dict(),
-            "critic": critic.state_dict(),
-            "loss": loss_module.state_dict(),
-            "actor_opt": actor_opt.state_dict(),
-            "critic_opt": critic_opt.state_dict(),
-            "curriculum": curriculum.state_dict() if curriculum is not None else {},
+            **{key: component.state_dict() for key, component in stateful.items()},
             "history": history,
             "rng": rng_state(),
         }
-        save_run(out_dir, cfg, state, rb)
+        with interrupts_deferred():  # Ctrl-C here waits until the cycle's files are all written
+            save_run(out_dir, cfg, state, rb)
+            write_metrics(out_dir, history)
         if cfg.progress:
             cycles.set_postfix(success=f"{success:.2f}", steps=env_steps)
 
@@ -468,6 +485,18 @@ def _yaml(cfg: Config) -> str:
     return OmegaConf.to_yaml(OmegaConf.structured(cfg))
 
 
+def _caused_by_interrupt(err: BaseException | None) -> bool:
+    """Ctrl-C, or an error raised while handling it (library context managers may turn a
+    KeyboardInterrupt into another exception on their way out)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
 def report_interrupt(cfg: Config, argv: list[str]) -> None:
     """What Ctrl-C left: the last completed cycle's checkpoint and how to resume from it."""
     out_dir = Path(cfg.out_dir or default_out_dir(cfg))
@@ -488,6 +517,8 @@ if __name__ == "__main__":
         train(CLI_CONFIG)
     except (CheckpointError, FileExistsError, UnknownTaskError) as err:  # a task or run folder that cannot be used as asked
         exit_with_error(err)
-    except KeyboardInterrupt:
+    except BaseException as err:
+        if not _caused_by_interrupt(err):
+            raise
         report_interrupt(CLI_CONFIG, sys.argv[1:])
-        raise SystemExit(130)
+        raise SystemExit(130) from None

@@ -386,7 +386,7 @@ def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     out = tmp_path / "run"
     args = ["task=Point2D", "cycles=10000", *[a for a in TINY if not a.startswith("cycles=")], f"out_dir={out}"]
     code, err = _interrupt_when(tmp_path, lambda: (out / "metrics.csv").is_file(), *args)
-    assert code == 130 and "Traceback" not in err
+    assert code == 130 and "Traceback" not in err, err
     assert "keeps the checkpoint of cycle" in err and f"out_dir={out} resume=true" in err
     cycle = int(err.split("checkpoint of cycle ")[1].split(".")[0])
     assert len(_metrics(out)) == cycle  # the interrupted cycle left nothing half-written
@@ -396,4 +396,4 @@ def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     early = tmp_path / "early"
     args = ["task=Point2D", "warmup_steps=1000000", *[a for a in TINY if not a.startswith("warmup_steps=")], f"out_dir={early}"]
     code, err = _interrupt_when(tmp_path, lambda: (early / "config.yaml").is_file(), *args)
-    assert code == 130 and "nothing to resume yet" in err
+    assert code == 130 and "nothing to resume yet" in err, err
