@@ -138,7 +138,7 @@ def main():
     parser.add_argument("--grid", choices=["bounds", "authors"], default="authors",
                         help="the authors' ceil(10x) grid or GoalGrid.from_bounds over the padded pair box")
     parser.add_argument("--reward", choices=["inverse_distance", "negative_distance"], default="inverse_distance",
-                        help="grid reward: Eq. 5 (inverse_distance, the EvolutionConfig default) or -distance")
+                        help="grid reward: Eq. 5 (inverse_distance, the reference's) or -distance (the EvolutionConfig default)")
     parser.add_argument("--backends", nargs="+", choices=["numba", "torch"], default=["numba", "torch"])
     parser.add_argument("--numba-threads", type=int, default=1)
     parser.add_argument("--measure-compile", action="store_true",

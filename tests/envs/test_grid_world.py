@@ -22,9 +22,9 @@ def test_border_clipping():
 
 
 def test_rewards_eq5_and_negative_distance():
-    r, reached = grid_reward(torch.tensor([[3, 4], [1, 1]]), torch.tensor([[0, 0], [1, 1]]))
+    r, reached = grid_reward(torch.tensor([[3, 4], [1, 1]]), torch.tensor([[0, 0], [1, 1]]), reward="inverse_distance")
     assert torch.allclose(r, torch.tensor([-1 / 50, 1.0])) and reached.tolist() == [False, True]
-    r, _ = grid_reward(torch.tensor([[3, 4], [1, 1]]), torch.tensor([[0, 0], [1, 1]]), reward="negative_distance")
+    r, _ = grid_reward(torch.tensor([[3, 4], [1, 1]]), torch.tensor([[0, 0], [1, 1]]))  # the default
     assert torch.allclose(r, torch.tensor([-5.0, 1.0]))
     with pytest.raises(ValueError, match="reward"):
         grid_reward(torch.zeros(1, 2), torch.zeros(1, 2), reward="sparse")
@@ -57,3 +57,15 @@ def test_from_positions_and_errors():
         GridWorld(torch.full((1, 2), 25), torch.zeros(1, 2, dtype=torch.long))
     with pytest.raises(ValueError, match="action"):
         grid_world_step(torch.zeros(2, 2, dtype=torch.long), torch.zeros(3, dtype=torch.long), torch.zeros(2, 2, dtype=torch.long))
+
+
+def test_library_and_recipe_defaults_agree():
+    from recipes.config import HERDTConfig
+    from torchrl_herdt.envs.grid_world import DEFAULT_GRID_REWARD
+    from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
+    from torchrl_herdt.trees.evolution import EvolutionConfig
+    import inspect
+
+    assert EvolutionConfig().reward == DEFAULT_GRID_REWARD == HERDTConfig().grid_reward
+    handover = inspect.signature(CurriculumGoalTransform).parameters["handover"].default
+    assert handover == HERDTConfig().handover == "cell"

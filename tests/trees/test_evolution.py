@@ -91,7 +91,8 @@ def _plain_q_learning(tree_genotype, start, target, q_init, cfg):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_evaluation_matches_plain_reference_when_greedy(backend):
-    cfg = EvolutionConfig(epsilon=0.0, episodes=6, q_init=(-1.0, 1.0), backend=backend).resolved(2)
+    # the reference computes Eq. 5's reward
+    cfg = EvolutionConfig(epsilon=0.0, episodes=6, q_init=(-1.0, 1.0), reward="inverse_distance", backend=backend).resolved(2)
     genotype = [0, 0, 0, 0, 9, 1, 0, 1, 1, 11, 0, 0, 0]
     arrays = map_genotypes(torch.tensor([genotype]), input_dim=2, capacity=16)
     start, target = [8, 10], [9, 16]
@@ -116,11 +117,15 @@ def test_invalid_gets_worst_fitness(backend):
 
 def test_optimal_returns_hand_computed():
     # (0,0) -> (2,0): -1/10 then +1 ; (0,0)->(1,1): via a neighbour at distance 1.
-    out = optimal_returns(torch.tensor([[0, 0], [0, 0]]), torch.tensor([[2, 0], [1, 1]]))
+    eq5 = {"reward": "inverse_distance"}
+    out = optimal_returns(torch.tensor([[0, 0], [0, 0]]), torch.tensor([[2, 0], [1, 1]]), **eq5)
     assert torch.allclose(out, torch.tensor([0.9, 0.9]))
     # L-shaped path is optimal for Eq. 5: close the smaller offset first.
-    out = optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[1, 3]]))
+    out = optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[1, 3]]), **eq5)
     assert out.item() == pytest.approx(1 - 0.1 * (1 / 3 + 1 / 2 + 1), abs=1e-5)
+    # the default, -||s - g||: (0,0) -> (2,0) is -1 then +1
+    out = optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[2, 0]]))
+    assert out.item() == pytest.approx(0.0, abs=1e-5)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -19,6 +19,10 @@ ACTION_DIRECTIONS = torch.tensor(
 
 #: Reward names: ``"inverse_distance"`` is Eq. 5, ``"negative_distance"`` is ``-||s - g||``.
 GRID_REWARDS = ("inverse_distance", "negative_distance")
+#: The default grid reward: ``-||s - g||``, what the authors' code uses without obstacles; it
+#: evolves trees that reach far more targets than Eq. 5 (88% vs 100% of FetchPush's tracks,
+#: 10% vs 80-92% of FetchPickAndPlace's: benchmarks/RESULTS.md, warm-up quality).
+DEFAULT_GRID_REWARD = "negative_distance"
 
 
 def default_episode_length(dim: int) -> int:
@@ -28,7 +32,7 @@ def default_episode_length(dim: int) -> int:
     return 100 if dim == 2 else 50
 
 
-def grid_reward(position: torch.Tensor, target: torch.Tensor, *, reward: str = "inverse_distance"):
+def grid_reward(position: torch.Tensor, target: torch.Tensor, *, reward: str = DEFAULT_GRID_REWARD):
     """Reward of arriving at ``position`` with goal ``target`` and whether it is reached.
 
     Eq. 5 as DESIGN 4.3 reads it: ``+1`` on the target, otherwise ``-1 / (10 * ||s - g||_2)``;
@@ -39,13 +43,15 @@ def grid_reward(position: torch.Tensor, target: torch.Tensor, *, reward: str = "
         target (Tensor): long cells broadcastable to ``position``.
 
     Keyword Args:
-        reward (str, optional): one of :data:`GRID_REWARDS`. Defaults to ``"inverse_distance"``.
+        reward (str, optional): one of :data:`GRID_REWARDS`. Defaults to :data:`DEFAULT_GRID_REWARD`.
 
     Returns:
         ``(reward float32 [*B], reached bool [*B])``.
 
     Examples:
         >>> grid_reward(torch.tensor([[0, 0], [3, 4]]), torch.tensor([0, 0]))
+        (tensor([ 1., -5.]), tensor([ True, False]))
+        >>> grid_reward(torch.tensor([[0, 0], [3, 4]]), torch.tensor([0, 0]), reward="inverse_distance")
         (tensor([ 1.0000, -0.0200]), tensor([ True, False]))
     """
     if reward not in GRID_REWARDS:
@@ -66,7 +72,7 @@ def grid_world_step(
     target: torch.Tensor,
     *,
     cells: int = 20,
-    reward: str = "inverse_distance",
+    reward: str = DEFAULT_GRID_REWARD,
 ):
     """One step of many grid worlds at once: move one cell, clip at the border, reward.
 
@@ -119,7 +125,7 @@ class GridWorld:
     Keyword Args:
         cells (int, optional): cells per dimension. Defaults to ``20``.
         episode_length (int, optional): step limit; defaults to 100 (2-D) / 50 (3-D).
-        reward (str, optional): one of :data:`GRID_REWARDS`. Defaults to ``"inverse_distance"``.
+        reward (str, optional): one of :data:`GRID_REWARDS`. Defaults to :data:`DEFAULT_GRID_REWARD`.
         auto_reset (bool, optional): reset finished worlds inside :meth:`step`. Defaults to
             ``False``.
 
@@ -139,7 +145,7 @@ class GridWorld:
         *,
         cells: int = 20,
         episode_length: int | None = None,
-        reward: str = "inverse_distance",
+        reward: str = DEFAULT_GRID_REWARD,
         auto_reset: bool = False,
     ) -> None:
         starts = torch.as_tensor(starts)

@@ -118,9 +118,11 @@ class CurriculumGoalTransform(Transform):
         gamma (float): discount used for the default ``q_scale``. Defaults to ``0.98``.
         q_scale (float, optional): Q is divided by it before clipping to ``[-1, 0]``.
             Defaults to ``1 / (1 - gamma)``; ``1.0`` is Eq. 7 literally.
-        handover (str): when a track is done: ``"distance"`` (``p`` within ``threshold`` of its
-            target, DESIGN 4.7) or ``"cell"`` (also when ``p`` lies in the target's grid cell,
-            where the tree's walk ends). Defaults to ``"distance"``.
+        handover (str): when a track is done: ``"cell"`` (``p`` within ``threshold`` of its
+            target, or in the target's grid cell, where the tree's walk ends) or
+            ``"distance"`` (only within ``threshold``, DESIGN 4.7 literally; with the authors'
+            10 cm cells 35 of 50 FetchPush tracks then circle their targets forever,
+            benchmarks/RESULTS.md). Defaults to ``"cell"``.
         anchor (str): where a track's goal is handed out: ``"track"`` (the point ``p`` itself,
             DESIGN 4.7) or ``"episode"`` (``p - start`` added to the episode's own achieved goal
             at reset, so the curriculum's progress starts from where this episode's object
@@ -185,7 +187,7 @@ class CurriculumGoalTransform(Transform):
         gamma: float = 0.98,
         q_scale: float | None = None,
         threshold: float = 0.05,
-        handover: str = "distance",
+        handover: str = "cell",
         anchor: str = "track",
         reward_fn: Callable | None = None,
         observation_key: NestedKey = "observation",

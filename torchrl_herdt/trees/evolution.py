@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS, GRID_REWARDS, default_episode_length
+from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS, DEFAULT_GRID_REWARD, GRID_REWARDS, default_episode_length
 from torchrl_herdt.trees import leaf_q_kernel
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes, max_internal_nodes
 from torchrl_herdt.trees.tree import DecisionTree, leaf_boxes
@@ -57,7 +57,8 @@ class EvolutionConfig:
         epsilon (float): epsilon-greedy exploration on the leaf Q-values. Default 0.05.
         gamma (float): Q-learning discount. Default 0.9.
         q_init (tuple[float, float]): uniform initial leaf Q-values. Default ``(-10, 10)``.
-        reward (str): ``"inverse_distance"`` (Eq. 5) or ``"negative_distance"``.
+        reward (str): ``"negative_distance"`` (``-||s - g||``, the default, measured best) or
+            ``"inverse_distance"`` (Eq. 5 as the paper writes it).
         cells (int): grid cells per dimension. Default 20.
         num_constants (int): grammar constants ``0..num_constants-1``. Default 20.
         capacity (int | None): maximum internal nodes; ``None``: the most a genotype can encode.
@@ -96,7 +97,7 @@ class EvolutionConfig:
     epsilon: float = 0.05
     gamma: float = 0.9
     q_init: tuple = (-10.0, 10.0)
-    reward: str = "inverse_distance"
+    reward: str = DEFAULT_GRID_REWARD
     cells: int = 20
     num_constants: int = 20
     capacity: int | None = None
@@ -543,8 +544,8 @@ def greedy_walk(
         >>> arrays = map_genotypes(torch.tensor([[0, 0, 0, 0, 5, 0, 0]]), input_dim=2)  # x < 5 ?
         >>> ret, reached, steps = greedy_walk(arrays, torch.tensor([[0, 0]]), torch.tensor([[3, 0]]),
         ...                                   torch.tensor([[5, 0]]), config=cfg)  # always +x
-        >>> reached.tolist(), steps.tolist(), round(ret.item(), 4)
-        ([True], [2], 0.9)
+        >>> reached.tolist(), steps.tolist(), round(ret.item(), 4)  # -1 then +1 (the default reward)
+        ([True], [2], 0.0)
     """
     n, dim = starts.shape
     device = starts.device
@@ -592,7 +593,7 @@ def optimal_returns(
     *,
     cells: int = 20,
     episode_length: int | None = None,
-    reward: str = "inverse_distance",
+    reward: str = DEFAULT_GRID_REWARD,
 ) -> torch.Tensor:
     """Maximum possible episode return of each (start, target) pair (finite-horizon DP).
 
@@ -610,7 +611,9 @@ def optimal_returns(
         ``[K]`` float32.
 
     Examples:
-        >>> optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[2, 0]]))  # -0.1 then +1
+        >>> optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[2, 0]]))  # -1 then +1
+        tensor([0.])
+        >>> optimal_returns(torch.tensor([[0, 0]]), torch.tensor([[2, 0]]), reward="inverse_distance")  # Eq. 5
         tensor([0.9000])
     """
     k, dim = starts.shape
