@@ -217,9 +217,8 @@ def render(args, runs, ver, load_before, load_after, started, command, collect_r
         "Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".",
         "",
         f"Load average (1/5/15 min) before: {load_before}, after: {load_after} on {os.cpu_count()} cores. "
-        "**The machine is shared with other engineers' jobs right now**: absolute rates are "
-        "inflated by them and vary run to run; the ratio of the two sides measured back to back "
-        "in this run is what counts.",
+        "Absolute rates depend on what else runs on the cores (see the load); the ratio of the "
+        "two sides measured back to back in this run is what counts.",
         "",
         f"Protocol: FetchPush-v4, standard goals; DDPG + HER future (80 % relabelled, SB3 "
         f"`n_sampled_goal=4`), 3 x 256 actor and critic, batch 256, {args.updates} updates after every "

@@ -200,9 +200,11 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
 
 
 def first_cycle_at(rows: list[dict], level: float):
+    """``(cycle, env steps, wall minutes)`` of the first row whose test success reaches ``level``
+    (wall ``nan`` for runs that predate the ``wall_s`` column), or ``None``."""
     for row in rows:
         if row["success_rate"] >= level:
-            return int(row["cycle"]), int(row["env_steps"])
+            return int(row["cycle"]), int(row["env_steps"]), row.get("wall_s", float("nan")) / 60
     return None
 
 
@@ -284,8 +286,8 @@ def aggregate(
         plots.plot_success_bands(curves, out / f"{name or 'success'}.png", ylabel=METRIC_LABELS.get(metric, metric),
                                  ylim=(-0.02, 1.02) if rate else None)
     lines = [
-        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | paper HERDT / HER |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | wall min to 0.5 / 0.9 (median) | paper HERDT / HER |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
@@ -293,17 +295,22 @@ def aggregate(
         hits = {level: [first_cycle_at(r, level) for r in seed_rows] for level in (0.5, 0.9)}
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
         cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
-        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {paper[task]} |")
+        walls = " / ".join(_median_or_miss(hits[level], 2, n_cycles, digits=0) for level in (0.5, 0.9))
+        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {paper[task]} |")
     table = "\n".join(lines) + "\n"
     (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
 
 
-def _median_or_miss(hits, index: int, n_cycles: int) -> str:
+def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) -> str:
     # seeds that never got there count as later than any that did (median of a censored set)
     values = [h[index] if h is not None else np.inf for h in hits]
     med = float(np.median(values))
-    return f"not reached in {n_cycles}" if np.isinf(med) else f"{med:g}"
+    if np.isinf(med):
+        return f"not reached in {n_cycles}"
+    if np.isnan(med):
+        return "-"  # runs that predate the wall_s column
+    return f"{med:g}" if digits is None else f"{med:.{digits}f}"
 
 
 def main(argv=None) -> None:

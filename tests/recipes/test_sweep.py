@@ -69,14 +69,18 @@ def test_sweeps_sharing_a_root_keep_each_others_runs(tmp_path):
 
 
 def test_cycles_to_level_is_a_censored_median():
-    reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
-    never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0} for c in (1, 2, 3)]
-    assert sweep.first_cycle_at(reached, 0.5) == (2, 200)
+    reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s, "wall_s": 60.0 * c} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
+    never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0, "wall_s": 60.0 * c} for c in (1, 2, 3)]
+    assert sweep.first_cycle_at(reached, 0.5) == (2, 200, 2.0)  # the third entry: wall minutes
     assert sweep.first_cycle_at(never, 0.5) is None
     hits = [sweep.first_cycle_at(r, 0.9) for r in (reached, reached, never)]
     assert sweep._median_or_miss(hits, 0, 3) == "3"  # two of three seeds got there
+    assert sweep._median_or_miss(hits, 2, 3, digits=0) == "3"
     hits = [sweep.first_cycle_at(r, 0.9) for r in (reached, never, never)]
     assert sweep._median_or_miss(hits, 0, 3) == "not reached in 3"
+    # runs without the wall_s column: no wall time, not a miss
+    old_run = [{k: v for k, v in row.items() if k != "wall_s"} for row in reached]
+    assert sweep._median_or_miss([sweep.first_cycle_at(old_run, 0.5)], 2, 3, digits=0) == "-"
 
 
 def _fake_sweep(root, task, curves):
