@@ -14,6 +14,7 @@ from torchrl_herdt.envs.fetch import (
 )
 
 TASKS = sorted(FETCH_TASKS)
+pytestmark = pytest.mark.fetch
 
 
 def test_import_does_not_need_mujoco():

@@ -13,6 +13,8 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS, GymGoalEnv  # noqa: E402
 from torchrl_herdt.envs.interval_goals import interval_env_id, register_interval_envs  # noqa: E402
 
+pytestmark = pytest.mark.fetch
+
 
 def _gymenv_reference(env_id):
     base = GymEnv(env_id)

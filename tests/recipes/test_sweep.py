@@ -7,7 +7,9 @@ import json
 import pytest
 
 from recipes import sweep
-from tests.recipes.test_train import TINY
+from tests.recipes.tiny_config import TINY
+
+pytestmark = pytest.mark.slow  # sweeps of training runs
 
 
 def _cycles(out_dir):

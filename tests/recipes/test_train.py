@@ -9,23 +9,12 @@ import torch
 
 from recipes.config import parse_config
 from recipes.train import train
+from tests.recipes.tiny_config import TINY
 from torchrl_herdt.checkpoint import CheckpointError
 
-TINY = [
-    "cycles=2",
-    "episodes_per_cycle=2",
-    "updates_per_episode=2",
-    "batch_size=32",
-    "warmup_steps=100",
-    "test_rollouts=2",
-    "buffer_size=2000",
-    "hidden_size=32",
-    "progress=false",
-    "herdt.num_tracks=4",
-    "herdt.population=4",
-    "herdt.generations=2",
-    "herdt.episodes_per_evaluation=2",
-]
+# end-to-end training runs (seconds each): `pytest -m "not slow"` skips them
+pytestmark = pytest.mark.slow
+
 
 
 def _run(tmp_path, *overrides, name="run"):
