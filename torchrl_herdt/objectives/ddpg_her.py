@@ -10,9 +10,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.objectives import DDPGLoss, SoftUpdate
-from torchrl.objectives.utils import distance_loss
+from torchrl.objectives.utils import ValueEstimators
+from torchrl.objectives.value import TD0Estimator
 
-__all__ = ["HERDDPGLoss", "ForeachSoftUpdate"]
+__all__ = ["ClippedTD0Estimator", "HERDDPGLoss", "ForeachSoftUpdate"]
 
 
 #: Names accepted by ``HERDDPGLoss(clip_placement=...)``.
@@ -28,6 +29,47 @@ def _check_gamma(gamma) -> float:
     if not 0.0 < gamma <= 1.0:
         raise ValueError(f"gamma must be in (0, 1], got {gamma}.")
     return gamma
+
+
+class ClippedTD0Estimator(TD0Estimator):
+    """TorchRL's :class:`~torchrl.objectives.value.TD0Estimator` with the HER-paper clip.
+
+    With a sparse ``{-1, 0}`` reward every return lies in ``[-1 / (1 - gamma), 0]``; clipping
+    the target to that range keeps the critic from extrapolating outside it.
+    ``clip_placement="target"`` clips the whole target ``r + gamma * (1 - terminated) * Q'``
+    (the HER baselines); ``"bootstrap"`` clips the bootstrapped value alone,
+    ``r + gamma * (1 - terminated) * clip(Q')`` (the authors' HGG-based code).
+
+    Keyword Args:
+        clip_range (tuple of float): ``(low, high)``.
+        clip_placement (str, optional): one of :data:`CLIP_PLACEMENTS`. Defaults to ``"target"``.
+        **kwargs: :class:`~torchrl.objectives.value.TD0Estimator`'s (``gamma``, ``value_network``, ...).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> est = ClippedTD0Estimator(gamma=0.9, value_network=None, clip_range=(-10.0, 0.0))
+        >>> td = TensorDict({("next", "reward"): -torch.ones(2, 1), ("next", "done"): torch.zeros(2, 1, dtype=torch.bool),
+        ...                  ("next", "terminated"): torch.zeros(2, 1, dtype=torch.bool)}, batch_size=[2])
+        >>> est.value_estimate(td, next_value=torch.tensor([[5.0], [-20.0]])).squeeze(-1)
+        tensor([  0., -10.])
+    """
+
+    def __init__(self, *, clip_range: tuple[float, float], clip_placement: str = "target", **kwargs) -> None:
+        if clip_placement not in CLIP_PLACEMENTS:
+            raise ValueError(f"clip_placement must be one of {CLIP_PLACEMENTS}, got {clip_placement!r}.")
+        super().__init__(**kwargs)
+        self.clip_range = (float(clip_range[0]), float(clip_range[1]))
+        self.clip_placement = clip_placement
+
+    def value_estimate(self, tensordict, target_params=None, next_value=None, **kwargs):
+        low, high = self.clip_range
+        if self.clip_placement == "bootstrap":
+            if next_value is None:
+                next_value = self._next_value(tensordict, target_params, kwargs=kwargs)
+            next_value = next_value.clamp(low, high)
+        value = super().value_estimate(tensordict, target_params=target_params, next_value=next_value, **kwargs)
+        return value.clamp(low, high) if self.clip_placement == "target" else value
 
 
 class HERDDPGLoss(DDPGLoss):
@@ -237,8 +279,24 @@ class HERDDPGLoss(DDPGLoss):
 
     # ------------------------------------------------------------------ value estimator
     def make_value_estimator(self, value_type=None, **hyperparams):
+        """TorchRL's hook: TD(0) (the default) becomes :class:`ClippedTD0Estimator` while
+        ``clip_target`` is set; any other estimator is built as ``DDPGLoss`` builds it."""
         if "gamma" in hyperparams:
             self.gamma = _check_gamma(hyperparams["gamma"])
+        if self.clip_target and value_type in (None, ValueEstimators.TD0):
+            estimator = ClippedTD0Estimator(
+                **{"gamma": self.gamma, **hyperparams},
+                value_network=self.actor_critic,
+                clip_range=self.target_clip_range,
+                clip_placement=self.clip_placement,
+            )
+            estimator.set_keys(
+                value=self.tensor_keys.state_action_value,
+                reward=self.tensor_keys.reward,
+                done=self.tensor_keys.done,
+                terminated=self.tensor_keys.terminated,
+            )
+            return super().make_value_estimator(estimator)
         return super().make_value_estimator(value_type, **hyperparams)
 
     @property
@@ -270,47 +328,12 @@ class HERDDPGLoss(DDPGLoss):
             raise KeyError(f"HERDDPGLoss: the batch lacks the keys {missing}.")
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        # DDPGLoss's own critic loss; the clip lives in the value estimator
         self._check_keys(tensordict)
-        weights = self._maybe_get_priority_weight(tensordict)
-        value_key = self.tensor_keys.state_action_value
-        td_copy = tensordict.select(*self.value_network.in_keys, strict=False).detach()
-        with self.value_network_params.to_module(
-            self.value_network, preserve_module_state=False
-        ):
-            self.value_network(td_copy)
-        pred_val = td_copy.get(value_key).squeeze(-1)
-        with torch.no_grad():
-            low, high = self.target_clip_range
-            next_value = None
-            if self.clip_target and self.clip_placement == "bootstrap":
-                # the estimator's own target-net evaluation of Q'(s', pi'(s')), clipped, then
-                # handed back through value_estimate's public next_value argument
-                next_value = self.value_estimator._next_value(
-                    tensordict, self._cached_target_params, kwargs={}
-                ).clamp(low, high)
-            target_value = self.value_estimator.value_estimate(
-                tensordict,
-                target_params=None if next_value is not None else self._cached_target_params,
-                next_value=next_value,
-            ).squeeze(-1)
-            if self.clip_target and self.clip_placement == "target":
-                target_value = target_value.clamp(low, high)
-        self._check_finite(pred_val, "critic prediction Q(s, a)")
-        self._check_finite(target_value, "critic target")
-        loss_value = distance_loss(pred_val, target_value, loss_function=self.loss_function)
-        td_error = (pred_val - target_value).pow(2).detach()
-        if tensordict.device is not None:
-            td_error = td_error.to(tensordict.device)
-        tensordict.set(self.tensor_keys.priority, td_error, inplace=True)
-        with torch.no_grad():
-            metadata = {
-                "td_error": td_error,
-                "pred_value": pred_val.detach(),
-                "target_value": target_value,
-                "target_value_max": target_value.max(),
-                "pred_value_max": pred_val.detach().max(),
-            }
-        loss_value = self._reduce_loss(loss_value, tensordict=tensordict, weights=weights)
+        loss_value, metadata = super().loss_value(tensordict)
+        self._check_finite(metadata["pred_value"], "critic prediction Q(s, a)")
+        self._check_finite(metadata["target_value"], "critic target")
+        metadata["pred_value"] = metadata["pred_value"].detach()
         return loss_value, metadata
 
     def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
