@@ -307,7 +307,7 @@ def test_point_maze_run_end_to_end(tmp_path, algo):
     pytest.importorskip("gymnasium_robotics")
     with pytest.warns(UserWarning, match="stored rewards differ"):  # the maze's own +1 / 0
         result, out = _run(
-            tmp_path, "task=PointMaze_UMaze-v3", f"algo={algo}", "cycles=1", "episodes_per_cycle=1", "test_rollouts=1"
+            tmp_path, "task=PointMaze_UMaze-v3", f"algo={algo}", "cycles=1", "episodes_per_cycle=1", "test_rollouts=1", "warmup_steps=300"
         )
     rows = _metrics(out)
     assert [int(r["env_steps"]) for r in rows] == [600]  # 300-step episodes: 1 warm-up, 1 training

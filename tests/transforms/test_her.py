@@ -378,11 +378,22 @@ def test_bad_data():
         rb.extend(td.exclude("desired_goal"))
     with pytest.raises(ValueError, match="exceed the storage capacity"):
         rb.extend(episodes([11]))
-    # a buffer whose transform was never bound to its storage
-    unbound = TensorDictReplayBuffer(storage=LazyTensorStorage(20), transform=HERRelabelTransform())
-    unbound.extend(td)
+    # a buffer whose transform was never bound to its storage fails at its first write
+    her = HERRelabelTransform()
+    unbound = TensorDictReplayBuffer(storage=LazyTensorStorage(20), transform=her)
     with pytest.raises(RuntimeError, match="register_storage"):
-        unbound.sample(4)
+        unbound.extend(td)
+    assert len(unbound) == 0
+
+
+def test_plain_torchrl_buffer_composition_after_binding():
+    # the way TorchRL users compose buffers, plus one call that binds the storage
+    her = HERRelabelTransform(her_ratio=1.0)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(100), transform=her, batch_size=50)
+    her.register_storage(rb)
+    rb.extend(episodes([10] * 3))
+    sample = rb.sample()
+    assert sample.shape == (50,) and check_relabel(sample).all()
 
 
 def test_extend_keeps_one_reward_convention():

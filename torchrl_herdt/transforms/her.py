@@ -476,6 +476,14 @@ class HERRelabelTransform(Transform):
             raise ValueError(
                 f"{type(self).__name__} needs whole episodes: use rb.extend(batch), not rb.add()."
             )
+        if self.storage is None:
+            # a TorchRL replay buffer does not tell its transforms which buffer holds them: fail
+            # at the first write rather than at the first sample
+            raise RuntimeError(
+                f"{type(self).__name__} in a replay buffer gathers relabel goals from the buffer's "
+                "storage, which it does not know yet: call transform.register_storage(rb) once the "
+                "buffer is built (or build it with torchrl_herdt.data.make_her_replay_buffer)."
+            )
         td = tensordict.reshape(-1) if tensordict.ndim != 1 else tensordict
         self._check_goals(td)
         td = td.exclude(self.bookkeeping_key, self.index_key)
