@@ -9,6 +9,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -22,12 +23,18 @@ def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str =
     axes[0].plot(cycles, [row["success_rate"] for row in history], marker="o")
     axes[0].set_ylim(-0.02, 1.02)
     axes[0].set_ylabel("test success rate")
-    axes[1].plot(cycles, [row["loss_value"] for row in history], color="tab:orange")
+    axes[1].plot(cycles, [row["loss_value"] for row in history], color="tab:orange", marker="o", markersize=3)
     axes[1].set_ylabel("critic loss")
-    axes[2].plot(cycles, [row["loss_actor"] for row in history], color="tab:green")
+    axes[2].plot(cycles, [row["loss_actor"] for row in history], color="tab:green", marker="o", markersize=3)
     axes[2].set_ylabel("actor loss")
     for ax in axes:
         ax.set_xlabel("cycle")
+        # cycles are whole numbers: a tick per cycle for short runs, integer ticks otherwise
+        if len(cycles) <= 12:
+            ax.set_xticks(cycles)
+            ax.set_xlim(min(cycles) - 0.5, max(cycles) + 0.5)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()

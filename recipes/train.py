@@ -36,6 +36,7 @@ import logging
 import random
 import shutil
 import signal
+import textwrap
 import threading
 import time
 
@@ -439,9 +440,10 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
     plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
     if cfg.algo == "herdt":
         plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
-        trees = _load_warmup(out_dir)[1]
-        (out_dir / "tree.txt").write_text(trees.to_text(track=0))
-        trees.plot(out_dir / "tree.png", track=0)
+        grid, trees = _load_warmup(out_dir)[:2]
+        cells = f"thresholds are grid cells: {grid.describe_cells()}"
+        (out_dir / "tree.txt").write_text(f"# the evolved tree of track 0; {cells}\n{trees.to_text(track=0)}\n")
+        trees.plot(out_dir / "tree.png", track=0, title=textwrap.fill(f"track 0; {cells}", 48))
         plots.plot_warmup_convergence(out_dir / "warmup.pt", out_dir / "warmup_convergence.png")
 
 

@@ -40,7 +40,9 @@ def test_point_run_writes_outputs(tmp_path, algo):
     if algo == "herdt":
         for name in ("tree.png", "tree.txt", "curriculum.png", "warmup_convergence.png", "trees.pt"):
             assert (out / name).stat().st_size > 0, name
-        assert "if " in (out / "tree.txt").read_text()
+        text = (out / "tree.txt").read_text()
+        # the tree, what its thresholds mean (grid cells, with the cell size), and a final newline
+        assert "if " in text and "thresholds are grid cells: cell c of axis d covers" in text and text.endswith("\n")
         assert len(list(out.glob("curriculum-*.pt"))) == 2
 
 
@@ -386,3 +388,16 @@ def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     args = ["task=Point2D", "warmup_steps=1000000", *[a for a in TINY if not a.startswith("warmup_steps=")], f"out_dir={early}"]
     code, err = _interrupt_when(tmp_path, lambda: (early / "config.yaml").is_file(), *args)
     assert code == 130 and "nothing to resume yet" in err, err
+
+
+@pytest.mark.parametrize("n", [1, 4, 40])
+def test_training_curves_tick_whole_cycles(tmp_path, monkeypatch, n):
+    from recipes import plots
+
+    figures = []
+    monkeypatch.setattr(plots.plt, "close", figures.append)
+    history = [{"cycle": c, "success_rate": 0.5, "loss_value": 0.1, "loss_actor": 0.2} for c in range(1, n + 1)]
+    plots.plot_training_curves(history, tmp_path / "curves.png")
+    for ax in figures[0].axes:
+        ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks)

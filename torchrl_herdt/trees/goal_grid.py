@@ -159,6 +159,19 @@ class GoalGrid(nn.Module):
         dtype = cell.dtype if cell.is_floating_point() else torch.get_default_dtype()
         return position.to(dtype)
 
+    def describe_cells(self, unit: str = "m") -> str:
+        """One line saying which goal-space interval a cell number stands for (tree thresholds
+        are cell numbers).
+
+        Examples:
+            >>> GoalGrid.authors_preset(2).describe_cells()
+            'cell c of axis d covers (low_d + (c-1) s_d, low_d + c s_d] m, low = [0.0, 0.0], s = [0.1, 0.1] m'
+        """
+        low = [round(v, 4) for v in self.low.tolist()]
+        size = [round(v, 4) for v in self.cell_size.tolist()]
+        interval = "(low_d + (c-1) s_d, low_d + c s_d]" if self.rounding == "ceil" else "[low_d + c s_d, low_d + (c+1) s_d)"
+        return f"cell c of axis d covers {interval} {unit}, low = {low}, s = {size} {unit}"
+
     def extra_repr(self) -> str:
         return (
             f"dim={self.dim}, cells={self._cells}, low={[round(v, 6) for v in self.low.tolist()]}, "

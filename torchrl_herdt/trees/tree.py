@@ -366,7 +366,7 @@ class DecisionTree(nn.Module):
         ax.set_xlim(-1, counter[0])
         ax.set_ylim(min(p[1] for p in positions.values()) - 0.7, 0.7)
         if title:
-            ax.set_title(title)
+            ax.set_title(title, fontsize=8)
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
