@@ -82,7 +82,7 @@ def make_transform(q=0.0, *, starts=STARTS, targets=TARGETS, x_turn=(0.2, 0.0), 
         actor = critic = None
     grid_dim = kwargs.pop("grid_dim", starts.shape[1])
     tree = hand_policy(x_turn, grid_dim=grid_dim)
-    return CurriculumGoalTransform(tree, starts, targets, actor, critic, **kwargs)
+    return CurriculumGoalTransform(tree, starts, targets, actor=actor, critic=critic, **kwargs)
 
 
 def curriculum_env(transform, batch_size=(), goal_dim=2, seed=0):
@@ -211,7 +211,7 @@ def test_env_keeps_its_own_goal_during_steps():
 
 def test_collector():
     actor, critic = fixed_critic(0.0)
-    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, critic, step=STEP)
+    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic, step=STEP)
     env = curriculum_env(t, batch_size=(2,))
     collector = Collector(env, actor, frames_per_batch=2 * 2 * EP_LEN, total_frames=2 * 2 * 2 * EP_LEN,
                           auto_register_policy_transforms=False)
@@ -270,7 +270,7 @@ def test_critic_sees_reset_observation_and_kappa():
         TensorDict(observation=torch.randn(64, 4), desired_goal=torch.randn(64, 2),
                    achieved_goal=torch.randn(64, 2), batch_size=[64])
     )
-    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, critic, step=STEP, q_scale=1e-3)
+    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic, step=STEP, q_scale=1e-3)
     env = curriculum_env(t)
     td = env.reset()
     kappa = torch.tensor([STEP, 0.0])
@@ -379,7 +379,7 @@ def test_fetch_push_3d_goal_2d_grid():
         critic.module.mlp[-1].bias.fill_(0.0)
     starts = torch.stack([start, start])
     targets = torch.stack([target, target + torch.tensor([0.1, 0.0, 0.0])])
-    t = CurriculumGoalTransform(tree, starts, targets, actor, critic, step=info.curriculum_step,
+    t = CurriculumGoalTransform(tree, starts, targets, actor=actor, critic=critic, step=info.curriculum_step,
                                 threshold=info.threshold)
     env = env.append_transform(t)  # a TransformedEnv around the Fetch env
     env.train()
@@ -518,15 +518,15 @@ def test_bad_hyperparameters(kwargs, match):
 def test_bad_tracks_and_trees():
     actor, critic = fixed_critic(0.0)
     with pytest.raises(ValueError, match=r"\[K, D\]"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0)), torch.zeros(2, 2), torch.zeros(2, 3), actor, critic)
+        CurriculumGoalTransform(hand_policy((0.2, 0.0)), torch.zeros(2, 2), torch.zeros(2, 3), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="3 tracks"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0, 0.1)), torch.zeros(2, 2), torch.zeros(2, 2), actor, critic)
+        CurriculumGoalTransform(hand_policy((0.2, 0.0, 0.1)), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="grid"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0), grid_dim=3), torch.zeros(2, 2), torch.zeros(2, 2), actor, critic)
+        CurriculumGoalTransform(hand_policy((0.2, 0.0), grid_dim=3), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(TypeError, match="act"):
-        CurriculumGoalTransform(nn.Linear(2, 2), torch.zeros(2, 2), torch.zeros(2, 2), actor, critic)
+        CurriculumGoalTransform(nn.Linear(2, 2), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="actor and a critic"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, None)
+        CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=None)
 
 
 def test_env_that_does_not_fit():
@@ -544,7 +544,7 @@ def test_env_that_does_not_fit():
         env.reset()
     # Critic/actor reading a key the env lacks (dimension fits, key does not).
     actor, critic, _ = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(8,), observation_key="obs")
-    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, critic)
+    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic)
     with pytest.raises(KeyError, match="obs"):
         curriculum_env(t).reset()
 
@@ -563,7 +563,7 @@ def test_bad_critic_output(value, shape, match):
     actor, _ = fixed_critic(0.0)
     critic = TensorDictModule(_ConstCritic(value, shape), ["observation", "desired_goal", "action"],
                               ["state_action_value"])
-    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor, critic)
+    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic)
     with pytest.raises(ValueError, match=match):
         curriculum_env(t).reset()
 

@@ -102,13 +102,13 @@ class CurriculumGoalTransform(Transform):
             direction)`` and ``num_tracks``; its grid's dimension must not exceed the goal's.
         starts (torch.Tensor): track starts, float ``[K, D]`` in goal space (D = goal dim).
         targets (torch.Tensor): track targets, float ``[K, D]``.
+
+    Keyword Args:
         actor (TensorDictModuleBase, optional): the current (deterministic) actor, reading the
             observation and goal keys and writing the action. Required when
             ``feedback=True``.
         critic (TensorDictModuleBase, optional): the current critic, reading observation, goal
             and action and writing ``value_key`` ``[*B, 1]``. Required when ``feedback=True``.
-
-    Keyword Args:
         step (float): curriculum step in goal-space units (metres for Fetch). Defaults to
             ``0.01`` (the authors'; ``0.015`` for FetchSlide).
         n_recursive (int): number of recursive tree goals averaged into ``kappa``. Defaults
@@ -177,9 +177,9 @@ class CurriculumGoalTransform(Transform):
         tree_policy: nn.Module,
         starts: torch.Tensor,
         targets: torch.Tensor,
+        *,
         actor: Callable | None = None,
         critic: Callable | None = None,
-        *,
         step: float = 0.01,
         n_recursive: int = 1,
         feedback: bool = True,
@@ -551,7 +551,7 @@ class CurriculumGoalTransform(Transform):
                     f"CurriculumGoalTransform: the env's reset output has no {key!r}; keys: "
                     f"{sorted(map(str, _keys_of(tensordict_reset)))}."
                 )
-        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        reset = tensordict.get(self._reset_key, None) if tensordict is not None else None
         if reset is None:
             mask = torch.ones(batch_shape, dtype=torch.bool, device=env_goal.device)
         else:
@@ -595,6 +595,13 @@ class CurriculumGoalTransform(Transform):
             success = self._success(tensordict_reset.get(self.achieved_goal_key), goals)
             _set_like(tensordict_reset, self.success_key, success)
         return tensordict_reset
+
+    @property
+    def _reset_key(self) -> NestedKey:
+        """The partial-reset mask the env uses (its parent's reset key; ``"_reset"`` unattached)."""
+        parent = self.parent
+        keys = getattr(parent, "reset_keys", None) if parent is not None else None
+        return keys[0] if keys else "_reset"
 
     def _add_missing_success(self, td: TensorDictBase, goal: torch.Tensor) -> None:
         """Writes success against ``goal`` where the env reports none (the spec promises it)."""
