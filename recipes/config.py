@@ -71,7 +71,8 @@ class Config:
     updates_per_episode: int = setting(20, "DDPG updates after each round of num_envs episodes")
     batch_size: int = setting(256, "transitions per update")
     warmup_steps: int = setting(10_000, "random-action steps that fill the buffer before any update")
-    test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each cycle")
+    test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each tested cycle")
+    test_every: int = setting(1, "test after every k-th cycle and the last (untested cycles log success_rate nan)")
     num_envs: int = setting(1, "episodes played side by side per round in one batched env")
     # DDPG + HER, the HER paper's values
     buffer_size: int = setting(1_000_000, "replay capacity in transitions")
@@ -233,7 +234,7 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"algo must be 'her' or 'herdt', got {cfg.algo!r}.")
     if cfg.goal_distribution not in ("standard", "interval"):
         raise ValueError(f"goal_distribution must be 'standard' or 'interval', got {cfg.goal_distribution!r}.")
-    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "num_envs", "buffer_size", "hidden_size", "threads")
+    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "test_every", "num_envs", "buffer_size", "hidden_size", "threads")
     for name in positive:
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}.")

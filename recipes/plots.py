@@ -2,6 +2,7 @@
 success bands over seeds (Figs. 6-8)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -20,7 +21,8 @@ def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str =
         return
     cycles = [row["cycle"] for row in history]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    axes[0].plot(cycles, [row["success_rate"] for row in history], marker="o")
+    tested = [(row["cycle"], row["success_rate"]) for row in history if not math.isnan(row["success_rate"])]
+    axes[0].plot([c for c, _ in tested], [r for _, r in tested], marker="o")  # cycles with a test
     axes[0].set_ylim(-0.02, 1.02)
     axes[0].set_ylabel("test success rate")
     axes[1].plot(cycles, [row["loss_value"] for row in history], color="tab:orange", marker="o", markersize=3)
@@ -115,9 +117,11 @@ def plot_success_bands(
         for label, runs in curves[panel].items():
             n = min(len(r) for r in runs)
             data = np.stack([np.asarray(r[:n], dtype=float) for r in runs])
-            x = np.arange(1, n + 1)
-            ax.plot(x, data.mean(0), label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
-            ax.fill_between(x, np.percentile(data, 25, 0), np.percentile(data, 75, 0), alpha=0.25)
+            # cycles without a value (runs testing every k-th cycle) are left out, not drawn as gaps
+            keep = ~np.isnan(data).all(0)
+            x, data = np.arange(1, n + 1)[keep], data[:, keep]
+            ax.plot(x, np.nanmean(data, 0), label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
+            ax.fill_between(x, np.nanpercentile(data, 25, 0), np.nanpercentile(data, 75, 0), alpha=0.25)
         ax.set_title(panel)
         ax.set_xlabel("cycle")
         ax.set_ylabel(ylabel)

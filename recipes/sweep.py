@@ -291,7 +291,7 @@ def aggregate(
     ]
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
-        final = np.mean([r[n_cycles - 1]["success_rate"] for r in seed_rows])
+        final = np.mean([_last_tested(r[:n_cycles]) for r in seed_rows])
         hits = {level: [first_cycle_at(r, level) for r in seed_rows] for level in (0.5, 0.9)}
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
         cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
@@ -300,6 +300,12 @@ def aggregate(
     table = "\n".join(lines) + "\n"
     (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
+
+
+def _last_tested(rows: list[dict]) -> float:
+    """Test success of the last tested cycle (runs may test every k-th cycle only), nan if none."""
+    tested = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]
+    return tested[-1] if tested else float("nan")
 
 
 def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) -> str:

@@ -375,8 +375,11 @@ def train(cfg: Config) -> dict:
                 losses.append(loss.select("loss_actor", "loss_value").detach())
             target_updater.step()
         train_time = time.perf_counter() - t0
-        test_env.set_seed(episode_seed(cfg, cycle, 1))
-        success = evaluate(test_env, actor, cfg.test_rollouts, task.episode_length)
+        # test rollouts after every test_every-th cycle and the last (a test costs 100 episodes)
+        success = float("nan")
+        if (cycle + 1) % cfg.test_every == 0 or cycle + 1 == cfg.cycles:
+            test_env.set_seed(episode_seed(cfg, cycle, 1))
+            success = evaluate(test_env, actor, cfg.test_rollouts, task.episode_length)
         row = {
             "cycle": cycle + 1,
             "env_steps": env_steps,

@@ -210,3 +210,18 @@ def test_published_runs_aggregate_without_a_sweep_index(tmp_path, capsys):
     assert (tmp_path / "figures" / "point.png").stat().st_size > 0
     with pytest.raises(FileNotFoundError, match="not a training run"):
         sweep.publish([tmp_path], learning)
+
+
+def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
+    nan = float("nan")
+    root = tmp_path / "sparse"
+    _fake_sweep(root, "FetchPush", {"her": [nan, 0.2, nan, 0.6, nan]})
+    drawn = {}
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves))
+    row = [r.split(" | ") for r in sweep.aggregate(root).splitlines() if r.startswith("| FetchPush")][0]
+    assert row[4] == "0.60"  # final: the last tested cycle
+    assert row[5] == "4"  # 0.5 first reached at cycle 4
+    # and the band figure draws the tested cycles only
+    monkeypatch.undo()
+    sweep.aggregate(root, name="drawn")
+    assert (root / "drawn.png").stat().st_size > 0

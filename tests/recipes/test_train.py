@@ -401,3 +401,15 @@ def test_training_curves_tick_whole_cycles(tmp_path, monkeypatch, n):
     for ax in figures[0].axes:
         ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
         assert ticks and all(float(t).is_integer() for t in ticks)
+
+
+def test_test_every_tests_every_kth_cycle_and_the_last(tmp_path):
+    from recipes import sweep
+
+    _, out = _run(tmp_path, "task=Point2D", "cycles=5", "test_every=2")
+    rows = sweep.read_metrics(out)
+    tested = [int(r["cycle"]) for r in rows if r["success_rate"] == r["success_rate"]]  # not nan
+    assert tested == [2, 4, 5] and len(rows) == 5
+    assert (out / "curves.png").stat().st_size > 0
+    assert sweep._last_tested(rows) == rows[-1]["success_rate"]
+    assert sweep._last_tested(rows[:3]) == rows[1]["success_rate"]
