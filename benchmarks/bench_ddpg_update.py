@@ -35,7 +35,7 @@ except ImportError:  # run from a checkout without installing the package
     sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
 
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
-from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
 
 OBS, GOAL, ACT, BATCH = 25, 3, 4, 256
 GAMMA, TAU, LR, ACTION_L2 = 0.98, 0.05, 1e-3, 1.0

@@ -56,7 +56,7 @@ from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
 from torchrl_herdt.goals import SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
-from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.data import make_her_replay_buffer
 from torchrl_herdt.transforms.her import HERRelabelTransform
@@ -255,7 +255,7 @@ def train(cfg: Config) -> dict:
     loss_module = HERDDPGLoss(
         actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement
     )
-    target_updater = ForeachSoftUpdate(loss_module, tau=1.0 - cfg.polyak)
+    target_updater = ForeachSoftUpdate(loss_module, eps=cfg.polyak)  # TorchRL's eps is the polyak coefficient
     # the fused kernel does the same Adam step as the default per-tensor loop on CPU, at a
     # third of its cost (0.9 vs 2.9 ms for both nets: benchmarks/RESULTS.md, DDPG section)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, fused=True)

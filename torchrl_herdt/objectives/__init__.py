@@ -1,5 +1,6 @@
-"""Losses: TorchRL objectives extended with the HER-paper extras."""
+"""Losses: TorchRL objectives extended with the HER-paper extras, and the fused soft update."""
 
-from torchrl_herdt.objectives.ddpg_her import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.objectives.ddpg_her import ClippedTD0Estimator, HERDDPGLoss
+from torchrl_herdt.objectives.soft_update import ForeachSoftUpdate
 
-__all__ = ["ForeachSoftUpdate", "HERDDPGLoss"]
+__all__ = ["ClippedTD0Estimator", "ForeachSoftUpdate", "HERDDPGLoss"]

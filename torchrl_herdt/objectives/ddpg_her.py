@@ -9,11 +9,11 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey, unravel_key
-from torchrl.objectives import DDPGLoss, SoftUpdate
+from torchrl.objectives import DDPGLoss
 from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import TD0Estimator
 
-__all__ = ["ClippedTD0Estimator", "HERDDPGLoss", "ForeachSoftUpdate"]
+__all__ = ["ClippedTD0Estimator", "HERDDPGLoss"]
 
 
 #: Names accepted by ``HERDDPGLoss(clip_placement=...)``.
@@ -373,42 +373,3 @@ class HERDDPGLoss(DDPGLoss):
             f"loss_function={self.loss_function!r}, delay_actor={self.delay_actor}, "
             f"delay_value={self.delay_value}"
         )
-
-
-class ForeachSoftUpdate(SoftUpdate):
-    """:class:`~torchrl.objectives.SoftUpdate` with one fused ``torch._foreach_lerp_`` per step.
-
-    Same construction, same convention (``target <- (1 - tau) * target + tau * online``,
-    so polyak 0.95 is ``tau=0.05``) and same set of updated tensors (the target parameters
-    whose online counterpart requires grad; shared buffers are left alone) as ``SoftUpdate``,
-    whose ``step`` walks nested TensorDicts in Python (about 1-2 ms per step for two
-    3 x 256 MLPs on a 2-core CPU, versus ~0.2 ms for the fused kernel).
-
-    Args:
-        loss_module (LossModule): the loss whose target parameters are updated.
-
-    Keyword Args:
-        eps (float, optional): ``1 - tau``. Exclusive with ``tau``.
-        tau (float, optional): the interpolation weight of the online parameters.
-
-    Examples:
-        >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
-        >>> actor, critic, _ = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(8,))
-        >>> loss = HERDDPGLoss(actor, critic)
-        >>> updater = ForeachSoftUpdate(loss, tau=0.05)
-        >>> updater.step()
-    """
-
-    def init_(self) -> None:
-        super().init_()
-        # After init_, _sources / _targets hold exactly the tensors SoftUpdate lerps.
-        self._source_leaves = list(self._sources.values(True, True))
-        self._target_leaves = list(self._targets.values(True, True))
-
-    @torch.no_grad()
-    def step(self) -> None:
-        if not self.initialized:
-            raise RuntimeError(
-                f"{type(self).__name__} must be initialized (init_()) before step()."
-            )
-        torch._foreach_lerp_(self._target_leaves, self._source_leaves, 1.0 - self.eps)

@@ -318,11 +318,9 @@ class DecisionTree(nn.Module):
     def plot(self, path, track: int = 0, *, title: str | None = None) -> None:
         """Draw the tree of ``track`` as a node-link picture and save it (PNG by extension).
 
-        Needs matplotlib (imported here, not at package import).
+        Needs matplotlib (imported here, not at package import); the backend is the caller's
+        choice (matplotlib picks a non-interactive one where there is no display).
         """
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
 
         feature, comparison, threshold, left, right, leaf_action, num_nodes = self._nodes(track)
