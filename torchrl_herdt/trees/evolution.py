@@ -14,7 +14,13 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS, DEFAULT_GRID_REWARD, GRID_REWARDS, default_episode_length
+from torchrl_herdt.envs.grid_world import (
+    ACTION_DIRECTIONS,
+    DEFAULT_GRID_REWARD,
+    GRID_REWARDS,
+    default_episode_length,
+    grid_reward,
+)
 from torchrl_herdt.trees import leaf_q_kernel
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes, max_internal_nodes
 from torchrl_herdt.trees.tree import DecisionTree, leaf_boxes
@@ -196,15 +202,6 @@ class WarmupResult:
 
 
 # ---------------------------------------------------------------------------------- helpers
-def _step_reward(diff: torch.Tensor, reward: str) -> tuple[torch.Tensor, torch.Tensor]:
-    dist2 = (diff * diff).sum(-1)
-    reached = dist2 == 0
-    dist = dist2.to(torch.float32).sqrt()
-    if reward == "inverse_distance":
-        value = -0.1 / dist.clamp_min(1.0)
-    else:
-        value = -dist
-    return torch.where(reached, torch.ones_like(value), value), reached
 
 
 class _LeafLookup:
@@ -476,7 +473,7 @@ def _reward_table(states: torch.Tensor, targets: torch.Tensor, reward: str, cell
     """Reward of arriving at each cell per distinct target, flat ``[U * G]``, and each row's offset."""
     # Unique over cell ids: much cheaper than torch.unique(dim=0) over coordinate rows.
     unique_ids, target_index = torch.unique(_cell_ids(targets, cells), return_inverse=True)
-    table, _ = _step_reward(states[None] - states[unique_ids][:, None], reward)
+    table, _ = grid_reward(states[None], states[unique_ids][:, None], reward=reward)
     return table.reshape(-1).contiguous(), (target_index * states.shape[0]).to(torch.long)
 
 
@@ -579,7 +576,7 @@ def greedy_walk(
     # Return of the walk: rewards of the cells visited up to (and including) the target.
     strides = torch.tensor([config.cells ** (dim - 1 - d) for d in range(dim)], device=device)
     coords = (visited[..., None] // strides) % config.cells
-    r, _ = _step_reward(coords - targets[:, None, :], config.reward)
+    r, _ = grid_reward(coords, targets[:, None, :], reward=config.reward)
     limit = torch.where(steps > 0, steps, config.episode_length)
     keep = torch.arange(config.episode_length, device=device)[None] < limit[:, None]
     ret = (r * keep).sum(1)
@@ -625,7 +622,7 @@ def optimal_returns(
     nxt = (states[:, None, :] + directions[None]).clamp(0, cells - 1)  # [G, A, D]
     strides = torch.tensor([cells ** (dim - 1 - d) for d in range(dim)], device=device)
     nxt_index = (nxt * strides).sum(-1)  # [G, A]
-    r, reached = _step_reward(nxt[None] - targets[:, None, None, :], reward)  # [K, G, A]
+    r, reached = grid_reward(nxt[None], targets[:, None, None, :], reward=reward)  # [K, G, A]
     value = torch.zeros(k, states.shape[0], device=device)
     for _ in range(horizon):
         cont = value[:, nxt_index]  # [K, G, A]
