@@ -94,9 +94,9 @@ def run_warmup(cfg: Config, out_dir: Path):
         grid = GoalGrid.authors_preset(dims, cells=h.grid_cells)
     else:
         grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
-    generations = h.generations if h.generations is not None else (40 if dims == 2 else 50)
     evo_cfg = EvolutionConfig(
-        population_size=h.population, generations=generations, episodes=h.episodes_per_evaluation, reward=h.grid_reward
+        population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
+        episodes=h.episodes_per_evaluation, reward=h.grid_reward
     )
     result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
     torch.save(
