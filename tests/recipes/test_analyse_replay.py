@@ -1,4 +1,4 @@
-"""benchmarks/analyse_replay.py reads a finished run's buffer back into per-cycle episode facts."""
+"""recipes/analyse_replay.py reads a finished run's buffer back into per-cycle episode facts."""
 from __future__ import annotations
 
 import importlib.util
@@ -10,7 +10,7 @@ from tests.recipes.test_train import _metrics, _run
 
 
 def _analyse_module():
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "analyse_replay.py"
+    path = Path(__file__).resolve().parents[2] / "recipes" / "analyse_replay.py"
     spec = importlib.util.spec_from_file_location("analyse_replay", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -8,7 +8,7 @@ env's goal and for the goal "the object stays where it is".
 
 Usage::
 
-    python benchmarks/inspect_policy.py benchmarks/runs/push-standard/FetchPush-her-seed0 --episodes 20 --seed 123
+    python recipes/inspect_policy.py benchmarks/runs/push-standard/FetchPush-her-seed0 --episodes 20 --seed 123
 """
 from __future__ import annotations
 

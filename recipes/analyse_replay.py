@@ -12,7 +12,7 @@ run's ``config.yaml``.
 
 Usage::
 
-    python benchmarks/analyse_replay.py benchmarks/runs/push-interval/FetchPush-her-seed0 \
+    python recipes/analyse_replay.py benchmarks/runs/push-interval/FetchPush-her-seed0 \
         benchmarks/runs/push-interval/FetchPush-herdt-seed0
 """
 from __future__ import annotations
