@@ -25,8 +25,8 @@ Usage::
 
 Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
 when it already has a checkpoint, so re-running the same command continues a sweep that
-was stopped or timed out. ``--jobs 2`` runs two single-threaded runs side by side, the
-most a 2-core machine should take.
+was stopped or timed out. ``--jobs N`` runs N single-threaded runs side by side (2 on a
+2-core machine; more than the cores only slows every run).
 """
 from __future__ import annotations
 
@@ -329,7 +329,8 @@ def main(argv=None) -> None:
                         help="default 0 1 2; with --aggregate: only these seeds (default all)")
     parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
                         help="a named set of overrides; default: her and herdt")
-    parser.add_argument("--jobs", type=int, default=1, choices=(1, 2))
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="runs side by side, one torch thread each (at most the machine's cores)")
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per run before it is stopped")
     parser.add_argument("--aggregate", action="store_true", help="only build the figures and the table")
     parser.add_argument("--labels", nargs="+", default=None, help="with --aggregate: only these variants, in this order")
@@ -351,6 +352,8 @@ def main(argv=None) -> None:
         parser.error("running a sweep takes one --root; several roots are only for --aggregate.")
     if args.aggregate and len(args.root) > 1 and args.out is None:
         parser.error("--aggregate over several roots needs --out, the folder for the figure and the table.")
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}.")
     root: Path = args.root[0]
     if not args.aggregate:
         variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
