@@ -225,3 +225,9 @@ def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
     monkeypatch.undo()
     sweep.aggregate(root, name="drawn")
     assert (root / "drawn.png").stat().st_size > 0
+
+
+def test_jobs_must_be_positive(tmp_path):
+    with pytest.raises(SystemExit):
+        sweep.main(["--root", str(tmp_path / "s"), "--jobs", "0", "--tasks", "Point2D"])
+    assert not (tmp_path / "s").exists()
