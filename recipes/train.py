@@ -32,6 +32,7 @@ if __name__ == "__main__":
 
 import contextlib
 import dataclasses
+import json
 import logging
 import random
 import shutil
@@ -98,7 +99,19 @@ def run_warmup(cfg: Config, out_dir: Path):
         population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
         episodes=h.episodes_per_evaluation, reward=h.grid_reward
     )
+    t0 = time.perf_counter()
     result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+    # the curriculum is only as good as its trees: say how many reach their targets, how directly
+    reached = result.reached
+    manhattan = (grid.to_cell(targets[:, :dims]) - grid.to_cell(starts[:, :dims])).abs().sum(-1).clamp_min(1)
+    summary = {
+        "trees": int(reached.numel()),
+        "reach_rate": round(float(reached.float().mean()), 4),
+        "path_over_manhattan": round(float((result.path_length[reached] / manhattan[reached]).mean()), 3) if reached.any() else None,
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+    (out_dir / "warmup_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"warm-up: {summary['trees']} trees, {summary['reach_rate']:.0%} reach their targets, {summary['seconds']} s")
     torch.save(
         {"starts": starts, "targets": targets, "grid_low": grid.low, "grid_cell_size": grid.cell_size, "grid_cells": grid.cells,
          "grid_rounding": grid.rounding,

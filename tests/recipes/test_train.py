@@ -40,6 +40,10 @@ def test_point_run_writes_outputs(tmp_path, algo):
     if algo == "herdt":
         for name in ("tree.png", "tree.txt", "curriculum.png", "warmup_convergence.png", "trees.pt"):
             assert (out / name).stat().st_size > 0, name
+        import json
+
+        summary = json.loads((out / "warmup_summary.json").read_text())
+        assert summary["trees"] == 4 and 0.0 <= summary["reach_rate"] <= 1.0 and summary["seconds"] >= 0
         text = (out / "tree.txt").read_text()
         # the tree, what its thresholds mean (grid cells, with the cell size), and a final newline
         assert "if " in text and "thresholds are grid cells: cell c of axis d covers" in text and text.endswith("\n")
