@@ -233,9 +233,8 @@ def write_metrics(out_dir: Path, history: list[dict]) -> None:
 def train(cfg: Config) -> dict:
     """Runs (or resumes) one training run; returns its history and the trained components."""
     torch.set_num_threads(cfg.threads)
-    task = get_task(cfg.task)  # an unknown task fails before anything is built
-    if cfg.goal_distribution not in task.goal_distributions:
-        raise UnknownTaskError(f"{task.name} offers the goal distributions {list(task.goal_distributions)}, not {cfg.goal_distribution!r}.")
+    task = get_task(cfg.task)  # an unknown task or goal distribution fails before anything is built
+    task.check_goal_distribution(cfg.goal_distribution)
     out_dir = Path(cfg.out_dir or default_out_dir(cfg))
     out_dir.mkdir(parents=True, exist_ok=True)
     run_hash = config_hash(cfg)

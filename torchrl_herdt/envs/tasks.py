@@ -89,16 +89,21 @@ class GoalTask:
         if self.grid not in GRID_KINDS:
             raise ValueError(f"{self.name}: grid must be one of {GRID_KINDS}, got {self.grid!r}.")
 
+    def check_goal_distribution(self, goal_distribution: str) -> None:
+        """Raises :class:`UnknownTaskError` for a goal distribution the task does not offer."""
+        if goal_distribution not in self.goal_distributions:
+            raise UnknownTaskError(
+                f"{self.name} offers the goal distributions {list(self.goal_distributions)}, not {goal_distribution!r}."
+            )
+
     def make(self, goal_distribution: str = "standard", *, num_envs: int = 1, device: torch.device | str = "cpu") -> EnvBase:
         """The task's env; batched ``[num_envs]`` for ``num_envs > 1``.
 
         Raises:
-            ValueError: for a goal distribution the task does not offer, or ``num_envs < 1``.
+            ValueError: for a goal distribution the task does not offer (:class:`UnknownTaskError`), or
+                ``num_envs < 1``.
         """
-        if goal_distribution not in self.goal_distributions:
-            raise ValueError(
-                f"{self.name} offers the goal distributions {list(self.goal_distributions)}, not {goal_distribution!r}."
-            )
+        self.check_goal_distribution(goal_distribution)
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}.")
         return self.factory(goal_distribution, num_envs, device)
@@ -220,26 +225,22 @@ def gym_goal_task(
             success_key = next((k for k in ("is_success", "success") if k in info), None)
     finally:
         env.close()
-    return GoalTask(
-        name=name or env_id,
-        factory=functools.partial(_make_gym_goal_env, env_id, success_key, threshold),
+    return _gym_task(
+        env_id,
+        name=name,
+        threshold=threshold,
+        success_key=success_key,
         goal_dim=goal_dim,
         grid_dims=grid_dims or goal_dim,
         curriculum_step=curriculum_step or threshold / 5,
-        threshold=threshold,
         episode_length=int(episode_length),
-        success_key=success_key,
-        grid="fit",
-        gym_id=env_id,
     )
 
 
-def _lazy_gym_goal_task(env_id: str, **facts) -> GoalTask:
-    """A gymnasium task registered without making its env (facts given, not read off)."""
-    threshold = facts.pop("threshold")
-    success_key = facts.pop("success_key")
+def _gym_task(env_id: str, *, name: str | None = None, threshold: float, success_key: str | None, **facts) -> GoalTask:
+    """The :class:`GoalTask` of a gymnasium goal env whose facts are known (given or read off)."""
     return GoalTask(
-        name=env_id,
+        name=name or env_id,
         factory=functools.partial(_make_gym_goal_env, env_id, success_key, threshold),
         threshold=threshold,
         success_key=success_key,
@@ -313,4 +314,4 @@ for _dim in (2, 3):
         )
     )
 for _id, _length in (("PointMaze_UMaze-v3", 300), ("AntMaze_UMaze-v5", 700)):
-    register_task(_lazy_gym_goal_task(_id, goal_dim=2, grid_dims=2, episode_length=_length, **_MAZE))
+    register_task(_gym_task(_id, goal_dim=2, grid_dims=2, episode_length=_length, **_MAZE))
