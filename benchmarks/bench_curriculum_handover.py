@@ -22,7 +22,7 @@ from torchrl_herdt.envs.fetch import make_fetch_env
 from torchrl_herdt.envs.point import PointGoalEnv
 from torchrl_herdt.modules.tree_policy import TreePolicy
 from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
-from torchrl_herdt.trees.evolution import EvolutionConfig
+from torchrl_herdt.trees import EvolutionConfig
 from torchrl_herdt.trees.goal_grid import GoalGrid
 from torchrl_herdt.trees.warmup import sample_start_target_pairs, warm_up
 

@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import reference_evolution as ref  # noqa: E402
 
 from torchrl_herdt.trees import leaf_q_kernel  # noqa: E402
-from torchrl_herdt.trees.evolution import EvolutionConfig  # noqa: E402
+from torchrl_herdt.trees import EvolutionConfig  # noqa: E402
 from torchrl_herdt.trees.goal_grid import GoalGrid  # noqa: E402
 from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up  # noqa: E402
 

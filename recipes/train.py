@@ -79,7 +79,7 @@ def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBa
 # --------------------------------------------------------------------------- warm-up (HERDT)
 def run_warmup(cfg: Config, out_dir: Path):
     """Samples the tracks' start/target pairs from the task and evolves one tree per track."""
-    from torchrl_herdt.trees.evolution import EvolutionConfig
+    from torchrl_herdt.trees import EvolutionConfig
     from torchrl_herdt.trees.goal_grid import GoalGrid
     from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
 

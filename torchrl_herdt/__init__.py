@@ -2,7 +2,7 @@
 decision trees) as TorchRL components."""
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.data import ProportionalSampler, make_her_replay_buffer
-from torchrl_herdt.envs import FETCH_TASKS, GridWorld, PointGoalEnv, make_fetch_env
+from torchrl_herdt.envs import FETCH_TASKS, PointGoalEnv, make_fetch_env
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
 from torchrl_herdt.modules import (
     GoalObservationNormalizer,
@@ -21,6 +21,7 @@ from torchrl_herdt.trees import (
     DecisionTree,
     EvolutionConfig,
     GoalGrid,
+    GridWorld,
     WarmupResult,
     evolve_trees,
     grid_for_pairs,

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from torchrl_herdt.trees.evolution import (
+from torchrl_herdt.trees import (
     EvolutionConfig,
     evaluate_trees,
     evolve_trees,

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from torchrl_herdt.trees import leaf_q_kernel
-from torchrl_herdt.trees.evolution import EvolutionConfig, evaluate_trees, evolve_trees, greedy_walk, optimal_returns
+from torchrl_herdt.trees import EvolutionConfig, evaluate_trees, evolve_trees, greedy_walk, optimal_returns
 from torchrl_herdt.trees.grammar import map_genotypes
 
 numba = pytest.importorskip("numba")
@@ -214,7 +214,7 @@ def test_package_works_without_numba():
     code = (
         "import sys; sys.modules['numba'] = None\n"
         "import torch\n"
-        "from torchrl_herdt.trees.evolution import EvolutionConfig, evolve_trees\n"
+        "from torchrl_herdt.trees import EvolutionConfig, evolve_trees\n"
         "from torchrl_herdt.trees import leaf_q_kernel\n"
         "assert not leaf_q_kernel.numba_available()\n"
         "r = evolve_trees(torch.tensor([[5, 5]]), torch.tensor([[6, 5]]),"
@@ -225,3 +225,34 @@ def test_package_works_without_numba():
                          env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "1"
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("reward", ["negative_distance", "inverse_distance"])
+def test_kernel_walks_as_the_grid_world_steps(dim, reward):
+    # The numba kernel moves and rewards through tables; stepping the one grid step
+    # (grid_world_step) with the trees routed by route_to_leaf must give the same walks.
+    from torchrl_herdt.trees import grid_world_step, route_to_leaf
+
+    n = 300
+    arrays, starts, targets = _random_case(n, dim, seed=50 + dim, spread=3)
+    leaf_action = torch.randint(0, 2 * dim, (n, 17), generator=torch.Generator().manual_seed(2))
+    cfg = dataclasses.replace(EvolutionConfig(reward=reward).resolved(dim), backend="numba")
+    ret_kernel, reached_kernel, steps_kernel = greedy_walk(arrays, leaf_action, starts, targets, config=cfg)
+
+    position, total = starts.clone(), torch.zeros(n)
+    running = arrays.valid.clone()
+    steps = torch.full((n,), -1, dtype=torch.long)
+    for step in range(cfg.episode_length):
+        leaf = route_to_leaf(position, arrays.feature, arrays.comparison, arrays.threshold, arrays.left,
+                             arrays.right, arrays.num_nodes)
+        action = leaf_action.gather(1, leaf[:, None]).squeeze(1)
+        position, r, reached = grid_world_step(position, action, targets, cells=cfg.cells, reward=reward)
+        total = total + torch.where(running, r, 0.0)
+        steps = torch.where(running & reached, step + 1, steps)
+        running = running & ~reached
+    assert reached_kernel.any() and (~reached_kernel & arrays.valid).any()
+    assert torch.equal(steps_kernel, torch.where(arrays.valid, steps, -1))
+    assert torch.equal(reached_kernel, steps >= 0)
+    valid = arrays.valid
+    assert torch.allclose(ret_kernel[valid], total[valid], atol=1e-4)

@@ -2,7 +2,7 @@ import pytest
 import torch
 from hypothesis import given, settings, strategies as st
 
-from torchrl_herdt.trees.evolution import _cell_ids, _LeafLookup
+from torchrl_herdt.trees.fitness import _cell_ids, _LeafLookup
 from torchrl_herdt.trees.grammar import map_genotypes
 from torchrl_herdt.trees.tree import DecisionTree, leaf_boxes
 

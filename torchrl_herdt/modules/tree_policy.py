@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from torchrl_herdt.envs.grid_world import ACTION_DIRECTIONS
+from torchrl_herdt.trees.grid_world import ACTION_DIRECTIONS
 from torchrl_herdt.trees.goal_grid import GoalGrid
 from torchrl_herdt.trees.tree import DecisionTree
 

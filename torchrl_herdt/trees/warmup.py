@@ -6,7 +6,8 @@ import math
 
 import torch
 
-from torchrl_herdt.trees.evolution import EvolutionConfig, WarmupResult, evolve_trees
+from torchrl_herdt.trees.evolution import WarmupResult, evolve_trees
+from torchrl_herdt.trees.evolution_config import EvolutionConfig
 from torchrl_herdt.trees.goal_grid import GoalGrid
 
 __all__ = ["sample_start_target_pairs", "warm_up", "grid_for_pairs"]

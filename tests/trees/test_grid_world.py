@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from torchrl_herdt.envs.grid_world import GridWorld, grid_reward, grid_world_step
+from torchrl_herdt.trees.grid_world import GridWorld, grid_reward, grid_world_step
 from torchrl_herdt.trees.goal_grid import GoalGrid
 
 
@@ -61,9 +61,9 @@ def test_from_positions_and_errors():
 
 def test_library_and_recipe_defaults_agree():
     from recipes.config import HERDTConfig
-    from torchrl_herdt.envs.grid_world import DEFAULT_GRID_REWARD
+    from torchrl_herdt.trees.grid_world import DEFAULT_GRID_REWARD
     from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
-    from torchrl_herdt.trees.evolution import EvolutionConfig
+    from torchrl_herdt.trees import EvolutionConfig
     import inspect
 
     assert EvolutionConfig().reward == DEFAULT_GRID_REWARD == HERDTConfig().grid_reward
