@@ -163,6 +163,41 @@ def test_fetch_push_herdt_run(tmp_path):
     assert (out / "tree.png").stat().st_size > 0 and (out / "curriculum.png").stat().st_size > 0
 
 
+def _assert_goals_in_track_boxes(out, goals):
+    warm = torch.load(out / "warmup.pt", weights_only=True)
+    for track, goal in zip(goals["track"], goals["goal"]):
+        low = torch.minimum(warm["starts"][track], warm["targets"][track])
+        high = torch.maximum(warm["starts"][track], warm["targets"][track])
+        assert bool(((goal >= low - 1e-6) & (goal <= high + 1e-6)).all())
+
+
+def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_path):
+    # 2 episodes side by side per round, 4 tracks: every episode takes the next track, so a
+    # cycle of 4 episodes serves each track once (the single-worker order), and the rounds
+    # take distinct tracks side by side
+    _, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "num_envs=2",
+                  "episodes_per_cycle=4")
+    rows = _metrics(out)
+    assert [int(r["env_steps"]) for r in rows] == [300, 500]
+    for cycle in (1, 2):
+        goals = torch.load(out / f"curriculum-{cycle:05d}.pt", weights_only=True)
+        tracks = goals["track"].tolist()
+        assert sorted(tracks) == [0, 1, 2, 3]
+        assert all(a != b for a, b in zip(tracks[0::2], tracks[1::2]))
+        _assert_goals_in_track_boxes(out, goals)
+
+
+@pytest.mark.fetch
+def test_fetch_push_herdt_workers_run(tmp_path):
+    pytest.importorskip("gymnasium_robotics")
+    _, out = _run(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "num_envs=2",
+                  "cycles=1")
+    assert int(_metrics(out)[0]["env_steps"]) == 200
+    goals = torch.load(out / "curriculum-00001.pt", weights_only=True)
+    assert sorted(goals["track"].tolist()) == [0, 1]
+    _assert_goals_in_track_boxes(out, goals)
+
+
 def test_config_differences_accepts_settings_added_later_at_their_default():
     from recipes.config import config_differences, parse_config
     import dataclasses
