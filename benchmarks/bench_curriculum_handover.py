@@ -41,7 +41,7 @@ def main() -> None:
     print("|---|" + "---|" * 3)
     for rule in ("distance", "cell"):
         transform = CurriculumGoalTransform(TreePolicy(result.trees, grid), starts, targets, feedback=False, step=0.01, handover=rule)
-        env = TransformedEnv(PointGoalEnv(3, low=-5.0, high=5.0, seed=0), transform).train()
+        env = TransformedEnv(PointGoalEnv(3, low=-5.0, high=5.0, seed=0), transform)
         done = {}
         for cycle in range(1, args.cycles + 1):
             for _ in range(50):

@@ -296,8 +296,6 @@ def train(cfg: Config) -> dict:
         curriculum = make_curriculum(cfg, grid, trees, starts, targets, actor, critic)
         # in place on a TransformedEnv, a new TransformedEnv around any other env
         train_env = train_env.append_transform(curriculum)
-        # TorchRL attaches transforms in eval mode; the curriculum acts in training mode
-        train_env.train()
 
     env_steps = ckpt["env_steps"] if ckpt else 0
     # the run's cumulative wall time (warm-up included), carried across resumes
@@ -307,7 +305,7 @@ def train(cfg: Config) -> dict:
     if curriculum is not None and warmup_left:
         # random-action warm-up episodes run on the env's own goals: the curriculum starts
         # with the first training episode, not with a critic that has never been trained
-        curriculum.eval()
+        curriculum.freeze()
     collector = Collector(
         train_env,
         HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std),
@@ -353,7 +351,7 @@ def train(cfg: Config) -> dict:
             env_steps += batch.numel()
             store(batch, rb, normalizer, cfg.normalizer_feed)
     if curriculum is not None:
-        curriculum.train()
+        curriculum.unfreeze()
 
     cycles = range(start_cycle, cfg.cycles)
     if cfg.progress:

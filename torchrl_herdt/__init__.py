@@ -8,6 +8,7 @@ from torchrl_herdt.modules import (
     GoalObservationNormalizer,
     HERExploration,
     RunningNormalizer,
+    TreeCurriculum,
     TreePolicy,
     make_ddpg_actor_critic,
 )
@@ -49,6 +50,7 @@ __all__ = [
     "ProportionalSampler",
     "RunningNormalizer",
     "SparseGoalReward",
+    "TreeCurriculum",
     "TreePolicy",
     "WarmupResult",
     "evolve_trees",

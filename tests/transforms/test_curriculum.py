@@ -443,12 +443,11 @@ def test_issued_goals_log():
     assert t.pop_issued_goals().batch_size == (0,)
 
 
-# ----------------------------------------------------------------------------- eval mode, resume
-def test_eval_mode_passes_through():
-    t = make_transform(track_key="track")
-    env = TransformedEnv(make_point_env((2,)), t)  # TorchRL attaches transforms in eval mode
-    with pytest.warns(UserWarning, match="eval mode"):
-        td = env.rollout(EP_LEN)
+# ----------------------------------------------------------------------------- frozen, resume
+def test_frozen_passes_through():
+    t = make_transform(track_key="track", frozen=True)
+    env = TransformedEnv(make_point_env((2,)), t)
+    td = env.rollout(EP_LEN)
     ref = make_point_env((2,)).reset()  # same seed: the env's own first goals
     torch.testing.assert_close(td["desired_goal"], td["env_desired_goal"])
     torch.testing.assert_close(td["desired_goal"][:, 0], ref["desired_goal"])
@@ -457,12 +456,25 @@ def test_eval_mode_passes_through():
     # Env reward is untouched (the env's own goal and reward).
     env_reward = SparseGoalReward(0.05)(td["next", "achieved_goal"], td["env_desired_goal"])
     torch.testing.assert_close(td["next", "reward"], env_reward.unsqueeze(-1))
-    # train() then eval() again: no warning, still pass-through.
-    env.train()
-    env.reset()
+    # unfrozen it hands out curriculum goals, frozen again it passes through; train / eval
+    # (which TorchRL sets when it attaches a transform) change nothing
     env.eval()
-    td = env.reset()
+    td = t.unfreeze() and env.reset()
+    assert not torch.equal(td["desired_goal"], td["env_desired_goal"]) and int(t.episode_count) == 2
+    env.train()
+    td = t.freeze() and env.reset()
     torch.testing.assert_close(td["desired_goal"], td["env_desired_goal"])
+    assert int(t.episode_count) == 2 and "frozen=True" in repr(t)
+
+
+def test_old_checkpoints_load_into_the_curriculum_module():
+    t = make_transform()
+    env = curriculum_env(t)
+    env.reset()
+    flat = {k.replace("curriculum.", "", 1): v for k, v in t.state_dict().items()}  # the old layout
+    fresh = make_transform()
+    fresh.load_state_dict(flat)
+    assert int(fresh.episode_count) == 1 and torch.equal(fresh.current, t.current)
 
 
 def test_state_dict_round_trip_continues_curriculum():
@@ -523,7 +535,7 @@ def test_bad_tracks_and_trees():
         CurriculumGoalTransform(hand_policy((0.2, 0.0, 0.1)), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="grid"):
         CurriculumGoalTransform(hand_policy((0.2, 0.0), grid_dim=3), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
-    with pytest.raises(TypeError, match="act"):
+    with pytest.raises(TypeError, match="TensorDictModule"):
         CurriculumGoalTransform(nn.Linear(2, 2), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="actor and a critic"):
         CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=None)
@@ -599,8 +611,8 @@ def test_env_without_success_gets_it_from_the_reward_function(batch_size):
     td = env.rollout(2 * EP_LEN, break_when_any_done=False)
     _assert_reward_against_goal(td)  # success against the curriculum goal
     assert td["next", "is_success"].dtype == torch.float32 and td["is_success"].shape == td["done"].shape[:-1]
-    # eval mode: against the env's own goal
-    env.eval()
+    # frozen: against the env's own goal
+    env.transform[-1].freeze()
     check_env_specs(env)
     td = env.rollout(EP_LEN)
     own = SparseGoalReward(0.05).success(td["next", "achieved_goal"], td["env_desired_goal"]).float()

@@ -33,8 +33,8 @@ class TreePolicy(TensorDictModuleBase):
             ``("achieved_goal",)``.
         out_keys (sequence of NestedKey, optional): action and direction keys. Defaults to
             ``("tree_action", "tree_direction")``.
-        track_key (NestedKey, optional): key of the track index; ``None`` (default) needs a
-            single-track tree.
+        track_key (NestedKey, optional): key of the track index. Defaults to ``"track"`` when
+            the tree holds several tracks and to none for a single tree.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -70,6 +70,8 @@ class TreePolicy(TensorDictModuleBase):
         if len(out_keys) != 2:
             raise ValueError(f"out_keys must hold (action key, direction key), got {out_keys}.")
         self.position_key = in_keys[0]
+        if track_key is None and tree.num_tracks > 1:
+            track_key = "track"
         self.track_key = track_key
         self.in_keys = in_keys + ([track_key] if track_key is not None else [])
         self.out_keys = out_keys

@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import collections
-import math
-import warnings
 from typing import Callable
 
 import torch
@@ -15,6 +13,7 @@ from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
+from torchrl_herdt.modules.tree_curriculum import TreeCurriculum
 
 __all__ = ["CurriculumGoalTransform"]
 
@@ -44,44 +43,31 @@ def _set_like(td: TensorDictBase, key: NestedKey, value: torch.Tensor) -> None:
         td.set(key, value.reshape(old.shape).to(old.dtype))
 
 
+def _from_curriculum(name: str) -> property:
+    return property(lambda self: getattr(self.curriculum, name), doc=f"The curriculum's ``{name}``.")
+
+
 class CurriculumGoalTransform(Transform):
     """Replaces the env's desired goal by a curriculum goal proposed by decision trees.
 
-    The curriculum holds ``K`` *tracks* (one per tree of the :class:`TreePolicy`). Track ``k``
-    goes from ``starts[k]`` to ``targets[k]`` through a current point ``p_k`` (a buffer, carried
-    across episodes). Each reset takes the next track in round-robin order (episode ``i`` of
+    A thin env adapter around a :class:`~torchrl_herdt.modules.TreeCurriculum` (``.curriculum``,
+    where the tracks, their arithmetic and their state live; the docs there give Eq. 7): at
+    every reset each resetting env takes the next track in round-robin order (episode ``i`` of
     the env, counted over all its batch entries, gets track ``i mod K``; envs that reset
-    together get consecutive tracks in the order of their flattened batch index). For that
-    track:
+    together get consecutive tracks in the order of their flattened batch index), the critic
+    values the proposed goal on the reset observation ``s0`` (``Q = critic(s0, actor(s0,
+    kappa), kappa)``), and the track's new point becomes the episode's goal.
 
-    - ``kappa = p + step * e_a`` with ``a = tree_k(grid(p))`` (the paper's Table 2 unit
-      vector). With ``n_recursive = n > 1`` the tree is applied recursively,
-      ``g_1 = p + step * e(tree(p))``, ``g_{i+1} = g_i + step * e(tree(g_i))`` and
-      ``kappa = mean(g_1, ..., g_n)`` (intermediate goals are not clipped).
-    - Feedback (paper Eq. 7): ``Q = critic(s0, actor(s0, kappa), kappa)`` on the reset
-      observation ``s0``, ``Q' = clip(Q / q_scale, -1, 0)``, ``factor = |c - Q'|`` (``c=-1``
-      gives ``1 + Q'`` in ``[0, 1]``: a confident critic moves the goal a full step, a
-      pessimistic one keeps it near ``p``). With ``feedback=False`` the factor is 1.
-    - ``nu = p + (kappa - p) * factor``, clipped to the box spanned by the track's start and
-      target; ``p <- nu``.
+    ``desired_goal`` is that goal for the whole episode, the env's own goal is kept under
+    ``env_goal_key``, and reward and success are recomputed against it at every step with
+    ``reward_fn``. A track that has reached its target is *done*: its episodes use the env's
+    own desired goal (hand-over; reward is still recomputed by ``reward_fn``).
 
-    ``desired_goal`` is ``nu`` for the whole episode, the env's own goal is kept under
-    ``env_goal_key``, and reward and success are recomputed against ``nu`` at every step with
-    ``reward_fn``. Once ``p`` lies within ``threshold`` of its target the track is *done* and
-    its episodes use the env's own desired goal (hand-over; reward is still recomputed by
-    ``reward_fn``, against that goal).
-
-    If the goal has more coordinates than the trees' grid (FetchPush/Slide: a 3-D goal and a
-    2-D table-plane grid), the grid reads the first ``grid.dim`` coordinates, the trees move
-    only those, and the remaining coordinates of ``p`` (hence of every curriculum goal) are
-    the track's target's.
-
-    In eval mode (``transform.eval()``) everything passes through unchanged: the env's own
-    goal, reward and success; only ``env_goal_key`` (a copy of the env's goal) is added so the
-    specs hold. **TorchRL puts every transform in eval mode when it is attached to a
-    ``TransformedEnv`` or a ``Compose``: call ``env.train()`` (or ``transform.train()``) to
-    hand out curriculum goals.** A one-time warning is issued if a reset happens in eval mode
-    before the transform was ever switched to training mode.
+    **Frozen** (:meth:`freeze`, or ``frozen=True``), everything passes through unchanged: the
+    env's own goal, reward and success; only ``env_goal_key`` (a copy of the env's goal) is
+    added so the specs hold, and the curriculum does not move. :meth:`unfreeze` resumes it.
+    The switch is independent of ``nn.Module`` train/eval (which TorchRL sets when it attaches
+    a transform): a recipe freezes the curriculum during its random-action warm-up.
 
     Placement: the transform reads the live ``actor``/``critic`` (held by reference, not as
     submodules: they are neither saved in its ``state_dict`` nor moved by ``.to``) and keeps
@@ -91,15 +77,16 @@ class CurriculumGoalTransform(Transform):
     ``ParallelEnv`` each worker would hold a stale copy of the networks and its own
     curriculum.
 
-    State (buffers, in ``state_dict`` together with the trees): ``starts``, ``targets``,
-    ``current`` (the points ``p``), ``track_done``, ``last_goal`` and ``last_q`` (the last goal
-    handed out per track and its critic value, NaN before the first), ``track_episodes``
-    (episodes per track) and ``episode_count``. Loading a state dict continues the curriculum
-    exactly (same next track, same points).
+    State: the curriculum's buffers and the trees (``state_dict`` keys ``curriculum.*``); the
+    transform reads them through (``starts``, ``targets``, ``current``, ``track_done``,
+    ``last_goal``, ``last_q``, ``track_episodes``, ``episode_count``). Loading a state dict
+    continues the curriculum exactly (same next track, same points).
 
     Args:
-        tree_policy (TreePolicy): the trees, with ``act(position, track) -> (action,
-            direction)`` and ``num_tracks``; its grid's dimension must not exceed the goal's.
+        tree_policy (TreePolicy): the trees (any ``TensorDictModule`` with
+            :class:`~torchrl_herdt.modules.TreePolicy`'s keys, see
+            :class:`~torchrl_herdt.modules.TreeCurriculum`); its grid's dimension must not
+            exceed the goal's.
         starts (torch.Tensor): track starts, float ``[K, D]`` in goal space (D = goal dim).
         targets (torch.Tensor): track targets, float ``[K, D]``.
 
@@ -141,12 +128,13 @@ class CurriculumGoalTransform(Transform):
         reward_key (NestedKey): defaults to ``"reward"``.
         success_key (NestedKey, optional): success (float, ``1.0`` at the goal): recomputed
             against the curriculum goal when the env reports it, and added (computed from
-            ``reward_fn``'s success against the episode's goal, the env's own in eval mode)
+            ``reward_fn``'s success against the episode's goal, the env's own while frozen)
             when the env does not. ``None``: neither. Defaults to ``"is_success"``.
+        frozen (bool): start frozen (see above). Defaults to ``False``.
         value_key (NestedKey, optional): the critic's output. Defaults to the critic's only
             ``out_keys`` entry, else ``"state_action_value"``.
         track_key (NestedKey, optional): if given, the track of each env's episode is written
-            there (int64 ``[*B]``, ``-1`` in eval mode). Defaults to ``None`` (not written).
+            there (int64 ``[*B]``, ``-1`` while frozen). Defaults to ``None`` (not written).
         log_size (int): how many resets :meth:`pop_issued_goals` remembers. Defaults to
             ``100_000``.
 
@@ -165,11 +153,15 @@ class CurriculumGoalTransform(Transform):
         ...     trees, starts=torch.zeros(2, 2), targets=torch.tensor([[0.5, 0.0], [0.0, 0.0]]),
         ...     feedback=False, step=0.1)  # feedback=True also takes actor=..., critic=...
         >>> env = TransformedEnv(PointGoalEnv(2, seed=0), t)
-        >>> env = env.train()  # TorchRL attaches transforms in eval mode
         >>> env.reset()["desired_goal"]
         tensor([0.1000, 0.0000])
         >>> t.track_done.tolist()  # track 1 starts on its target
         [False, True]
+        >>> t = t.freeze()
+        >>> env_goal = env.reset()["desired_goal"]  # the env's own goal
+        >>> t.current  # frozen: the tracks did not move
+        tensor([[0.1000, 0.0000],
+                [0.0000, 0.0000]])
     """
 
     def __init__(
@@ -199,6 +191,7 @@ class CurriculumGoalTransform(Transform):
         value_key: NestedKey | None = None,
         track_key: NestedKey | None = None,
         log_size: int = 100_000,
+        frozen: bool = False,
     ) -> None:
         observation_key = unravel_key(observation_key)
         achieved_goal_key = unravel_key(achieved_goal_key)
@@ -220,45 +213,21 @@ class CurriculumGoalTransform(Transform):
                 f"env_goal_key must differ from desired_goal_key, both are {desired_goal_key!r}."
             )
 
-        # ---- hyperparameters
-        step = float(step)
-        if not (step > 0 and math.isfinite(step)):
-            raise ValueError(f"step must be a positive finite number, got {step}.")
-        if isinstance(n_recursive, bool) or int(n_recursive) != n_recursive or n_recursive < 1:
-            raise ValueError(f"n_recursive must be an integer >= 1, got {n_recursive!r}.")
         gamma = float(gamma)
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must lie in [0, 1), got {gamma}.")
-        if q_scale is None:
-            q_scale = 1.0 / (1.0 - gamma)
-        q_scale = float(q_scale)
-        if not (q_scale > 0 and math.isfinite(q_scale)):
-            raise ValueError(f"q_scale must be a positive finite number, got {q_scale}.")
-        threshold = float(threshold)
-        if not threshold > 0:
-            raise ValueError(f"threshold must be positive, got {threshold}.")
-        if handover not in ("distance", "cell"):
-            raise ValueError(f"handover must be 'distance' or 'cell', got {handover!r}.")
-        self.handover = handover
-        if anchor not in ("track", "episode"):
-            raise ValueError(f"anchor must be 'track' or 'episode', got {anchor!r}.")
-        self.anchor = anchor
-        c = float(c)
-        if not math.isfinite(c):
-            raise ValueError(f"c must be finite, got {c}.")
         if int(log_size) < 1:
             raise ValueError(f"log_size must be >= 1, got {log_size}.")
         if reward_fn is None:
-            reward_fn = SparseGoalReward(threshold)
+            reward_fn = SparseGoalReward(float(threshold))
         elif not callable(reward_fn):
             raise TypeError(f"reward_fn must be callable, got {type(reward_fn).__name__}.")
-        self.step = step
-        self.n_recursive = int(n_recursive)
-        self.feedback = bool(feedback)
-        self.c = c
+        self.curriculum = TreeCurriculum(
+            tree_policy, starts, targets, step=step, n_recursive=n_recursive, feedback=feedback, c=c,
+            q_scale=1.0 / (1.0 - gamma) if q_scale is None else q_scale, threshold=threshold,
+            handover=handover, anchor=anchor,
+        )
         self.gamma = gamma
-        self.q_scale = q_scale
-        self.threshold = threshold
         self.reward_fn = reward_fn
         self.observation_key = observation_key
         self.achieved_goal_key = achieved_goal_key
@@ -267,78 +236,54 @@ class CurriculumGoalTransform(Transform):
         self.reward_key = reward_key
         self.success_key = success_key
         self.track_key = track_key
-
-        # ---- tracks
-        starts = torch.as_tensor(starts)
-        targets = torch.as_tensor(targets)
-        if starts.ndim != 2 or targets.shape != starts.shape:
-            raise ValueError(
-                "starts and targets must both have shape [K, D] (tracks x goal dim), got "
-                f"{tuple(starts.shape)} and {tuple(targets.shape)}."
-            )
-        if starts.shape[0] < 1 or starts.shape[1] < 1:
-            raise ValueError(f"starts must hold at least one track of dim >= 1, got {tuple(starts.shape)}.")
-        if not starts.is_floating_point():
-            starts = starts.float()
-        targets = targets.to(starts.dtype)
-        if not (torch.isfinite(starts).all() and torch.isfinite(targets).all()):
-            raise ValueError("starts and targets must be finite.")
-        num_tracks, goal_dim = starts.shape
-
-        # ---- trees
-        if not hasattr(tree_policy, "act") or not callable(tree_policy.act):
-            raise TypeError(
-                "tree_policy must have an act(position, track) -> (action, direction) method "
-                f"(a TreePolicy), got {type(tree_policy).__name__}."
-            )
-        tree_tracks = int(getattr(tree_policy, "num_tracks", num_tracks))
-        if tree_tracks not in (1, num_tracks):
-            raise ValueError(
-                f"the tree policy holds {tree_tracks} tracks but starts/targets define "
-                f"{num_tracks}: they must match (or the tree policy must hold a single tree)."
-            )
-        self._shared_tree = tree_tracks == 1 and num_tracks > 1
-        grid = getattr(tree_policy, "grid", None)
-        grid_dim = int(grid.dim) if grid is not None and hasattr(grid, "dim") else goal_dim
-        if grid_dim > goal_dim:
-            raise ValueError(
-                f"the tree policy's grid has {grid_dim} dims but the goals (starts/targets) have "
-                f"{goal_dim}: the grid dimension must not exceed the goal dimension."
-            )
-        self.grid_dim = grid_dim
-        if isinstance(tree_policy, nn.Module):
-            self.tree_policy = tree_policy
-        else:
-            self.__dict__["tree_policy"] = tree_policy
-
+        self.frozen = bool(frozen)
         # ---- networks (held by reference: the recipe trains and saves them)
         self.set_networks(actor, critic, value_key=value_key)
-
-        # ---- curriculum state
-        current = starts.clone()
-        current[:, grid_dim:] = targets[:, grid_dim:]
-        self.register_buffer("starts", starts.clone())
-        self.register_buffer("targets", targets.clone())
-        self.register_buffer("current", current)
-        self.register_buffer("track_done", self._reached(current, targets))
-        self.register_buffer("last_goal", torch.full_like(starts, float("nan")))
-        self.register_buffer("last_q", torch.full((num_tracks,), float("nan"), dtype=starts.dtype))
-        self.register_buffer("track_episodes", torch.zeros(num_tracks, dtype=torch.long))
-        self.register_buffer("episode_count", torch.zeros((), dtype=torch.long))
         self.__dict__["_issued"] = collections.deque(maxlen=int(log_size))
-        self.__dict__["_ever_trained"] = False
+
+    # the curriculum's state and settings, read through
+    starts = _from_curriculum("starts")
+    targets = _from_curriculum("targets")
+    current = _from_curriculum("current")
+    track_done = _from_curriculum("track_done")
+    last_goal = _from_curriculum("last_goal")
+    last_q = _from_curriculum("last_q")
+    track_episodes = _from_curriculum("track_episodes")
+    episode_count = _from_curriculum("episode_count")
+    num_tracks = _from_curriculum("num_tracks")
+    goal_dim = _from_curriculum("goal_dim")
+    grid_dim = _from_curriculum("grid_dim")
+    tree_policy = _from_curriculum("tree_policy")
+    step = _from_curriculum("step")
+    n_recursive = _from_curriculum("n_recursive")
+    feedback = _from_curriculum("feedback")
+    c = _from_curriculum("c")
+    q_scale = _from_curriculum("q_scale")
+    threshold = _from_curriculum("threshold")
+    handover = _from_curriculum("handover")
+    anchor = _from_curriculum("anchor")
+
+    def freeze(self) -> "CurriculumGoalTransform":
+        """Passes the env's goals through and holds the curriculum still; returns ``self``."""
+        self.frozen = True
+        return self
+
+    def unfreeze(self) -> "CurriculumGoalTransform":
+        """Hands out curriculum goals again; returns ``self``."""
+        self.frozen = False
+        return self
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # checkpoints written before the curriculum had its own module kept its buffers
+        # and the trees at the transform's top level
+        for name in [k[len(prefix):] for k in list(state_dict) if k.startswith(prefix)]:
+            if not name.startswith("curriculum.") and (
+                name in dict(self.curriculum.named_buffers()) or name.startswith("tree_policy.")
+            ):
+                state_dict[f"{prefix}curriculum.{name}"] = state_dict.pop(f"{prefix}{name}")
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     # ------------------------------------------------------------------ public helpers
-    @property
-    def num_tracks(self) -> int:
-        """Number of curriculum tracks ``K``."""
-        return self.starts.shape[0]
-
-    @property
-    def goal_dim(self) -> int:
-        """Goal dimension ``D``."""
-        return self.starts.shape[1]
-
     @property
     def actor(self):
         """The actor used for the feedback (not a submodule)."""
@@ -402,46 +347,7 @@ class CurriculumGoalTransform(Transform):
             )
         return torch.cat(rows, 0)
 
-    def train(self, mode: bool = True):
-        if mode:
-            self.__dict__["_ever_trained"] = True
-        return super().train(mode)
-
-    # ------------------------------------------------------------------ curriculum core
-    def _act(self, position: torch.Tensor, tracks: torch.Tensor) -> torch.Tensor:
-        with torch.no_grad():
-            if self._shared_tree:
-                _, direction = self.tree_policy.act(position)
-            else:
-                _, direction = self.tree_policy.act(position, tracks)
-        if direction.shape != position.shape:
-            raise ValueError(
-                f"tree_policy.act returned a direction of shape {tuple(direction.shape)} for "
-                f"positions of shape {tuple(position.shape)}."
-            )
-        return direction.to(position.dtype)
-
-    def _reached(self, p: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """Whether each point has reached its track's target (the hand-over test)."""
-        reached = goal_distance(p, targets) <= self.threshold
-        if self.handover == "cell":
-            # A tree's walk ends when the grid cell of its target is reached: inside that cell
-            # its action carries no information, and with cells wider than the threshold
-            # (the authors' 10 cm) p could circle the target without ever getting within it.
-            grid, d = self.tree_policy.grid, self.grid_dim
-            same_cell = (grid.to_cell(p[..., :d]) == grid.to_cell(targets[..., :d])).all(-1)
-            reached = reached | same_cell
-        return reached
-
-    def _propose(self, p: torch.Tensor, tracks: torch.Tensor) -> torch.Tensor:
-        """kappa: mean of the n recursive tree goals from p."""
-        goal = p
-        total = torch.zeros_like(p)
-        for _ in range(self.n_recursive):  # n is a small hyperparameter, not a batch dim
-            goal = goal + self.step * self._act(goal, tracks)
-            total = total + goal
-        return total / self.n_recursive
-
+    # ------------------------------------------------------------------ feedback
     def _critic_value(self, td_s0: TensorDictBase, kappa: torch.Tensor) -> torch.Tensor:
         """Q = critic(s0, actor(s0, kappa), kappa), shape [m]."""
         actor, critic = self.actor, self.critic
@@ -477,43 +383,6 @@ class CurriculumGoalTransform(Transform):
             )
         return q
 
-    def _advance(self, tracks: torch.Tensor, td_s0: TensorDictBase, env_goal: torch.Tensor):
-        """Goals for distinct ``tracks`` (one reset each); updates the curriculum state."""
-        m = tracks.shape[0]
-        done = self.track_done[tracks]
-        goals = env_goal.to(self.starts.dtype).clone()
-        q_all = torch.full((m,), float("nan"), dtype=goals.dtype, device=goals.device)
-        factor_all = torch.full_like(q_all, float("nan"))
-        active = (~done).nonzero().squeeze(-1)
-        if active.numel():
-            tr = tracks[active]
-            p = self.current[tr]
-            kappa = self._propose(p, tr)
-            if self.anchor == "episode":
-                # the track's progress, applied from where this episode's achieved goal starts
-                shift = td_s0[active].get(self.achieved_goal_key).to(p.dtype) - self.starts[tr]
-            else:
-                shift = torch.zeros_like(p)
-            if self.feedback:
-                q = self._critic_value(td_s0[active], kappa + shift)
-                q_norm = (q / self.q_scale).clamp(-1.0, 0.0)
-                factor = (self.c - q_norm).abs()
-                q_all[active] = q
-            else:
-                factor = torch.ones(active.shape[0], dtype=p.dtype, device=p.device)
-            nu = p + (kappa - p) * factor.unsqueeze(-1)
-            low = torch.minimum(self.starts[tr], self.targets[tr])
-            high = torch.maximum(self.starts[tr], self.targets[tr])
-            nu = torch.maximum(torch.minimum(nu, high), low)
-            self.current[tr] = nu
-            self.track_done[tr] = self._reached(nu, self.targets[tr])
-            goals[active] = nu + shift
-            factor_all[active] = factor
-        self.last_goal[tracks] = goals
-        self.last_q[tracks] = q_all
-        self.track_episodes[tracks] += 1
-        return goals, q_all, factor_all, done
-
     # ------------------------------------------------------------------ env hooks
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         env_goal = tensordict_reset.get(self.desired_goal_key, None)
@@ -529,15 +398,7 @@ class CurriculumGoalTransform(Transform):
             )
         batch_shape = env_goal.shape[:-1]
         tensordict_reset.set(self.env_goal_key, env_goal.clone())
-        if not self.training:
-            if not self._ever_trained:
-                self.__dict__["_ever_trained"] = True  # warn once
-                warnings.warn(
-                    "CurriculumGoalTransform is in eval mode and passes the env's goals through "
-                    "(TorchRL puts transforms in eval mode when attaching them): call "
-                    "env.train() to hand out curriculum goals.",
-                    stacklevel=2,
-                )
+        if self.frozen:
             if self.track_key is not None:
                 tensordict_reset.set(
                     self.track_key, torch.full(batch_shape, -1, dtype=torch.long, device=env_goal.device)
@@ -561,32 +422,16 @@ class CurriculumGoalTransform(Transform):
         goals = env_goal.reshape(-1, self.goal_dim).clone()
         tracks_flat = torch.full((goals.shape[0],), -1, dtype=torch.long, device=goals.device)
         if n:
-            dev = self.starts.device
+            idx = flat_idx.to(self.starts.device)
             td_flat = tensordict_reset.reshape(-1)[flat_idx.to(tensordict_reset.device)]
-            episodes = self.episode_count + torch.arange(n, device=dev)
-            tracks = episodes % self.num_tracks
-            idx = flat_idx.to(dev)
-            # More resets than tracks at once: each round takes distinct tracks, so that a
-            # track's second episode starts from the point its first one left.
-            logs = []
-            for lo in range(0, n, self.num_tracks):
-                sl = slice(lo, lo + self.num_tracks)
-                g, q, f, handover = self._advance(tracks[sl], td_flat[sl], env_goal.reshape(-1, self.goal_dim)[idx[sl]])
-                goals[idx[sl]] = g.to(goals.dtype)
-                logs.append((g, q, f, handover))
-            tracks_flat[idx] = tracks
-            self.episode_count += n
-            self._issued.append(
-                TensorDict(
-                    episode=episodes.clone(),
-                    track=tracks.clone(),
-                    goal=torch.cat([x[0] for x in logs]),
-                    q=torch.cat([x[1] for x in logs]),
-                    factor=torch.cat([x[2] for x in logs]),
-                    handover=torch.cat([x[3] for x in logs]),
-                    batch_size=[n],
-                )
+            issued = self.curriculum.assign(
+                env_goal.reshape(-1, self.goal_dim)[idx],
+                achieved=td_flat.get(self.achieved_goal_key),
+                value_fn=(lambda rows, goal: self._critic_value(td_flat[rows], goal)) if self.feedback else None,
             )
+            goals[idx] = issued["goal"].to(goals.dtype)
+            tracks_flat[idx] = issued["track"]
+            self._issued.append(issued)
         goals = goals.reshape(env_goal.shape).to(env_goal.dtype)
         tensordict_reset.set(self.desired_goal_key, goals)
         if self.track_key is not None:
@@ -624,7 +469,7 @@ class CurriculumGoalTransform(Transform):
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         # The base env steps with its own goal (an env keeping its goal in the tensordict
         # must not adopt the curriculum goal); the curriculum goal rides along privately.
-        if self.training:
+        if not self.frozen:
             env_goal = tensordict.get(self.env_goal_key, None)
             goal = tensordict.get(self.desired_goal_key, None)
             if env_goal is not None and goal is not None:
@@ -642,10 +487,10 @@ class CurriculumGoalTransform(Transform):
         next_tensordict.set(self.env_goal_key, env_goal.clone())
         if self.track_key is not None:
             track = tensordict.get(self.track_key, None)
-            if track is None or not self.training:
+            if track is None or self.frozen:
                 track = torch.full(env_goal.shape[:-1], -1, dtype=torch.long, device=env_goal.device)
             next_tensordict.set(self.track_key, track.clone())
-        if not self.training:
+        if self.frozen:
             self._add_missing_success(next_tensordict, env_goal)
             return next_tensordict
         goal = tensordict.get(_STASH_KEY, None)
@@ -728,10 +573,7 @@ class CurriculumGoalTransform(Transform):
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(num_tracks={self.num_tracks}, goal_dim={self.goal_dim}, "
-            f"grid_dim={self.grid_dim}, step={self.step}, n_recursive={self.n_recursive}, "
-            f"feedback={self.feedback}, c={self.c}, q_scale={self.q_scale:g}, "
-            f"threshold={self.threshold}, handover={self.handover!r}, anchor={self.anchor!r}, reward_fn={self.reward_fn!r}, "
-            f"desired_goal_key={self.desired_goal_key!r}, env_goal_key={self.env_goal_key!r}, "
-            f"done_tracks={int(self.track_done.sum())}/{self.num_tracks})"
+            f"{type(self).__name__}({self.curriculum.extra_repr()}, frozen={self.frozen}, "
+            f"reward_fn={self.reward_fn!r}, desired_goal_key={self.desired_goal_key!r}, "
+            f"env_goal_key={self.env_goal_key!r})"
         )
