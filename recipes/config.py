@@ -21,11 +21,15 @@ from omegaconf import OmegaConf
 
 
 
-def setting(default: Any, help: str):
-    """A config field with its one-line description (printed by ``--help``)."""
+def setting(default: Any, help: str, *, choices: Optional[tuple] = None):
+    """A config field with its one-line description (printed by ``--help``) and, for a field
+    that names an option, the values it accepts (checked by :func:`validate_config`; the
+    library's own lists of them are checked against these by the tests, since importing the
+    library here would make every command-line error wait for torch)."""
+    metadata = {"help": help} if choices is None else {"help": help, "choices": tuple(choices)}
     if isinstance(default, type):  # a nested settings dataclass
-        return field(default_factory=default, metadata={"help": help})
-    return field(default=default, metadata={"help": help})
+        return field(default_factory=default, metadata=metadata)
+    return field(default=default, metadata=metadata)
 
 
 @dataclass
@@ -40,15 +44,26 @@ class HERDTConfig:
     feedback: bool = setting(True, "scale each step by the critic's Q at the goal (Eq. 7); false: fixed steps")
     # "authors": cell = ceil(10 x) (10 cm cells in world coordinates, the authors' mapping);
     # "fit": grid_cells cells over the start/target box, widened by grid_padding of its extent
-    grid: Optional[str] = setting(None, "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)")
+    grid: Optional[str] = setting(
+        None, "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)", choices=("authors", "fit")
+    )
     grid_cells: int = setting(20, "cells per axis of a fit grid")
     grid_padding: float = setting(0.1, "a fit grid's margin, as a share of the start/target box")
     # -||s - g|| is what the authors' code uses without obstacles; it evolves trees that
     # reach far more targets than Eq. 5 (benchmarks/RESULTS.md, warm-up quality)
-    grid_reward: str = setting("negative_distance", "grid reward during evolution: negative_distance or inverse_distance (Eq. 5)")
+    grid_reward: str = setting(
+        "negative_distance", "grid reward during evolution: -||s - g|| or Eq. 5",
+        choices=("negative_distance", "inverse_distance"),
+    )
     # with the authors' 10 cm cells most tracks circle their target forever under "distance"
-    handover: str = setting("cell", "a track is done when its point is in the target's cell (cell) or within the threshold (distance)")
-    anchor: str = setting("track", "hand out the track's point (track) or its progress added to the episode's start (episode)")
+    handover: str = setting(
+        "cell", "a track is done when its point is in the target's cell (cell) or within the threshold (distance)",
+        choices=("cell", "distance"),
+    )
+    anchor: str = setting(
+        "track", "hand out the track's point (track) or its progress added to the episode's start (episode)",
+        choices=("track", "episode"),
+    )
     population: int = setting(50, "grammatical-evolution population per track")
     generations: Optional[int] = setting(None, "generations (None: 40 for 2-D grids, 50 for 3-D)")
     episodes_per_evaluation: int = setting(50, "leaf Q-learning episodes per individual")
@@ -62,8 +77,10 @@ class Config:
         "FetchReach", "a registered task (FetchReach/Push/Slide/PickAndPlace, Point2D/3D, PointMaze_UMaze-v3, "
         "AntMaze_UMaze-v5) or any gymnasium goal env id"
     )
-    algo: str = setting("her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)")
-    goal_distribution: str = setting("standard", "standard (the env's) or interval (the HGG protocol the paper uses)")
+    algo: str = setting("her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)", choices=("her", "herdt"))
+    goal_distribution: str = setting(
+        "standard", "standard (the env's) or interval (the HGG protocol the paper uses)", choices=("standard", "interval")
+    )
     seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
     # a cycle (the paper's epoch) = episodes_per_cycle episodes, updates after each round
     cycles: int = setting(15, "training cycles (the paper's epochs)")
@@ -84,19 +101,27 @@ class Config:
     random_action_prob: float = setting(0.3, "share of uniformly random actions while training")
     noise_std: float = setting(0.2, "Gaussian action noise while training")
     her_ratio: float = setting(0.8, "share of sampled transitions whose goal is relabelled")
-    her_strategy: str = setting("future", "HER relabelling: future, final or episode")
-    replay_priority: str = setting("uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)")
+    her_strategy: str = setting("future", "HER relabelling", choices=("future", "final", "episode"))
+    replay_priority: str = setting(
+        "uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
+        choices=("uniform", "energy"),
+    )
     # The reference-faithful switches (the authors' HGG-based code does the second of each)
     normalizer_feed: str = setting(
-        "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)"
+        "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
+        choices=("episode", "buffer"),
     )
-    init: str = setting("torch", "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)")
-    clip_placement: str = setting("target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)")
+    init: str = setting(
+        "torch", "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)", choices=("torch", "xavier")
+    )
+    clip_placement: str = setting(
+        "target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)", choices=("target", "bootstrap")
+    )
     hidden_size: int = setting(256, "width of the 3 hidden layers of both networks")
     # machinery
     device: str = setting("cpu", "torch device of the networks and the buffer")
     threads: int = setting(1, "torch threads")
-    logger: str = setting("csv", "csv or tensorboard (pip install 'torchrl_herdt[tensorboard]')")
+    logger: str = setting("csv", "metrics sink besides metrics.csv (tensorboard: pip install 'torchrl_herdt[tensorboard]')", choices=("csv", "tensorboard"))
     out_dir: Optional[str] = setting(None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>)")
     resume: bool = setting(False, "continue the run in out_dir from its checkpoint")
     checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
@@ -120,7 +145,10 @@ def help_text() -> str:
                 walk(HERDTConfig, f"{prefix}{f.name}.")
                 continue
             default = f.default if f.default is not dataclasses.MISSING else None
-            lines.append(f"  {prefix + f.name:<30} {default!s:<20} {f.metadata.get('help', '')}")
+            description = f.metadata.get("help", "")
+            if "choices" in f.metadata:
+                description += f" {{{'|'.join(f.metadata['choices'])}}}"
+            lines.append(f"  {prefix + f.name:<30} {default!s:<20} {description}")
 
     walk(Config, "")
     return "\n".join(lines)
@@ -224,16 +252,29 @@ def cli_config(argv: Sequence[str]) -> Config:
         exit_with_error(err)
 
 
+def _option_fields(cfg: Config):
+    """``(dotted name, choices, value)`` of every setting that names an option."""
+    for owner, prefix in ((cfg, ""), (cfg.herdt, "herdt.")):
+        for f in dataclasses.fields(owner):
+            if "choices" in f.metadata:
+                yield prefix + f.name, f.metadata["choices"], getattr(owner, f.name)
+
+
+def _default_of(name: str) -> Any:
+    owner, _, key = name.rpartition(".")
+    cls = HERDTConfig if owner == "herdt" else Config
+    return next(f.default for f in dataclasses.fields(cls) if f.name == key)
+
+
 def validate_config(cfg: Config) -> None:
     """Raises ``ValueError`` naming the first setting that cannot work."""
     # the task itself is looked up in the task registry when the run starts (it may be any
     # gymnasium id, which needs gymnasium to check)
     if not cfg.task:
         raise ValueError("task must name a task.")
-    if cfg.algo not in ("her", "herdt"):
-        raise ValueError(f"algo must be 'her' or 'herdt', got {cfg.algo!r}.")
-    if cfg.goal_distribution not in ("standard", "interval"):
-        raise ValueError(f"goal_distribution must be 'standard' or 'interval', got {cfg.goal_distribution!r}.")
+    for name, choices, value in _option_fields(cfg):
+        if value not in choices and not (value is None and _default_of(name) is None):
+            raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}.")
     positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "test_every", "num_envs", "buffer_size", "hidden_size", "threads")
     for name in positive:
         if getattr(cfg, name) <= 0:
@@ -250,30 +291,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
-    if cfg.replay_priority not in ("uniform", "energy"):
-        raise ValueError(f"replay_priority must be 'uniform' or 'energy', got {cfg.replay_priority!r}.")
-    for name, valid in (
-        ("normalizer_feed", ("episode", "buffer")),
-        ("init", ("torch", "xavier")),
-        ("clip_placement", ("target", "bootstrap")),
-    ):
-        if getattr(cfg, name) not in valid:
-            raise ValueError(f"{name} must be one of {valid}, got {getattr(cfg, name)!r}.")
-    if cfg.logger not in ("csv", "tensorboard"):
-        raise ValueError(f"logger must be 'csv' or 'tensorboard', got {cfg.logger!r}.")
     if cfg.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
         raise ValueError("logger=tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'.")
     h = cfg.herdt
     if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2:
         raise ValueError(f"herdt settings out of range: {h}.")
-    if h.grid not in (None, "authors", "fit"):
-        raise ValueError(f"herdt.grid must be 'authors' or 'fit', got {h.grid!r}.")
-    if h.grid_reward not in ("negative_distance", "inverse_distance"):
-        raise ValueError(f"herdt.grid_reward must be 'negative_distance' or 'inverse_distance', got {h.grid_reward!r}.")
-    if h.anchor not in ("track", "episode"):
-        raise ValueError(f"herdt.anchor must be 'track' or 'episode', got {h.anchor!r}.")
-    if h.handover not in ("cell", "distance"):
-        raise ValueError(f"herdt.handover must be 'cell' or 'distance', got {h.handover!r}.")
     if h.step is not None and h.step <= 0:
         raise ValueError(f"herdt.step must be positive, got {h.step}.")
     if h.q_scale is not None and h.q_scale <= 0:

@@ -76,7 +76,8 @@ from torchrl_herdt.goals import SparseGoalReward
 
 __all__ = ["HERRelabelTransform"]
 
-_STRATEGIES = ("future", "final", "episode")
+#: HER relabelling strategies: a later achieved goal of the episode, its last one, or any of its.
+HER_STRATEGIES = ("future", "final", "episode")
 
 
 _RAND_HIGH = 2**62
@@ -243,8 +244,8 @@ class HERRelabelTransform(Transform):
 
     @strategy.setter
     def strategy(self, value: str) -> None:
-        if value not in _STRATEGIES:
-            raise ValueError(f"Unknown HER strategy {value!r}; expected one of {_STRATEGIES}.")
+        if value not in HER_STRATEGIES:
+            raise ValueError(f"Unknown HER strategy {value!r}; expected one of {HER_STRATEGIES}.")
         self._strategy = value
 
     @property

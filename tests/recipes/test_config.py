@@ -1,0 +1,55 @@
+"""The recipe's settings: options, their checks and their agreement with the library."""
+from __future__ import annotations
+
+import pytest
+
+from recipes.config import Config, HERDTConfig, help_text, parse_config
+
+
+def _choices(cls, name):
+    import dataclasses
+
+    return next(f.metadata["choices"] for f in dataclasses.fields(cls) if f.name == name)
+
+
+def test_option_choices_are_the_libraries():
+    # the config cannot import the library (a command-line error must not wait for torch),
+    # so its lists of options are checked against the library's here
+    from torchrl_herdt.envs.fetch import GOAL_DISTRIBUTIONS
+    from torchrl_herdt.modules.actor_critic import INITIALISATIONS
+    from torchrl_herdt.modules.tree_curriculum import GOAL_ANCHORS, HANDOVER_RULES
+    from torchrl_herdt.objectives.ddpg_her import CLIP_PLACEMENTS
+    from torchrl_herdt.transforms.her import HER_STRATEGIES
+    from torchrl_herdt.trees.grid_world import GRID_REWARDS
+
+    assert set(_choices(Config, "goal_distribution")) == set(GOAL_DISTRIBUTIONS)
+    assert set(_choices(Config, "init")) == set(INITIALISATIONS)
+    assert set(_choices(Config, "clip_placement")) == set(CLIP_PLACEMENTS)
+    assert set(_choices(Config, "her_strategy")) == set(HER_STRATEGIES)
+    assert set(_choices(HERDTConfig, "grid_reward")) == set(GRID_REWARDS)
+    assert set(_choices(HERDTConfig, "handover")) == set(HANDOVER_RULES)
+    assert set(_choices(HERDTConfig, "anchor")) == set(GOAL_ANCHORS)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("her_strategy=past", "her_strategy must be one of 'future', 'final', 'episode'; got 'past'"),
+        ("herdt.handover=near", "herdt.handover must be one of 'cell', 'distance'"),
+        ("init=he", "init must be one of 'torch', 'xavier'"),
+    ],
+)
+def test_an_unknown_option_names_the_valid_ones(override, message):
+    with pytest.raises(ValueError, match=message):
+        parse_config([override])
+
+
+def test_optional_options_accept_none_and_every_choice():
+    assert parse_config([]).herdt.grid is None
+    for grid in _choices(HERDTConfig, "grid"):
+        assert parse_config([f"herdt.grid={grid}"]).herdt.grid == grid
+
+
+def test_help_lists_each_options_values():
+    text = help_text()
+    assert "{her|herdt}" in text and "{cell|distance}" in text and "{episode|buffer}" in text
