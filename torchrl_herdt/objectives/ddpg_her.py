@@ -337,6 +337,9 @@ class HERDDPGLoss(DDPGLoss):
         return loss_value, metadata
 
     def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        # DDPGLoss.loss_actor does not hand back the action it computes, and the penalty needs
+        # it: its two passes (actor, then the critic with detached parameters) are run here
+        # once rather than the actor twice
         weights = self._maybe_get_priority_weight(tensordict)
         td_copy = tensordict.select(
             *self.actor_in_keys, *self.value_exclusive_keys, strict=False
