@@ -35,7 +35,7 @@ def main() -> None:
     torch.set_num_threads(1)
     starts, targets = sample_start_target_pairs(make_fetch_env("FetchPush", goal_distribution="interval", seed=args.seed), 50)
     grid = GoalGrid.authors_preset(2)
-    result = warm_up(starts[:, :2], targets[:, :2], grid, config=EvolutionConfig(reward="negative_distance"), seed=args.seed)
+    result = warm_up(starts[:, :2], targets[:, :2], grid, config=EvolutionConfig.authors(reward="negative_distance"), seed=args.seed)
     print(f"trees whose grid walk reaches the target: {int(result.reached.sum())}/50")
     print("| hand-over rule | tracks done after " + " | ".join(str(c) for c in (20, 40, args.cycles)) + " cycles |")
     print("|---|" + "---|" * 3)

@@ -139,6 +139,8 @@ def main():
                         help="the authors' ceil(10x) grid or GoalGrid.from_bounds over the padded pair box")
     parser.add_argument("--reward", choices=["inverse_distance", "negative_distance"], default="inverse_distance",
                         help="grid reward: Eq. 5 (inverse_distance, the reference's) or -distance (the EvolutionConfig default)")
+    parser.add_argument("--evolution", choices=["authors", "default"], default="authors",
+                        help="EvolutionConfig.authors() (all-random population, the paper's) or EvolutionConfig()")
     parser.add_argument("--backends", nargs="+", choices=["numba", "torch"], default=["numba", "torch"])
     parser.add_argument("--numba-threads", type=int, default=1)
     parser.add_argument("--measure-compile", action="store_true",
@@ -164,7 +166,8 @@ def main():
             starts.shape[-1])
         walls, results = {}, {}
         for backend in args.backends:
-            config = EvolutionConfig(reward=args.reward, backend=backend)
+            make_config = EvolutionConfig.authors if args.evolution == "authors" else EvolutionConfig
+            config = make_config(reward=args.reward, backend=backend)
             before = load()
             t0 = time.perf_counter()
             results[backend] = warm_up(starts, targets, grid, config=config, seed=args.seed)

@@ -65,6 +65,12 @@ class HERDTConfig:
         choices=("track", "episode"),
     )
     population: int = setting(50, "grammatical-evolution population per track")
+    # beyond the paper (all random, stop at the maximum return): measured in benchmarks/RESULTS.md
+    bracket_share: float = setting(0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)")
+    early_stop: str = setting(
+        "shortest", "a track's evolution stops once a tree walks a shortest path (shortest) or attains the maximum return (greedy)",
+        choices=("shortest", "greedy", "fitness", "none"),
+    )
     generations: Optional[int] = setting(None, "generations (None: 40 for 2-D grids, 50 for 3-D)")
     episodes_per_evaluation: int = setting(50, "leaf Q-learning episodes per individual")
 
@@ -294,7 +300,7 @@ def validate_config(cfg: Config) -> None:
     if cfg.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
         raise ValueError("logger=tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'.")
     h = cfg.herdt
-    if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2:
+    if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2 or not 0 <= h.bracket_share <= 1:
         raise ValueError(f"herdt settings out of range: {h}.")
     if h.step is not None and h.step <= 0:
         raise ValueError(f"herdt.step must be positive, got {h.step}.")

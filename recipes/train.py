@@ -97,7 +97,7 @@ def run_warmup(cfg: Config, out_dir: Path):
         grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
     evo_cfg = EvolutionConfig(
         population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
-        episodes=h.episodes_per_evaluation, reward=h.grid_reward
+        episodes=h.episodes_per_evaluation, reward=h.grid_reward, bracket_share=h.bracket_share, early_stop=h.early_stop,
     )
     t0 = time.perf_counter()
     result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)

@@ -20,6 +20,7 @@ def test_option_choices_are_the_libraries():
     from torchrl_herdt.modules.tree_curriculum import GOAL_ANCHORS, HANDOVER_RULES
     from torchrl_herdt.objectives.ddpg_her import CLIP_PLACEMENTS
     from torchrl_herdt.transforms.her import HER_STRATEGIES
+    from torchrl_herdt.trees.evolution_config import EARLY_STOP_MODES, EvolutionConfig
     from torchrl_herdt.trees.grid_world import GRID_REWARDS
 
     assert set(_choices(Config, "goal_distribution")) == set(GOAL_DISTRIBUTIONS)
@@ -29,6 +30,10 @@ def test_option_choices_are_the_libraries():
     assert set(_choices(HERDTConfig, "grid_reward")) == set(GRID_REWARDS)
     assert set(_choices(HERDTConfig, "handover")) == set(HANDOVER_RULES)
     assert set(_choices(HERDTConfig, "anchor")) == set(GOAL_ANCHORS)
+    assert set(_choices(HERDTConfig, "early_stop")) == set(EARLY_STOP_MODES)
+    # and the recipe's evolution defaults are the library's
+    library = EvolutionConfig()
+    assert (HERDTConfig().bracket_share, HERDTConfig().early_stop) == (library.bracket_share, library.early_stop)
 
 
 @pytest.mark.parametrize(

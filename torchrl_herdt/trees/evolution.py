@@ -13,6 +13,7 @@ import torch
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
 from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns
 from torchrl_herdt.trees.grammar import map_genotypes
+from torchrl_herdt.trees.seeding import bracket_genotypes
 from torchrl_herdt.trees.tree import DecisionTree
 
 __all__ = ["WarmupResult", "evolve_trees"]
@@ -164,21 +165,36 @@ def evolve_trees(
             best_return=best_possible[pair_index].repeat_interleave(p, 0),
         )
         leaf_action = q.argmax(-1)
-        greedy_return, walk_reached, _ = greedy_walk(arrays, leaf_action, s, g, config=cfg)
+        greedy_return, walk_reached, walk_steps = greedy_walk(arrays, leaf_action, s, g, config=cfg)
         # Walks that miss the target rank below every walk that reaches it.
         greedy_return = torch.where(raced | ~walk_reached, float("-inf"), greedy_return)
         return (
             fitness.view(kk, p),
             q.view(kk, p, num_leaves, num_actions),
             greedy_return.view(kk, p),
+            torch.where(raced, -1, walk_steps).view(kk, p),
         )
 
     best_possible = optimal_returns(starts, targets, cells=cfg.cells, episode_length=cfg.episode_length,
                                     reward=cfg.reward)
     tol = 1e-4
+    # no obstacles: a shortest walk takes the Manhattan distance (0 steps: already there)
+    manhattan = (starts - targets).abs().sum(-1)
     all_pairs = torch.arange(k, device=device)
     population = torch.randint(0, cfg.codon_max + 1, (k, p, length), generator=generator, device=device)
-    pop_fit, pop_q, pop_greedy = evaluate(population, all_pairs)
+    seeded = round(cfg.bracket_share * p)
+    if seeded:
+        if cfg.cells > cfg.num_constants:
+            raise ValueError(
+                f"bracket_share needs thresholds at every cell: cells ({cfg.cells}) must not exceed "
+                f"num_constants ({cfg.num_constants})."
+            )
+        brackets = bracket_genotypes(
+            targets.repeat_interleave(seeded, 0), genotype_length=length, codon_max=cfg.codon_max,
+            num_constants=cfg.num_constants, generator=generator,
+        )
+        population[:, :seeded] = brackets.view(k, seeded, length)
+    pop_fit, pop_q, pop_greedy, pop_steps = evaluate(population, all_pairs)
 
     hof_fit, hof_i = pop_fit.max(1)
     hof_geno = population[all_pairs, hof_i].clone()
@@ -195,7 +211,7 @@ def evolve_trees(
     walk_q = hof_q.clone()
     walk_fit = hof_fit.clone()
 
-    def check_solved(gen, pair_index, fit, q, greedy, genotypes):
+    def check_solved(gen, pair_index, fit, q, greedy, steps, genotypes):
         best_walk, wi = greedy.max(1)
         better_walk = best_walk > walk_ret[pair_index]
         wu = pair_index[better_walk]
@@ -206,8 +222,11 @@ def evolve_trees(
             walk_fit[wu] = fit[better_walk, wi[better_walk]]
         if cfg.early_stop == "none":
             return
-        score = greedy if cfg.early_stop == "greedy" else fit
-        hit = score >= best_possible[pair_index, None] - tol  # [Ka, P]
+        if cfg.early_stop == "shortest":
+            hit = (steps == manhattan[pair_index, None]) | (manhattan[pair_index, None] == 0)  # [Ka, P]
+        else:
+            score = greedy if cfg.early_stop == "greedy" else fit
+            hit = score >= best_possible[pair_index, None] - tol  # [Ka, P]
         # Prefer the hit with the best learning fitness.
         masked = torch.where(hit, fit, float("-inf"))
         best = masked.argmax(1)
@@ -221,7 +240,7 @@ def evolve_trees(
             stopped_at[idx] = gen
             solved[idx] = True
 
-    check_solved(0, all_pairs, pop_fit, pop_q, pop_greedy, population)
+    check_solved(0, all_pairs, pop_fit, pop_q, pop_greedy, pop_steps, population)
     history = [hof_fit.clone()]
     for gen in range(1, cfg.generations + 1):
         live = (~solved).nonzero().squeeze(-1)
@@ -232,7 +251,7 @@ def evolve_trees(
         offspring = torch.gather(population[live], 1, chosen[..., None].expand(-1, -1, length))
         offspring = _crossover(offspring, cfg.crossover_prob, generator)
         offspring = _mutate(offspring, cfg.mutation_prob, cfg.mutation_codon_prob, cfg.codon_max, generator)
-        off_fit, off_q, off_greedy = evaluate(offspring, live, parents_fit if cfg.racing else None)
+        off_fit, off_q, off_greedy, off_steps = evaluate(offspring, live, parents_fit if cfg.racing else None)
 
         better = off_fit > parents_fit
         population[live] = torch.where(better[..., None], offspring, population[live])
@@ -245,7 +264,7 @@ def evolve_trees(
             hof_fit[upd] = best_fit[improved]
             hof_geno[upd] = offspring[improved, best_i[improved]]
             hof_q[upd] = off_q[improved, best_i[improved]]
-        check_solved(gen, live, off_fit, off_q, off_greedy, offspring)
+        check_solved(gen, live, off_fit, off_q, off_greedy, off_steps, offspring)
         history.append(hof_fit.clone())
 
     # Unsolved pairs return the evaluated tree with the best deterministic walk that reaches

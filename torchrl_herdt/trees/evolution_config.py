@@ -10,14 +10,22 @@ from torchrl_herdt.trees.grid_world import DEFAULT_GRID_REWARD, GRID_REWARDS, de
 
 __all__ = ["EARLY_STOP_MODES", "EVALUATION_BACKENDS", "EvolutionConfig"]
 
-EARLY_STOP_MODES = ("greedy", "fitness", "none")
+EARLY_STOP_MODES = ("greedy", "shortest", "fitness", "none")
 #: ``"auto"``: numba when it is importable and the tensors are on the CPU, else torch.
 EVALUATION_BACKENDS = ("auto", "numba", "torch")
 
 
 @dataclass(frozen=True)
 class EvolutionConfig:
-    """Settings of the warm-up evolution; the defaults are the authors' (DESIGN 4.4-4.5).
+    """Settings of the warm-up evolution (DESIGN 4.4-4.5).
+
+    The defaults are the authors' budget and operators with two measured changes (50 random
+    start/target pairs per grid, benchmarks/RESULTS.md, warm-up quality): half of each
+    initial population is seeded with a bracket tree around the pair's target, and a pair
+    stops once a tree walks a shortest path to its target; in 3-D that takes the share of
+    trees reaching their targets from 0.40 to 1.00 at a seventh of the time.
+    :meth:`authors` gives the paper's all-random initial population (and the earlier stop
+    at the maximum return).
 
     Keyword Args:
         population_size (int): individuals per (start, target) pair. Default 50.
@@ -41,12 +49,19 @@ class EvolutionConfig:
         cells (int): grid cells per dimension. Default 20.
         num_constants (int): grammar constants ``0..num_constants-1``. Default 20.
         capacity (int | None): maximum internal nodes; ``None``: the most a genotype can encode.
-        early_stop (str): ``"greedy"`` (default): a pair stops once an evaluated tree whose
+        early_stop (str): ``"greedy"``: a pair stops once an evaluated tree whose
             leaves are set to ``argmax Q`` walks deterministically to the target with the
             maximum possible return; ``"fitness"``: once the best (epsilon-greedy, learning)
-            fitness reaches that maximum; ``"none"``.
+            fitness reaches that maximum; ``"shortest"``: once such a walk reaches the target
+            in the Manhattan number of steps (a shortest path, whatever the reward ranks
+            among shortest paths; -distance prefers staircases to axis-by-axis walks, so a
+            bracket tree's walk is shortest but rarely of maximum return; the default);
+            ``"none"``.
         racing (bool): stop evaluating an offspring as soon as it can no longer beat the
             member it would replace (see :func:`evaluate_trees`). Default True.
+        bracket_share (float): share of each pair's initial population seeded with a bracket
+            genotype around the pair's target (:mod:`~torchrl_herdt.trees.seeding`; beyond the
+            paper, whose initial population is all random: 0). Default 0.5.
         backend (str): fitness evaluation backend, one of :data:`EVALUATION_BACKENDS`:
             ``"numba"`` (compiled, CPU, an independent loop per agent), ``"torch"`` (tensor
             steps over all agents, any device) or ``"auto"`` (default: numba when importable
@@ -80,8 +95,9 @@ class EvolutionConfig:
     cells: int = 20
     num_constants: int = 20
     capacity: int | None = None
-    early_stop: str = "greedy"
+    early_stop: str = "shortest"
     racing: bool = True
+    bracket_share: float = 0.5
     backend: str = "auto"
 
     def __post_init__(self) -> None:
@@ -102,7 +118,7 @@ class EvolutionConfig:
             raise ValueError(f"population_size must be even (crossover pairs), got {self.population_size}.")
         if self.genotype_length < 7:
             raise ValueError(f"genotype_length must be >= 7 (one node and two leaves), got {self.genotype_length}.")
-        for name in ("crossover_prob", "mutation_prob", "mutation_codon_prob", "epsilon"):
+        for name in ("crossover_prob", "mutation_prob", "mutation_codon_prob", "epsilon", "bracket_share"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not 0.0 <= float(value) <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1], got {value!r}.")
@@ -120,6 +136,17 @@ class EvolutionConfig:
             raise ValueError(f"early_stop must be one of {EARLY_STOP_MODES}, got {self.early_stop!r}.")
         if self.backend not in EVALUATION_BACKENDS:
             raise ValueError(f"backend must be one of {EVALUATION_BACKENDS}, got {self.backend!r}.")
+
+    @classmethod
+    def authors(cls, **overrides) -> "EvolutionConfig":
+        """The paper's evolution: an all-random initial population, a pair stopping once a
+        tree's walk attains the maximum return; ``overrides`` as the constructor's.
+
+        Examples:
+            >>> EvolutionConfig.authors().bracket_share, EvolutionConfig.authors(generations=5).early_stop
+            (0.0, 'greedy')
+        """
+        return cls(**{"bracket_share": 0.0, "early_stop": "greedy", **overrides})
 
     def resolved(self, dim: int) -> "EvolutionConfig":
         """A copy with the dimension-dependent defaults filled in for a ``dim``-D grid."""
