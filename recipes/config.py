@@ -127,7 +127,11 @@ class Config:
     # machinery
     device: str = setting("cpu", "torch device of the networks and the buffer")
     threads: int = setting(1, "torch threads")
-    logger: str = setting("csv", "metrics sink besides metrics.csv (tensorboard: pip install 'torchrl_herdt[tensorboard]')", choices=("csv", "tensorboard"))
+    logger: str = setting(
+        "csv", "where the metrics rows go besides metrics.csv: nowhere else (csv), tensorboard or wandb (pip install "
+        "'torchrl_herdt[tensorboard]' / '[wandb]'; WANDB_MODE=offline needs no account)", choices=("csv", "tensorboard", "wandb"),
+    )
+    wandb_project: str = setting("torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)")
     out_dir: Optional[str] = setting(None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>)")
     resume: bool = setting(False, "continue the run in out_dir from its checkpoint")
     checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
@@ -297,8 +301,8 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
-    if cfg.logger == "tensorboard" and importlib.util.find_spec("tensorboard") is None:
-        raise ValueError("logger=tensorboard needs the tensorboard package: pip install -e '.[tensorboard]'.")
+    if cfg.logger in ("tensorboard", "wandb") and importlib.util.find_spec(cfg.logger) is None:
+        raise ValueError(f"logger={cfg.logger} needs the {cfg.logger} package: pip install -e '.[{cfg.logger}]'.")
     h = cfg.herdt
     if h.num_tracks <= 0 or h.n_recursive < 1 or h.grid_cells < 2 or h.population < 2 or not 0 <= h.bracket_share <= 1:
         raise ValueError(f"herdt settings out of range: {h}.")
@@ -309,7 +313,7 @@ def validate_config(cfg: Config) -> None:
 
 
 # Settings that may change between a run and its resumption without changing its results.
-_RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "device", "threads")
+_RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads")
 
 
 def _run_defining(d: dict[str, Any]) -> dict[str, Any]:

@@ -76,6 +76,22 @@ def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBa
     return get_task(task).make(goal_distribution, num_envs=num_envs)
 
 
+# --------------------------------------------------------------------------- logging
+def make_logger(cfg: Config, out_dir: Path, run_hash: str):
+    """TorchRL's logger for ``cfg.logger`` (``None`` for csv: metrics.csv is always written)."""
+    if cfg.logger == "tensorboard":
+        return get_logger("tensorboard", logger_name=str(out_dir), experiment_name="logs")
+    if cfg.logger == "wandb":
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        # one W&B run per run folder and configuration: a resume appends to it
+        logger = WandbLogger(exp_name=out_dir.name, save_dir=str(out_dir), project=cfg.wandb_project,
+                             id=f"{out_dir.name}-{run_hash}", resume="allow", log_env_packages=False)
+        logger.log_hparams(dataclasses.asdict(cfg))
+        return logger
+    return None
+
+
 # --------------------------------------------------------------------------- warm-up (HERDT)
 def run_warmup(cfg: Config, out_dir: Path):
     """Samples the tracks' start/target pairs from the task and evolves one tree per track."""
@@ -322,8 +338,8 @@ def train(cfg: Config) -> dict:
     )
     collected = iter(collector)
 
-    # metrics.csv is the run's record; tensorboard, when asked for, gets the same rows
-    logger = get_logger("tensorboard", logger_name=str(out_dir), experiment_name="logs") if cfg.logger == "tensorboard" else None
+    # metrics.csv is the run's record; tensorboard or W&B, when asked for, get the same rows
+    logger = make_logger(cfg, out_dir, run_hash)
     # everything whose state a checkpoint saves and a resume restores, by checkpoint key
     stateful = {"actor": actor, "critic": critic, "loss": loss_module, "actor_opt": actor_opt, "critic_opt": critic_opt}
     if curriculum is not None:

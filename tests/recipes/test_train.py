@@ -452,3 +452,27 @@ def test_test_every_tests_every_kth_cycle_and_the_last(tmp_path):
     assert (out / "curves.png").stat().st_size > 0
     assert sweep._last_tested(rows) == rows[-1]["success_rate"]
     assert sweep._last_tested(rows[:3]) == rows[1]["success_rate"]
+
+
+def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_run(tmp_path, monkeypatch):
+    pytest.importorskip("wandb")
+    from recipes.config import config_hash
+    from recipes.train import make_logger
+
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    common = ("task=Point2D", "logger=wandb", "wandb_project=tests")
+    _run(tmp_path, *common, "cycles=1")
+    _run(tmp_path, *common, "cycles=2", "resume=true")
+    assert [int(r["cycle"]) for r in _metrics(tmp_path / "run")] == [1, 2]
+    cfg = parse_config([*TINY, *common, "cycles=2", f"out_dir={tmp_path / 'run'}"])
+    run_id = f"run-{config_hash(cfg)}"
+    # both sessions of the run wrote to the one W&B run of its folder and configuration
+    sessions = sorted((tmp_path / "run" / "wandb").glob("offline-run-*"))
+    assert sessions and all(s.name.endswith(run_id) for s in sessions)
+    logger = make_logger(cfg, tmp_path / "run", config_hash(cfg))
+    try:
+        assert logger.experiment.id == run_id
+        assert logger.experiment.config["seed"] == cfg.seed and logger.experiment.config["herdt"]["num_tracks"] == 4
+    finally:
+        logger.experiment.finish()
