@@ -25,7 +25,10 @@ def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> to
             f"achieved_goal and desired_goal must share their last (goal) dimension, got "
             f"{tuple(achieved_goal.shape)} and {tuple(desired_goal.shape)}."
         )
-    return torch.linalg.vector_norm(achieved_goal - desired_goal, dim=-1)
+    difference = achieved_goal - desired_goal
+    if not (difference.is_floating_point() or difference.is_complex()):  # integer goals (grid cells)
+        difference = difference.to(torch.float32)
+    return torch.linalg.vector_norm(difference, dim=-1)
 
 
 def episode_progress(
