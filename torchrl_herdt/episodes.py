@@ -13,9 +13,19 @@ __all__ = ["episode_layout", "next_key", "row_done", "row_traj"]
 
 
 def next_key(key: NestedKey) -> tuple[str, ...]:
-    """The key under ``"next"``: ``"reward"`` -> ``("next", "reward")``."""
+    """The key under ``"next"``: ``"reward"`` -> ``("next", "reward")``.
+
+    The package's options name step outputs as TorchRL's losses do: the entry under
+    ``"next"`` (``reward_key="reward"``, ``done_key="done"``), never the full key.
+
+    Raises:
+        ValueError: ``key`` already starts with ``"next"``.
+    """
     key = unravel_key(key)
-    return ("next",) + (key if isinstance(key, tuple) else (key,))
+    parts = key if isinstance(key, tuple) else (key,)
+    if parts[0] == "next":
+        raise ValueError(f"name the entry under 'next' ({parts[1:] if len(parts) > 2 else parts[-1]!r}), not the full key {key!r}.")
+    return ("next",) + parts
 
 
 def episode_layout(done: torch.Tensor, traj: torch.Tensor | None) -> dict[str, torch.Tensor]:

@@ -412,3 +412,12 @@ def test_extend_keeps_one_reward_convention():
         warnings.simplefilter("error")
         rb.extend(episodes([10] * 4))
     assert torch.equal(rb[:40]["next", "reward"], own_reward)
+
+
+def test_step_output_keys_are_named_under_next_as_torchrl_losses_do():
+    from torchrl_herdt.transforms import HERRelabelTransform
+
+    t = HERRelabelTransform(reward_fn=SparseGoalReward(0.05), reward_key="reward", done_key="done")
+    assert t.done_key == ("next", "done") and t.reward_key == ("next", "reward")
+    with pytest.raises(ValueError, match="under 'next'"):
+        HERRelabelTransform(reward_fn=SparseGoalReward(0.05), done_key=("next", "done"))

@@ -53,7 +53,7 @@ class EpisodeEnergyTransform(Transform):
             Fetch). Defaults to ``"achieved_goal"``.
         out_key (NestedKey, optional): where the episode energy goes. Defaults to
             ``"episode_energy"``.
-        done_key (NestedKey, optional): end-of-episode flag. Defaults to ``("next", "done")``.
+        done_key (NestedKey, optional): end-of-episode flag under ``"next"``. Defaults to ``"done"``.
         traj_key (NestedKey, optional): trajectory id separating interleaved envs' episodes;
             ``None`` ignores it. Defaults to ``("collector", "traj_ids")``.
         clip_energy (float, optional): cap on one step's energy gain (``> 0``). Defaults to
@@ -86,7 +86,7 @@ class EpisodeEnergyTransform(Transform):
         *,
         achieved_goal_key: NestedKey = "achieved_goal",
         out_key: NestedKey = "episode_energy",
-        done_key: NestedKey = ("next", "done"),
+        done_key: NestedKey = "done",
         traj_key: NestedKey | None = ("collector", "traj_ids"),
         clip_energy: float = 0.5,
         dt: float = 0.04,
@@ -106,7 +106,7 @@ class EpisodeEnergyTransform(Transform):
             raise ValueError(f"height_dim must be a goal coordinate (an int >= 0) or None, got {height_dim!r}.")
         self.achieved_goal_key = unravel_key(achieved_goal_key)
         self.next_achieved_goal_key = next_key(achieved_goal_key)
-        self.done_key = unravel_key(done_key)
+        self.done_key = next_key(done_key)
         self.traj_key = None if traj_key is None else unravel_key(traj_key)
         self.out_key = unravel_key(out_key)
         super().__init__(

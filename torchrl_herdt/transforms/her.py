@@ -147,7 +147,7 @@ class HERRelabelTransform(Transform):
         success_fn (Callable[[Tensor, Tensor], Tensor], optional): success indicator with the
             signature of ``reward_fn``. Defaults to ``reward_fn.success`` when it exists;
             without one, data that carries ``success_key`` raises.
-        done_key (NestedKey, optional): end-of-episode flag. Defaults to ``("next", "done")``.
+        done_key (NestedKey, optional): end-of-episode flag under ``"next"``. Defaults to ``"done"``.
         traj_key (NestedKey, optional): trajectory id used (when present) to separate
             episodes of several envs; ``None`` ignores it. Defaults to
             ``("collector", "traj_ids")``.
@@ -193,7 +193,7 @@ class HERRelabelTransform(Transform):
         reward_key: NestedKey = "reward",
         success_key: NestedKey | None = "is_success",
         success_fn: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
-        done_key: NestedKey = ("next", "done"),
+        done_key: NestedKey = "done",
         traj_key: NestedKey | None = ("collector", "traj_ids"),
         index_key: NestedKey = "index",
         storage: Storage | ReplayBuffer | None = None,
@@ -210,7 +210,7 @@ class HERRelabelTransform(Transform):
         self.reward_key = next_key(reward_key)
         self.success_key = None if success_key is None else unravel_key(success_key)
         self.next_success_key = None if success_key is None else next_key(success_key)
-        self.done_key = unravel_key(done_key)
+        self.done_key = next_key(done_key)
         self.traj_key = None if traj_key is None else unravel_key(traj_key)
         self.index_key = unravel_key(index_key)
         in_keys = [
