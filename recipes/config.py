@@ -64,6 +64,10 @@ class HERDTConfig:
         "track", "hand out the track's point (track) or its progress added to the episode's start (episode)",
         choices=("track", "episode"),
     )
+    tree: str = setting(
+        "per_pair", "one tree per track (per_pair, the paper's) or one goal-conditioned tree for every track (goal_conditioned)",
+        choices=("per_pair", "goal_conditioned"),
+    )
     population: int = setting(50, "grammatical-evolution population per track")
     # beyond the paper (all random, stop at the maximum return): measured in benchmarks/RESULTS.md
     bracket_share: float = setting(0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)")

@@ -116,7 +116,15 @@ def run_warmup(cfg: Config, out_dir: Path):
         episodes=h.episodes_per_evaluation, reward=h.grid_reward, bracket_share=h.bracket_share, early_stop=h.early_stop,
     )
     t0 = time.perf_counter()
-    result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+    if h.tree == "goal_conditioned":
+        # one tree over cells relative to the target, evolved on all tracks' pairs at once
+        from torchrl_herdt.trees.goal_conditioned import evolve_goal_conditioned_tree
+
+        result = evolve_goal_conditioned_tree(grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]),
+                                              config=evo_cfg, seed=cfg.seed)
+        result.trees = result.tree
+    else:
+        result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
     # the curriculum is only as good as its trees: say how many reach their targets, how directly
     reached = result.reached
     manhattan = (grid.to_cell(targets[:, :dims]) - grid.to_cell(starts[:, :dims])).abs().sum(-1).clamp_min(1)
@@ -145,7 +153,7 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
     h = cfg.herdt
     task = get_task(cfg.task)
     return CurriculumGoalTransform(
-        TreePolicy(trees, grid),
+        TreePolicy(trees, grid, target_key="target" if h.tree == "goal_conditioned" else None),
         starts,
         targets,
         actor=actor,
@@ -471,6 +479,8 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
         plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
         grid, trees = _load_warmup(out_dir)[:2]
         cells = f"thresholds are grid cells: {grid.describe_cells()}"
+        if cfg.herdt.tree == "goal_conditioned":  # one tree for every track, over relative cells
+            cells = f"the goal-conditioned tree of every track; it reads cell - target cell + {grid.cells - 1}, {cells}"
         (out_dir / "tree.txt").write_text(f"# the evolved tree of track 0; {cells}\n{trees.to_text(track=0)}\n")
         trees.plot(out_dir / "tree.png", track=0, title=textwrap.fill(f"track 0; {cells}", 48))
         plots.plot_warmup_convergence(out_dir / "warmup.pt", out_dir / "warmup_convergence.png")

@@ -476,3 +476,14 @@ def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_ru
         assert logger.experiment.config["seed"] == cfg.seed and logger.experiment.config["herdt"]["num_tracks"] == 4
     finally:
         logger.experiment.finish()
+
+
+def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
+    result, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned")
+    from torchrl_herdt.trees.tree import DecisionTree
+
+    assert DecisionTree.load(out / "trees.pt").num_tracks == 1
+    goals = torch.load(out / "curriculum-00002.pt", weights_only=True)
+    assert sorted(goals["track"].tolist()) == [2, 3] or len(goals["track"]) == 2
+    _assert_goals_in_track_boxes(out, goals)
+    assert "goal-conditioned" in (out / "tree.txt").read_text()

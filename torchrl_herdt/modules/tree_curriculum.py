@@ -36,8 +36,9 @@ class TreeCurriculum(nn.Module):
 
     The trees are read through their ``TensorDictModule`` forward: the curriculum writes the
     positions (under the policy's ``in_keys[0]``), the tracks (under its ``track_key``, when it
-    has one) and the tracks' targets (``"target"``), and reads the direction the policy writes
-    (``out_keys[1]``), so any module with that contract can walk the tracks. If the goal has
+    has one) and the tracks' targets (under its ``target_key``, else ``"target"``), and reads the direction the policy writes
+    (``out_keys[1]``), so any module with that contract can walk the tracks (a goal-conditioned
+    :class:`~torchrl_herdt.modules.TreePolicy` reads the targets under its ``target_key``). If the goal has
     more coordinates than the policy's grid (FetchPush: a 3-D goal, a 2-D table grid), the
     trees move the first ``grid_dim`` coordinates and the others stay at the target's.
 
@@ -184,7 +185,8 @@ class TreeCurriculum(nn.Module):
     def direction(self, position: torch.Tensor, tracks: torch.Tensor) -> torch.Tensor:
         """The trees' unit step ``e_a`` at ``position`` ``[m, D]`` for ``tracks`` ``[m]``."""
         policy = self.tree_policy
-        inputs = TensorDict({policy.in_keys[0]: position, "target": self.targets[tracks]}, batch_size=[position.shape[0]])
+        target_key = getattr(policy, "target_key", None) or "target"
+        inputs = TensorDict({policy.in_keys[0]: position, target_key: self.targets[tracks]}, batch_size=[position.shape[0]])
         track_key = getattr(policy, "track_key", None)
         if track_key is not None:
             inputs.set(track_key, tracks)

@@ -8,6 +8,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from torchrl_herdt.trees.grid_world import ACTION_DIRECTIONS
+from torchrl_herdt.trees.goal_conditioned import relative_cells
 from torchrl_herdt.trees.goal_grid import GoalGrid
 from torchrl_herdt.trees.tree import DecisionTree
 
@@ -35,6 +36,10 @@ class TreePolicy(TensorDictModuleBase):
             ``("tree_action", "tree_direction")``.
         track_key (NestedKey, optional): key of the track index. Defaults to ``"track"`` when
             the tree holds several tracks and to none for a single tree.
+        target_key (NestedKey, optional): for a goal-conditioned tree
+            (:mod:`~torchrl_herdt.trees.goal_conditioned`), the key of the goal-space target it
+            walks to: the tree then reads the position's cell relative to the target's,
+            ``cell - target_cell + (cells - 1)``. ``None`` (default): the tree reads cells.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -55,6 +60,7 @@ class TreePolicy(TensorDictModuleBase):
         in_keys: Sequence = ("achieved_goal",),
         out_keys: Sequence = ("tree_action", "tree_direction"),
         track_key=None,
+        target_key=None,
     ) -> None:
         super().__init__()
         if not isinstance(tree, DecisionTree):
@@ -73,7 +79,8 @@ class TreePolicy(TensorDictModuleBase):
         if track_key is None and tree.num_tracks > 1:
             track_key = "track"
         self.track_key = track_key
-        self.in_keys = in_keys + ([track_key] if track_key is not None else [])
+        self.target_key = target_key
+        self.in_keys = in_keys + [k for k in (track_key, target_key) if k is not None]
         self.out_keys = out_keys
         self.tree = tree
         self.grid = grid
@@ -83,14 +90,19 @@ class TreePolicy(TensorDictModuleBase):
     def num_tracks(self) -> int:
         return self.tree.num_tracks
 
-    def act(self, position: torch.Tensor, track: torch.Tensor | None = None):
-        """``(action long [*B], direction [*B, Dp])`` for positions ``[*B, Dp]``, ``Dp >= grid.dim``."""
+    def act(self, position: torch.Tensor, track: torch.Tensor | None = None, target: torch.Tensor | None = None):
+        """``(action long [*B], direction [*B, Dp])`` for positions ``[*B, Dp]``, ``Dp >= grid.dim``
+        (and, for a goal-conditioned tree, targets of the same shape)."""
         if not isinstance(position, torch.Tensor) or position.ndim == 0 or position.shape[-1] < self.grid.dim:
             shape = tuple(position.shape) if isinstance(position, torch.Tensor) else type(position).__name__
             raise ValueError(
                 f"{self.position_key!r} must have shape [*B, D] with D >= {self.grid.dim} (the grid's dim), got {shape}."
             )
         cells = self.grid.to_cell(position[..., : self.grid.dim])
+        if self.target_key is not None:
+            if target is None:
+                raise ValueError("a goal-conditioned TreePolicy needs the target (target_key) of every position.")
+            cells = relative_cells(cells, self.grid.to_cell(target[..., : self.grid.dim]), self.grid.cells)
         if track is not None:
             track = torch.as_tensor(track, device=position.device)
             if track.shape == (*position.shape[:-1], 1):
@@ -115,7 +127,12 @@ class TreePolicy(TensorDictModuleBase):
             track = tensordict.get(self.track_key, None)
             if track is None:
                 raise KeyError(f"TreePolicy needs the track key {self.track_key!r} in the input tensordict.")
-        action, direction = self.act(position, track)
+        target = None
+        if self.target_key is not None:
+            target = tensordict.get(self.target_key, None)
+            if target is None:
+                raise KeyError(f"TreePolicy needs the target key {self.target_key!r} in the input tensordict.")
+        action, direction = self.act(position, track, target)
         tensordict.set(self.out_keys[0], action)
         tensordict.set(self.out_keys[1], direction)
         return tensordict

@@ -6,12 +6,20 @@ One concept per module: :mod:`~torchrl_herdt.trees.goal_grid` (world coordinates
 :mod:`~torchrl_herdt.trees.tree` (the trees), :mod:`~torchrl_herdt.trees.evolution_config`
 (the settings), :mod:`~torchrl_herdt.trees.fitness` (leaf Q-learning, Eq. 6, and the
 deterministic walk; :mod:`~torchrl_herdt.trees.leaf_q_kernel` is its compiled backend),
-:mod:`~torchrl_herdt.trees.evolution` (the genetic loop) and
+:mod:`~torchrl_herdt.trees.evolution` (the genetic loop),
+:mod:`~torchrl_herdt.trees.seeding` (bracket genotypes), :mod:`~torchrl_herdt.trees.goal_conditioned`
+(one tree over cells relative to the target, for every pair) and
 :mod:`~torchrl_herdt.trees.warmup` (robot pairs to trees).
 """
 from torchrl_herdt.trees.evolution import WarmupResult, evolve_trees
 from torchrl_herdt.trees.evolution_config import EARLY_STOP_MODES, EVALUATION_BACKENDS, EvolutionConfig
 from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns, q_learning_update
+from torchrl_herdt.trees.goal_conditioned import (
+    GoalConditionedResult,
+    evolve_goal_conditioned_tree,
+    relative_cells,
+    walk_goal_conditioned,
+)
 from torchrl_herdt.trees.goal_grid import GoalGrid
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes, max_internal_nodes
 from torchrl_herdt.trees.grid_world import (
@@ -35,12 +43,14 @@ __all__ = [
     "GRID_REWARDS",
     "DecisionTree",
     "EvolutionConfig",
+    "GoalConditionedResult",
     "GoalGrid",
     "GridWorld",
     "TreeArrays",
     "WarmupResult",
     "default_episode_length",
     "evaluate_trees",
+    "evolve_goal_conditioned_tree",
     "evolve_trees",
     "greedy_walk",
     "grid_for_pairs",
@@ -51,7 +61,9 @@ __all__ = [
     "max_internal_nodes",
     "optimal_returns",
     "q_learning_update",
+    "relative_cells",
     "route_to_leaf",
     "sample_start_target_pairs",
+    "walk_goal_conditioned",
     "warm_up",
 ]
