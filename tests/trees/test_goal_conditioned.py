@@ -73,3 +73,26 @@ def test_inside_the_curriculum_every_track_walks_towards_its_own_target():
         curriculum.assign(track_starts.clone())
     assert curriculum.track_done.all()
 
+
+
+def test_batched_policy_routing_matches_a_per_sample_walk():
+    from tensordict import TensorDict
+
+    starts, targets = _random_pairs(20, 3, seed=7)
+    tree = evolve_goal_conditioned_tree(starts, targets, config=EvolutionConfig.authors(population_size=10, generations=2)).tree
+    grid = GoalGrid([0.0, 0.0, 0.0], 0.1)
+    policy = TreePolicy(tree, grid, target_key="target")
+    g = torch.Generator().manual_seed(8)
+    position, target = torch.rand(200, 3, generator=g) * 2, torch.rand(200, 3, generator=g) * 2
+    batched = policy(TensorDict({"achieved_goal": position, "target": target}, [200]))["tree_action"]
+
+    def walk_one(rel):  # the tree read node by node, one sample at a time
+        node = 0 if int(tree.num_nodes[0]) > 0 else -1
+        while node >= 0:
+            value, threshold = int(rel[int(tree.feature[0, node])]), int(tree.threshold[0, node])
+            holds = value < threshold if int(tree.comparison[0, node]) == 0 else value > threshold
+            node = int(tree.left[0, node] if holds else tree.right[0, node])
+        return int(tree.leaf_action[0, -node - 1])
+
+    rel = relative_cells(grid.to_cell(position), grid.to_cell(target), grid.cells)
+    assert batched.tolist() == [walk_one(r) for r in rel]
