@@ -154,6 +154,7 @@ def main(argv=None) -> int:
             self.train_successes: list[float] = []
             self.cycle_start = time.perf_counter()
             self.last_save = time.perf_counter()
+            self.pending: int | None = None  # env steps of a cycle whose last round just ended
 
         def _on_step(self) -> bool:
             for done, info in zip(self.locals["dones"], self.locals["infos"]):
@@ -169,7 +170,7 @@ def main(argv=None) -> int:
             self.pending = steps
 
         def _on_rollout_start(self) -> None:
-            steps = getattr(self, "pending", None)
+            steps = self.pending
             if steps is None:
                 return
             self.pending = None

@@ -114,6 +114,7 @@ def run_warmup(cfg: Config, out_dir: Path):
     evo_cfg = EvolutionConfig(
         population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
         episodes=h.episodes_per_evaluation, reward=h.grid_reward, bracket_share=h.bracket_share, early_stop=h.early_stop,
+        cells=grid.cells,  # both kinds of tree walk the grid the curriculum maps goals with
     )
     t0 = time.perf_counter()
     if h.tree == "goal_conditioned":
@@ -122,9 +123,10 @@ def run_warmup(cfg: Config, out_dir: Path):
 
         result = evolve_goal_conditioned_tree(grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]),
                                               config=evo_cfg, seed=cfg.seed)
-        result.trees = result.tree
+        trees = result.tree
     else:
         result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+        trees = result.trees
     # the curriculum is only as good as its trees: say how many reach their targets, how directly
     reached = result.reached
     manhattan = (grid.to_cell(targets[:, :dims]) - grid.to_cell(starts[:, :dims])).abs().sum(-1).clamp_min(1)
@@ -142,8 +144,8 @@ def run_warmup(cfg: Config, out_dir: Path):
          "history": result.history, "reached": result.reached},
         out_dir / "warmup.pt",
     )
-    result.trees.save(out_dir / "trees.pt")
-    return grid, result.trees, starts, targets, result
+    trees.save(out_dir / "trees.pt")
+    return grid, trees, starts, targets, result
 
 
 def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):

@@ -6,6 +6,7 @@ One concept per module: :mod:`~torchrl_herdt.trees.goal_grid` (world coordinates
 :mod:`~torchrl_herdt.trees.tree` (the trees), :mod:`~torchrl_herdt.trees.evolution_config`
 (the settings), :mod:`~torchrl_herdt.trees.fitness` (leaf Q-learning, Eq. 6, and the
 deterministic walk; :mod:`~torchrl_herdt.trees.leaf_q_kernel` is its compiled backend),
+:mod:`~torchrl_herdt.trees.operators` (selection, crossover, mutation),
 :mod:`~torchrl_herdt.trees.evolution` (the genetic loop),
 :mod:`~torchrl_herdt.trees.seeding` (bracket genotypes), :mod:`~torchrl_herdt.trees.goal_conditioned`
 (one tree over cells relative to the target, for every pair) and

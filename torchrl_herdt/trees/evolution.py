@@ -13,6 +13,7 @@ import torch
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
 from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns
 from torchrl_herdt.trees.grammar import map_genotypes
+from torchrl_herdt.trees.operators import breed
 from torchrl_herdt.trees.seeding import bracket_genotypes
 from torchrl_herdt.trees.tree import DecisionTree
 
@@ -60,38 +61,6 @@ class WarmupResult:
     @property
     def generations_run(self) -> int:
         return self.history.shape[-1] - 1
-
-
-# ---------------------------------------------------------------------------------- operators
-def _tournament(fitness: torch.Tensor, size: int, generator) -> torch.Tensor:
-    k, p = fitness.shape
-    aspirants = torch.randint(p, (k, p, size), generator=generator, device=fitness.device)
-    fit = torch.gather(fitness[:, None, :].expand(k, p, p), 2, aspirants)
-    best = fit.argmax(-1, keepdim=True)
-    return torch.gather(aspirants, 2, best).squeeze(-1)  # [K, P]
-
-
-def _crossover(genotypes: torch.Tensor, prob: float, generator) -> torch.Tensor:
-    k, p, length = genotypes.shape
-    first, second = genotypes[:, 0::2], genotypes[:, 1::2]
-    do = torch.rand(k, p // 2, 1, generator=generator, device=genotypes.device) < prob
-    cut = torch.randint(1, length, (k, p // 2, 1), generator=generator, device=genotypes.device)
-    head = torch.arange(length, device=genotypes.device) < cut
-    swap = do & ~head
-    child1 = torch.where(swap, second, first)
-    child2 = torch.where(swap, first, second)
-    out = torch.empty_like(genotypes)
-    out[:, 0::2], out[:, 1::2] = child1, child2
-    return out
-
-
-def _mutate(genotypes: torch.Tensor, prob: float, codon_prob: float, codon_max: int, generator) -> torch.Tensor:
-    k, p, length = genotypes.shape
-    device = genotypes.device
-    individual = torch.rand(k, p, 1, generator=generator, device=device) < prob
-    codon = torch.rand(k, p, length, generator=generator, device=device) < codon_prob
-    fresh = torch.randint(0, codon_max + 1, (k, p, length), generator=generator, device=device)
-    return torch.where(individual & codon, fresh, genotypes)
 
 
 # ---------------------------------------------------------------------------------- main loop
@@ -247,10 +216,7 @@ def evolve_trees(
         if live.numel() == 0:
             break
         parents_fit = pop_fit[live]
-        chosen = _tournament(parents_fit, cfg.tournament_size, generator)
-        offspring = torch.gather(population[live], 1, chosen[..., None].expand(-1, -1, length))
-        offspring = _crossover(offspring, cfg.crossover_prob, generator)
-        offspring = _mutate(offspring, cfg.mutation_prob, cfg.mutation_codon_prob, cfg.codon_max, generator)
+        offspring = breed(population[live], parents_fit, config=cfg, generator=generator)
         off_fit, off_q, off_greedy, off_steps = evaluate(offspring, live, parents_fit if cfg.racing else None)
 
         better = off_fit > parents_fit

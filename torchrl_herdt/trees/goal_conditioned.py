@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import torch
 
-from torchrl_herdt.trees.evolution import _crossover, _mutate, _tournament
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
 from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes
+from torchrl_herdt.trees.operators import breed
 from torchrl_herdt.trees.seeding import bracket_genotypes
 from torchrl_herdt.trees.tree import DecisionTree
 
@@ -133,11 +133,12 @@ def evolve_goal_conditioned_tree(
         n = genotypes.shape[0]
         arrays = map_genotypes(genotypes, input_dim=dim, num_constants=num_constants, capacity=cfg.capacity)
         expand = lambda x: x.repeat_interleave(m, 0)  # noqa: E731  (individual-major, pair-minor rows)
-        per_pair = shift_to_targets(TreeArrays(*map(expand, arrays)), targets.repeat(n, 1), cells)
-        fitness, q, _ = evaluate_trees(per_pair, starts.repeat(n, 1), targets.repeat(n, 1), config=cfg, generator=generator)
+        pair_starts, pair_targets = starts.repeat(n, 1), targets.repeat(n, 1)
+        per_pair = shift_to_targets(TreeArrays(*map(expand, arrays)), pair_targets, cells)
+        fitness, q, _ = evaluate_trees(per_pair, pair_starts, pair_targets, config=cfg, generator=generator)
         votes = torch.nn.functional.one_hot(q.argmax(-1), q.shape[-1]).view(n, m, -1, q.shape[-1]).sum(1)
         leaf_action = votes.argmax(-1)  # [P, C + 1]: the pairs' majority
-        _, _, steps = greedy_walk(per_pair, expand(leaf_action), starts.repeat(n, 1), targets.repeat(n, 1), config=cfg)
+        _, _, steps = greedy_walk(per_pair, expand(leaf_action), pair_starts, pair_targets, config=cfg)
         steps = steps.view(n, m)
         mean_fitness = torch.where(arrays.valid, fitness.view(n, m).mean(1), float("-inf"))
         return mean_fitness, leaf_action, all_shortest(steps), steps
@@ -166,10 +167,7 @@ def evolve_goal_conditioned_tree(
     for _ in range(cfg.generations):
         if cfg.early_stop != "none" and bool(all_shortest(best_steps)):
             break
-        chosen = _tournament(fitness[None], cfg.tournament_size, generator)[0]
-        offspring = population[chosen][None]
-        offspring = _crossover(offspring, cfg.crossover_prob, generator)
-        offspring = _mutate(offspring, cfg.mutation_prob, cfg.mutation_codon_prob, cfg.codon_max, generator)[0]
+        offspring = breed(population[None], fitness[None], config=cfg, generator=generator)[0]
         off_fit, off_leaves, off_shortest, off_steps = score(offspring)
         better = off_fit > fitness
         population = torch.where(better[:, None], offspring, population)
