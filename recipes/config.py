@@ -1,10 +1,17 @@
-"""Configuration of the HER / HERDT recipes: dataclasses, per-task presets, ``key=value`` overrides.
+"""Configuration of the HER / HERDT recipes: dataclasses, per-task presets, hydra's config store.
 
-The command line follows hydra's override syntax (``python recipes/train.py task=FetchPush
-algo=herdt seed=1 herdt.n_recursive=2``), parsed by OmegaConf against the structured config
-below, so a mistyped key or a value of the wrong type fails before anything runs. We do not
-use hydra itself: it would change the working directory and own the output folder, while
-this recipe keeps one explicit ``out_dir`` per run that ``resume=true`` continues.
+The recipe is a hydra app (TorchRL's convention for recipes) over the structured config below:
+``python recipes/train.py task=FetchPush algo=herdt seed=1 herdt.n_recursive=2`` composes
+:class:`Config`, then the ``preset`` group (``preset=FetchPush-workers``: a :data:`PRESETS`
+entry applied over the defaults), then the command line's overrides, so a mistyped key or a
+value of the wrong type fails before anything runs. ``--multirun`` sweeps go through hydra's
+launchers (local, joblib, submitit for SLURM, Ray); each job's run folder is
+``<hydra.sweep.dir>/<its overrides>``, stable across resubmissions, and ``resume=auto``
+continues the jobs that left a checkpoint (README, "Running at scale").
+
+What is kept of our own, because hydra does not do it: one line naming the bad setting (with
+a "did you mean") before seconds of imports, ``--help`` listing every setting with its
+choices, and :func:`parse_config`, the same composition for programmatic callers (the tests).
 """
 from __future__ import annotations
 
@@ -136,8 +143,14 @@ class Config:
         "'torchrl_herdt[tensorboard]' / '[wandb]'; WANDB_MODE=offline needs no account)", choices=("csv", "tensorboard", "wandb"),
     )
     wandb_project: str = setting("torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)")
-    out_dir: Optional[str] = setting(None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>)")
-    resume: bool = setting(False, "continue the run in out_dir from its checkpoint")
+    out_dir: Optional[str] = setting(
+        None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>); with --multirun the sweep's folder"
+    )
+    # Any: hydra parses `true` as a bool and `auto` as a string; validate_config checks the value
+    resume: Any = setting(
+        False, "continue the run in out_dir from its checkpoint (true), or continue it if it has one and start it "
+        "otherwise (auto: resubmitting a sweep) {false|true|auto}"
+    )
     checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
     progress: bool = setting(True, "show a progress bar")
     herdt: HERDTConfig = setting(HERDTConfig, "curriculum settings")
@@ -146,7 +159,9 @@ class Config:
 def help_text() -> str:
     """Every setting with its default and description, as ``python recipes/train.py --help`` prints it."""
     lines = [
-        "usage: python recipes/train.py [preset=NAME ...] [key=value ...]",
+        "usage: python recipes/train.py [preset=NAME] [key=value ...]",
+        "       python recipes/train.py --multirun [hydra/launcher=joblib|submitit_local|submitit_slurm|ray] key=a,b ...",
+        "       (a hydra app: --hydra-help lists hydra's own flags and settings)",
         "",
         f"presets: {', '.join(PRESETS)}",
         "",
@@ -208,60 +223,150 @@ PRESETS.update(
 )
 
 
-def parse_config(argv: Sequence[str] = ()) -> Config:
-    """Builds a :class:`Config` from ``key=value`` overrides; ``preset=NAME`` applies a preset first.
+# One home for the default run folder: default_out_dir and hydra's run dir are both this.
+RUN_DIR_PATTERN = "runs/{task}-{algo}-{goal_distribution}-seed{seed}"
+#: hydra's multirun folder when ``out_dir`` is not given; each job is a sub-folder of it
+SWEEP_DIR = "runs/multirun"
+#: the name of the composed config in hydra's config store (``@hydra.main(config_name=...)``)
+HYDRA_CONFIG_NAME = "train"
+# hydra's command-line flags that take a value (``--cfg job``), and those that do not
+_HYDRA_FLAGS_WITH_VALUE = ("--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn",
+                           "--config-dir", "-cd", "--experimental-rerun")
+_HYDRA_FLAGS = ("-m", "--multirun", "--hydra-help", "--info", "-i", "--resolve", "--shell-completion", "-sc", "--version")
 
-    A key given twice takes its last value (a sweep's shared overrides after a variant's).
 
-    Raises:
-        ValueError: an unknown key, preset or value, or an override of the wrong type.
+def register_hydra_configs() -> None:
+    """Puts the recipe's configs into hydra's config store (idempotent).
+
+    - ``train_schema``: :class:`Config`, the typed schema every override is checked against;
+    - group ``preset``: one entry per :data:`PRESETS` name, applied at the top level over the
+      defaults (``preset=FetchPush-workers``);
+    - ``train``: the composed config: schema, optional preset, then the command line; and
+      hydra's own settings: the run folder is ``out_dir`` (default :data:`RUN_DIR_PATTERN`),
+      a multirun's jobs are ``<out_dir or SWEEP_DIR>/<the job's overrides>`` (stable across
+      resubmissions, so ``resume=auto`` finds each job's checkpoint; the settings that may
+      change on a resume are left out of the name), no working-directory change, no job log
+      files or ``.hydra`` copies in the run folder (``config.yaml`` is the run's record).
     """
-    overrides = [a for a in argv if not a.startswith("preset=")]
-    presets = [a.split("=", 1)[1] for a in argv if a.startswith("preset=")]
+    from hydra.core.config_store import ConfigStore
+
+    if not OmegaConf.has_resolver("herdt_run_dir"):
+        # the given out_dir, else the default folder (an interpolation cannot say "or")
+        OmegaConf.register_new_resolver("herdt_run_dir", lambda out_dir, default: out_dir if out_dir else default)
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=Config)
+    for name, preset in PRESETS.items():
+        cs.store(group="preset", name=name, node=preset, package="_global_")
+    default_dir = RUN_DIR_PATTERN.format(**{k: "${%s}" % k for k in ("task", "algo", "goal_distribution", "seed")})
+    cs.store(
+        name=HYDRA_CONFIG_NAME,
+        node={
+            "defaults": ["train_schema", {"preset": None}, {"override hydra/job_logging": "none"}, "_self_"],
+            "hydra": {
+                "run": {"dir": "${herdt_run_dir:${out_dir},%s}" % default_dir},
+                "sweep": {"dir": "${herdt_run_dir:${out_dir},%s}" % SWEEP_DIR, "subdir": "${hydra.job.override_dirname}"},
+                "job": {"chdir": False, "config": {"override_dirname": {"exclude_keys": list(_RESUMABLE)}}},
+                "output_subdir": None,
+            },
+        },
+    )
+
+
+def _check_keys(overrides: Sequence[str]) -> None:
+    """Unknown keys name the closest valid ones (hydra's own message lists none)."""
     bad = [a for a in overrides if "=" not in a]
     if bad:
         raise ValueError(f"arguments must be key=value overrides, got {bad} (--help lists the settings).")
-    keys = [a.split("=", 1)[0] for a in overrides]
+    keys = [a.split("=", 1)[0] for a in overrides if not a.startswith(("hydra.", "hydra/", "preset="))]
     valid = setting_names()
     unknown = [k for k in keys if k not in valid and k != "herdt"]
     if unknown:
         hints = [f"{k!r} (did you mean {' or '.join(map(repr, close))}?)" if (close := difflib.get_close_matches(k, valid, 2))
                  else repr(k) for k in unknown]
         raise ValueError(f"unknown setting {', '.join(hints)}; valid settings: {', '.join(valid)}.")
-    cfg = OmegaConf.structured(Config)
-    for name in presets:
-        if name not in PRESETS:
-            raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}.")
-        cfg = OmegaConf.merge(cfg, PRESETS[name])
-    try:
-        cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except Exception as err:  # omegaconf's own errors name the key; re-raise as ValueError
-        raise ValueError(f"bad override: {err}") from err
-    config: Config = OmegaConf.to_object(cfg)
+    presets = [a.split("=", 1)[1] for a in overrides if a.startswith("preset=")]
+    unknown_presets = [p for p in presets if p not in PRESETS]
+    if unknown_presets:
+        raise ValueError(f"unknown preset {unknown_presets[0]!r}; choose one of {sorted(PRESETS)}.")
+
+
+def config_from_hydra(composed) -> Config:
+    """The validated :class:`Config` of a config hydra composed (the ``hydra`` node dropped)."""
+    composed = OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]) if "hydra" in composed else composed
+    config: Config = OmegaConf.to_object(composed)
     validate_config(config)
     return config
 
 
+def parse_config(argv: Sequence[str] = ()) -> Config:
+    """Builds a :class:`Config` from ``key=value`` overrides, composed by hydra as the command
+    line is: the defaults, then ``preset=NAME`` (a :data:`PRESETS` entry), then the overrides.
+
+    A key given twice takes its last value (a sweep's shared overrides after a variant's).
+
+    Raises:
+        ValueError: an unknown key, preset or value, or an override of the wrong type.
+    """
+    from hydra import compose, initialize
+    from hydra.errors import HydraException
+
+    argv = list(argv)
+    _check_keys(argv)
+    presets = [a for a in argv if a.startswith("preset=")]
+    # hydra takes one option per group: the last preset given is the one
+    argv = [a for a in argv if not a.startswith("preset=")] + presets[-1:]
+    register_hydra_configs()
+    try:
+        with initialize(version_base=None, config_path=None):
+            composed = compose(config_name=HYDRA_CONFIG_NAME, overrides=argv)
+    except HydraException as err:  # hydra names the override; its cause says what is wrong with it
+        cause = f": {err.__cause__}" if err.__cause__ else ""
+        raise ValueError(f"bad override: {err}{cause}") from err
+    return config_from_hydra(composed)
+
+
 def exit_with_error(err: BaseException) -> NoReturn:
     """Prints ``error: <message>`` on one line to stderr and exits with status 2 (bad usage)."""
-    print(f"error: {err}", file=sys.stderr)
+    print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
     raise SystemExit(2)
 
 
-def cli_config(argv: Sequence[str]) -> Config:
-    """The command line's config: ``--help`` prints the settings and exits 0; a bad setting
-    prints one line naming it and exits 2 (called before the recipe's heavy imports)."""
+def _recipe_overrides(argv: Sequence[str]) -> list[str]:
+    """The ``key=value`` overrides of a command line, without hydra's own flags and settings."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in _HYDRA_FLAGS_WITH_VALUE:
+            skip = True
+        elif a in _HYDRA_FLAGS or a.startswith(tuple(f + "=" for f in _HYDRA_FLAGS_WITH_VALUE)):
+            continue
+        elif a.startswith(("hydra.", "hydra/", "+hydra", "++hydra")):
+            continue
+        else:
+            out.append(a)
+    return out
+
+
+def cli_config(argv: Sequence[str]) -> Config | None:
+    """Checks the command line before the recipe's heavy imports: ``--help`` prints the
+    settings and exits 0; a bad setting prints one line naming it and exits 2. Returns the
+    run's config, or ``None`` for a ``--multirun`` (each job's values are checked when it starts)."""
     if any(a in ("-h", "--help") for a in argv):
         print(help_text())
         raise SystemExit(0)
-    # on the command line a repeated key is a slip; programmatic callers (the sweep, the
-    # tests) may override an earlier value with a later one
-    keys = [a.split("=", 1)[0] for a in argv if "=" in a and not a.startswith("preset=")]
+    overrides = _recipe_overrides(argv)
+    # on the command line a repeated key is a slip; programmatic callers (the tests) may
+    # override an earlier value with a later one
+    keys = [a.split("=", 1)[0] for a in overrides if "=" in a]
     repeated = sorted({k for k in keys if keys.count(k) > 1})
     try:
         if repeated:
             raise ValueError(f"{', '.join(repeated)} given more than once; give each setting once.")
-        return parse_config(argv)
+        if any(a in ("-m", "--multirun") for a in argv):
+            _check_keys(overrides)  # values may be sweeps (seed=0,1,2)
+            return None
+        return parse_config(overrides)
     except ValueError as err:
         exit_with_error(err)
 
@@ -286,6 +391,8 @@ def validate_config(cfg: Config) -> None:
     # gymnasium id, which needs gymnasium to check)
     if not cfg.task:
         raise ValueError("task must name a task.")
+    if cfg.resume not in RESUME_MODES or isinstance(cfg.resume, (int, float)) and not isinstance(cfg.resume, bool):
+        raise ValueError(f"resume must be one of false, true, auto; got {cfg.resume!r}.")
     for name, choices, value in _option_fields(cfg):
         if value not in choices and not (value is None and _default_of(name) is None):
             raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}.")
@@ -316,11 +423,13 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"herdt.q_scale must be positive, got {h.q_scale}.")
 
 
+RESUME_MODES = (False, True, "auto")
+
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads")
 
 
-def _run_defining(d: dict[str, Any]) -> dict[str, Any]:
+def run_defining_settings(d: dict[str, Any]) -> dict[str, Any]:
     """The flattened settings of a config dict that define a run's results."""
     d = {k: v for k, v in d.items() if k not in _RESUMABLE}
     if d.get("algo") == "her":  # curriculum settings do not touch a HER run
@@ -336,7 +445,7 @@ def _run_defining(d: dict[str, Any]) -> dict[str, Any]:
 
 def config_hash(cfg: Config) -> str:
     """A short hash of the settings that define a run (a label; resumption checks :func:`config_differences`)."""
-    d = _run_defining(dataclasses.asdict(cfg))
+    d = run_defining_settings(dataclasses.asdict(cfg))
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -347,9 +456,9 @@ def config_differences(stored: dict[str, Any], cfg: Config) -> list[str]:
     written; it counts as equal when ``cfg`` keeps its default, because a new setting's
     default reproduces what the recipe did before it existed (the rule for adding one).
     """
-    old = _run_defining(stored)
-    new = _run_defining(dataclasses.asdict(cfg))
-    default = _run_defining(dataclasses.asdict(Config(algo=cfg.algo)))
+    old = run_defining_settings(stored)
+    new = run_defining_settings(dataclasses.asdict(cfg))
+    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
     diffs = []
     for key in sorted(set(old) | set(new)):
         if key not in new:
@@ -363,4 +472,4 @@ def config_differences(stored: dict[str, Any], cfg: Config) -> list[str]:
 
 
 def default_out_dir(cfg: Config) -> str:
-    return f"runs/{cfg.task}-{cfg.algo}-{cfg.goal_distribution}-seed{cfg.seed}"
+    return RUN_DIR_PATTERN.format(task=cfg.task, algo=cfg.algo, goal_distribution=cfg.goal_distribution, seed=cfg.seed)

@@ -1,45 +1,32 @@
-"""Run a grid of task x variant x seed training runs, resumably, and aggregate them.
+r"""Figures and the table from the runs a sweep left: aggregation, labelling, publishing.
 
-Usage::
+Sweeps themselves run through hydra (``recipes/train.py`` is a hydra app; README, "Running at
+scale"): each job of ``python recipes/train.py --multirun ... out_dir=ROOT`` writes its run folder
+``ROOT/<its overrides>``, and resubmitting the same command with ``resume=auto`` continues the
+jobs that were stopped. This script reads such a root (or any folder of run folders, e.g. the
+committed ``benchmarks/learning``)::
 
-    # HER vs HERDT on FetchPush, 3 seeds, two runs at a time, each capped at 2 hours
-    python recipes/sweep.py --root runs/push --tasks FetchPush --seeds 0 1 2 --jobs 2 \\
-        --time-limit 7200 -- cycles=80 test_rollouts=20
-    # ablation: recursive goals (Fig. 7); a variant is a name and its overrides
-    python recipes/sweep.py --root runs/ablation-n --tasks FetchPush --seeds 0 1 \\
-        --variant n1 "algo=herdt herdt.n_recursive=1" --variant n2 "algo=herdt herdt.n_recursive=2"
-    # figures and the table from whatever has finished so far
-    python recipes/sweep.py --root runs/push --aggregate
-    # an ablation figure from variants that share a root, at an equal budget
-    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7 --max-cycles 60 --seeds 0 1
+    # HER vs HERDT on FetchPush, 3 seeds, two runs at a time, then the figure and the table
+    python recipes/train.py --multirun preset=FetchPush algo=her,herdt seed=0,1,2 test_rollouts=20 \
+        progress=false resume=auto out_dir=runs/push hydra/launcher=joblib hydra.launcher.n_jobs=2
+    python recipes/sweep.py --root runs/push
+    # an ablation figure from one root, at an equal budget (labels: see discover_runs)
+    python recipes/sweep.py --root runs/ablation-n --labels herdt-single,herdt.n_recursive=2 \
+        herdt-single,herdt.n_recursive=3 --name fig7 --max-cycles 60 --seeds 0 1
     # the same runs through another metrics.csv column, e.g. success on the curriculum's own goals
-    python recipes/sweep.py --root runs/push --aggregate --labels herdt n2 n3 --name fig7-train \\
-        --metric train_success_rate --max-cycles 60
-    # one task's figure from a root that holds several tasks
-    python recipes/sweep.py --root runs/slide-pnp --aggregate --tasks FetchSlide --name slide
-    # one figure (a panel per task) and one table from several sweeps' roots
-    python recipes/sweep.py --root runs/push runs/reach --aggregate --labels her herdt --out runs/all --name fig6
+    python recipes/sweep.py --root runs/push --name push-train --metric train_success_rate
+    # one figure (a panel per task) and one table from several roots
+    python recipes/sweep.py --root runs/push runs/reach --labels her-single herdt-single --out runs/all --name fig6
     # commit a run's data (metrics.csv, config.yaml) under benchmarks/learning, then figure it
-    python recipes/sweep.py --root benchmarks/learning --publish runs/push/FetchPush-her-seed0
-    python recipes/sweep.py --root benchmarks/learning --aggregate --tasks FetchPush --out benchmarks/figures --name push
-
-Each run lives in ``<root>/<task>-<variant>-seed<seed>`` and is started with ``resume=true``
-when it already has a checkpoint, so re-running the same command continues a sweep that
-was stopped or timed out. ``--jobs N`` runs N single-threaded runs side by side (2 on a
-2-core machine; more than the cores only slows every run).
+    python recipes/sweep.py --root benchmarks/learning --publish runs/push/algo=her,preset=FetchPush,seed=0
+    python recipes/sweep.py --root benchmarks/learning --tasks FetchPush --out benchmarks/figures --name push
 """
 from __future__ import annotations
 
 import argparse
 import csv
-import fcntl
-import json
-import os
 import shutil
-import subprocess
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Sequence
 
@@ -50,74 +37,16 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from recipes import plots
-from recipes.config import PRESETS, parse_config
+from recipes.config import run_defining_settings
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
-TRAIN = Path(__file__).resolve().parent / "train.py"
 METRIC_LABELS = {
     "success_rate": "test success rate",
     "train_success_rate": "training success (curriculum goals)",
     "curriculum_done": "tracks handed over",
     "curriculum_q": "critic Q at the curriculum goals",
 }
-
-
-def plan_runs(root: Path, tasks, variants: dict[str, list[str]], seeds, extra: list[str]) -> list[dict]:
-    runs = []
-    for task in tasks:
-        for label, overrides in variants.items():
-            for seed in seeds:
-                args = [f"preset={task}"] if task in PRESETS else [f"task={task}"]
-                args += [*overrides, *extra, f"seed={seed}"]
-                out_dir = root / f"{task}-{label}-seed{seed}"
-                args = _last_of_each_key([*args, f"out_dir={out_dir}"])
-                parse_config(args)  # a typo fails here, before hours of runs
-                runs.append({"task": task, "label": label, "seed": seed, "out_dir": str(out_dir), "args": args})
-    return runs
-
-
-def _last_of_each_key(args: list[str]) -> list[str]:
-    """A later ``key=value`` replaces an earlier one (the shared overrides after a variant's):
-    the command line the run gets names each key once. Presets stay, in order."""
-    last = {a.split("=", 1)[0]: i for i, a in enumerate(args) if not a.startswith("preset=")}
-    return [a for i, a in enumerate(args) if a.startswith("preset=") or last[a.split("=", 1)[0]] == i]
-
-
-def run_one(run: dict, time_limit: float | None) -> str:
-    out_dir = Path(run["out_dir"])
-    out_dir.mkdir(parents=True, exist_ok=True)
-    # the command line takes each key once: the sweep's own settings replace any given
-    own = ["progress=false"] + (["resume=true"] if (out_dir / "checkpoint.pt").exists() else [])
-    mine = {a.split("=", 1)[0] for a in own}
-    args = [a for a in run["args"] if a.split("=", 1)[0] not in mine] + own
-    cmd = [sys.executable, str(TRAIN), *args]
-    with open(out_dir / "stdout.log", "a") as log:
-        log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
-        log.flush()
-        try:
-            proc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, timeout=time_limit)
-        except subprocess.TimeoutExpired:
-            return f"{out_dir.name}: stopped at the time limit (resumable)"
-    return f"{out_dir.name}: exit {proc.returncode}"
-
-
-def register_runs(root: Path, runs: list[dict]) -> None:
-    """Adds ``runs`` to ``<root>/sweep.json``, replacing entries with the same ``out_dir``.
-
-    Several sweeps may share a root (one per variant, started side by side): the lock makes
-    their read-modify-write one at a time, and the atomic replace means an aggregate never
-    reads a half-written file.
-    """
-    root.mkdir(parents=True, exist_ok=True)
-    index = root / "sweep.json"
-    with open(root / ".sweep.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        known = json.loads(index.read_text())["runs"] if index.exists() else []
-        names = {r["out_dir"] for r in runs}
-        tmp = index.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(json.dumps({"runs": [r for r in known if r["out_dir"] not in names] + runs}, indent=1))
-        os.replace(tmp, index)
 
 
 def read_metrics(out_dir: Path) -> list[dict]:
@@ -171,15 +100,33 @@ def run_name(settings) -> str:
     return f"{s.task}-{s.goal_distribution}-{s.algo}-{protocol_name(s)}-seed{s.seed}"
 
 
-def discover_runs(root: Path) -> list[dict]:
-    """The runs in ``root``'s sub-folders that hold a ``config.yaml`` (committed learning data).
+# settings a label never names: the seed and the task (a run's own coordinates), and what the
+# label's "<algo>-<protocol>" stem or the panel name already says
+_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority",
+                  *(key for key, _ in _LEVER_WORDS)}
 
-    Each is labelled ``<algo>-<protocol>`` (the goal distribution goes into the panel name).
+
+def discover_runs(root: Path) -> list[dict]:
+    """The runs in ``root``'s sub-folders that hold a ``config.yaml`` (a multirun's jobs, or
+    committed learning data).
+
+    Each is labelled ``<algo>-<protocol>`` (:func:`protocol_name`; the goal distribution goes
+    into the panel name), followed by ``,key=value`` for every other run-defining setting
+    whose value differs among the runs found, e.g. ``herdt-single,herdt.n_recursive=2`` in a
+    sweep over ``herdt.n_recursive=1,2,3`` (seeds and tasks never count).
     """
-    runs = []
+    found = []
     for config in sorted(Path(root).glob("*/config.yaml")):
         s = OmegaConf.load(config)
-        runs.append({"task": s.task, "label": f"{s.algo}-{protocol_name(s)}", "seed": int(s.seed), "out_dir": str(config.parent)})
+        found.append((config.parent, s, run_defining_settings(OmegaConf.to_container(s))))
+    keys = sorted({k for _, _, flat in found for k in flat} - _NOT_IN_LABELS)
+    # among the runs that have the setting (a HER run has no curriculum settings)
+    varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in found if k in flat}) > 1]
+    runs = []
+    for folder, s, flat in found:
+        label = "-".join([s.algo, protocol_name(s)])
+        label += "".join(f",{k}={flat[k]}" for k in varying if k in flat)
+        runs.append({"task": s.task, "label": label, "seed": int(s.seed), "out_dir": str(folder)})
     return runs
 
 
@@ -248,12 +195,9 @@ def aggregate(
         out = roots[0]
     runs = []
     for r in roots:
-        if (r / "sweep.json").is_file():
-            runs += json.loads((r / "sweep.json").read_text())["runs"]
-            continue
-        found = discover_runs(r)  # a folder of committed run data (benchmarks/learning)
+        found = discover_runs(r)
         if not found:
-            raise FileNotFoundError(f"{r} holds no sweep.json and no run folders with a config.yaml.")
+            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
         runs += found
     where = ", ".join(map(str, roots))
     if labels is not None:
@@ -322,49 +266,28 @@ def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, nargs="+", required=True,
-                        help="the sweep's folder; with --aggregate, one or more sweeps' folders")
-    parser.add_argument("--tasks", nargs="+", default=None,
-                        help="default FetchPush; with --aggregate: only these tasks (default all)")
-    parser.add_argument("--seeds", nargs="+", type=int, default=None,
-                        help="default 0 1 2; with --aggregate: only these seeds (default all)")
-    parser.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "OVERRIDES"),
-                        help="a named set of overrides; default: her and herdt")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="runs side by side, one torch thread each (at most the machine's cores)")
-    parser.add_argument("--time-limit", type=float, default=None, help="seconds per run before it is stopped")
-    parser.add_argument("--aggregate", action="store_true", help="only build the figures and the table")
-    parser.add_argument("--labels", nargs="+", default=None, help="with --aggregate: only these variants, in this order")
-    parser.add_argument("--name", default=None, help="with --aggregate: figure and table file stem (default success / table)")
-    parser.add_argument("--max-cycles", type=int, default=None, help="with --aggregate: cut runs to their first cycles")
+                        help="folders of run folders (a multirun's out_dir, benchmarks/learning, ...)")
+    parser.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
+    parser.add_argument("--seeds", nargs="+", type=int, default=None, help="only these seeds (default all)")
+    parser.add_argument("--aggregate", action="store_true", help="(the default action; kept for older commands)")
+    parser.add_argument("--labels", nargs="+", default=None, help="only these variants, in this order")
+    parser.add_argument("--name", default=None, help="figure and table file stem (default success / table)")
+    parser.add_argument("--max-cycles", type=int, default=None, help="cut runs to their first cycles")
     parser.add_argument("--metric", default="success_rate",
-                        help="with --aggregate: the metrics.csv column to plot (the table stays on test success)")
+                        help="the metrics.csv column to plot (the table stays on test success)")
     parser.add_argument("--out", type=Path, default=None,
-                        help="with --aggregate: folder for the figure and the table (required for several roots)")
+                        help="folder for the figure and the table (default: the root; required for several roots)")
     parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
                         help="copy these runs' metrics.csv and config.yaml to <root>/<task>-<goals>-<algo>-<protocol>-seed<k>/")
-    parser.add_argument("extra", nargs="*", help="overrides for every run (after --)")
     args = parser.parse_args(argv)
     if args.publish:
         for target in publish(args.publish, args.root[0]):
             print(target)
         return
-    if not args.aggregate and len(args.root) != 1:
-        parser.error("running a sweep takes one --root; several roots are only for --aggregate.")
-    if args.aggregate and len(args.root) > 1 and args.out is None:
-        parser.error("--aggregate over several roots needs --out, the folder for the figure and the table.")
-    if args.jobs < 1:
-        parser.error(f"--jobs must be at least 1, got {args.jobs}.")
-    root: Path = args.root[0]
-    if not args.aggregate:
-        variants = {name: ov.split() for name, ov in args.variant} if args.variant else {"her": ["algo=her"], "herdt": ["algo=herdt"]}
-        runs = plan_runs(root, args.tasks or ["FetchPush"], variants, args.seeds or [0, 1, 2], args.extra)
-        register_runs(root, runs)
-        with ThreadPoolExecutor(args.jobs) as pool:
-            for message in pool.map(lambda r: run_one(r, args.time_limit), runs):
-                print(message, flush=True)
+    if len(args.root) > 1 and args.out is None:
+        parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, seeds=args.seeds if args.aggregate else None,
-                    tasks=args.tasks if args.aggregate else None))
+                    metric=args.metric, seeds=args.seeds, tasks=args.tasks))
 
 
 if __name__ == "__main__":

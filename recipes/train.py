@@ -19,16 +19,21 @@ the figures.
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    _ROOT = str(Path(__file__).resolve().parent.parent)
+    sys.path.insert(0, _ROOT)
+    # a launcher's job (submitit locally or on SLURM) unpickles the run in a new interpreter,
+    # which inherits the environment: let it import `recipes` as this one does
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p)
 if __name__ == "__main__":
     # the command line is checked first: a bad setting is named before seconds of imports
     from recipes.config import cli_config
 
-    CLI_CONFIG = cli_config(sys.argv[1:])
+    cli_config(sys.argv[1:])
 
 import contextlib
 import dataclasses
@@ -61,9 +66,6 @@ from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.data import make_her_replay_buffer
 from torchrl_herdt.transforms.her import HERRelabelTransform
-
-# keep the output to what a user needs: not torchrl's INFO lines (storage initialised, ...)
-logging.getLogger("torchrl").setLevel(logging.WARNING)
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
 MOVED_DISTANCE = 0.05  # an episode "moved the object" when its achieved goal moved this far (metres)
@@ -258,13 +260,20 @@ def write_metrics(out_dir: Path, history: list[dict]) -> None:
 # --------------------------------------------------------------------------- training
 def train(cfg: Config) -> dict:
     """Runs (or resumes) one training run; returns its history and the trained components."""
+    # keep the output to what a user needs: not torchrl's INFO lines (storage initialised, ...);
+    # here rather than at import, so that a launcher's job process is quiet as well
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.set_num_threads(cfg.threads)
     task = get_task(cfg.task)  # an unknown task or goal distribution fails before anything is built
     task.check_goal_distribution(cfg.goal_distribution)
     out_dir = Path(cfg.out_dir or default_out_dir(cfg))
     out_dir.mkdir(parents=True, exist_ok=True)
     run_hash = config_hash(cfg)
-    ckpt = load_checkpoint(out_dir / "checkpoint.pt") if cfg.resume else None
+    # resume=auto continues a run that has a checkpoint and starts one that has none (a
+    # resubmitted sweep); resume=true insists on the checkpoint
+    has_checkpoint = (out_dir / "checkpoint.pt").exists()
+    resuming = cfg.resume is True or (cfg.resume == "auto" and has_checkpoint)
+    ckpt = load_checkpoint(out_dir / "checkpoint.pt") if resuming else None
     if ckpt is not None:
         if not isinstance(ckpt.get("config"), dict):
             raise CheckpointError(f"checkpoint {out_dir / 'checkpoint.pt'} holds no run configuration; it is not this recipe's.")
@@ -273,7 +282,7 @@ def train(cfg: Config) -> dict:
             raise CheckpointError(
                 f"checkpoint {out_dir / 'checkpoint.pt'} was written by another configuration: " + "; ".join(diffs)
             )
-    if not cfg.resume and (out_dir / "checkpoint.pt").exists():
+    if not resuming and has_checkpoint:
         raise FileExistsError(f"{out_dir} already holds a run; pass resume=true to continue it or pick another out_dir.")
     (out_dir / "config.yaml").write_text(_yaml(cfg))
     device = torch.device(cfg.device)
@@ -555,13 +564,36 @@ def report_interrupt(cfg: Config, argv: list[str]) -> None:
     )
 
 
-if __name__ == "__main__":
+def run_cli(cfg: Config) -> None:
+    """One run as the command line asked for it: a bad run folder or task is one line and exit
+    status 2, Ctrl-C says how to resume."""
     try:
-        train(CLI_CONFIG)
+        train(cfg)
     except (CheckpointError, FileExistsError, UnknownTaskError) as err:  # a task or run folder that cannot be used as asked
         exit_with_error(err)
     except BaseException as err:
         if not _caused_by_interrupt(err):
             raise
-        report_interrupt(CLI_CONFIG, sys.argv[1:])
+        report_interrupt(cfg, sys.argv[1:])
         raise SystemExit(130) from None
+
+
+if __name__ == "__main__":
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+
+    from recipes.config import HYDRA_CONFIG_NAME, config_from_hydra, register_hydra_configs
+
+    register_hydra_configs()
+
+    @hydra.main(version_base=None, config_path=None, config_name=HYDRA_CONFIG_NAME)
+    def main(composed) -> None:
+        # a multirun job's values are checked here, when the job starts
+        try:
+            cfg = config_from_hydra(composed)
+        except ValueError as err:
+            exit_with_error(err)
+        # hydra's folder for this run: out_dir, the default, or the multirun job's sub-folder
+        run_cli(dataclasses.replace(cfg, out_dir=HydraConfig.get().runtime.output_dir))
+
+    main()

@@ -1,15 +1,23 @@
-"""The multi-seed runner: plans a grid, runs it resumably, aggregates figures and a table."""
+"""Sweeps through hydra's launchers, and the aggregation of the runs they leave."""
 from __future__ import annotations
 
 import csv
-import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
+import yaml
 
 from recipes import sweep
 from tests.recipes.tiny_config import TINY
 
-pytestmark = pytest.mark.slow  # sweeps of training runs
+TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
+# a Point2D run of a few seconds per job (the task's override as a sweep job sees it)
+SWEEP_TINY = [a for a in TINY if not a.startswith(("cycles=", "herdt."))] + ["task=Point2D", "goal_distribution=interval"]
 
 
 def _cycles(out_dir):
@@ -17,57 +25,96 @@ def _cycles(out_dir):
         return [int(r["cycle"]) for r in csv.DictReader(f)]
 
 
-def test_sweep_runs_resumes_and_aggregates(tmp_path, capsys):
+def _rows(out_dir):
+    with open(out_dir / "metrics.csv") as f:
+        return [{k: v for k, v in r.items() if not k.endswith(("time_s", "wall_s"))} for r in csv.DictReader(f)]
+
+
+def _multirun(*args, cwd, timeout=600):
+    proc = subprocess.run([sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def _jobs(root):
+    return sorted(p.parent for p in root.glob("*/config.yaml"))
+
+
+@pytest.mark.slow
+def test_joblib_multirun_resumes_a_killed_sweep_and_aggregates(tmp_path, capsys):
     root = tmp_path / "sweep"
-    common = ["--root", str(root), "--tasks", "Point2D", "--seeds", "0", "--jobs", "2", "--"]
-    tiny = [a for a in TINY if not a.startswith("cycles=")] + ["goal_distribution=interval"]
-    sweep.main([*common, *tiny, "cycles=1"])
-    runs = json.loads((root / "sweep.json").read_text())["runs"]
-    assert sorted(r["label"] for r in runs) == ["her", "herdt"]
-    for label in ("her", "herdt"):
-        assert _cycles(root / f"Point2D-{label}-seed0") == [1]
-    # the same command with a larger budget continues each run from its checkpoint
-    sweep.main([*common, *tiny, "cycles=2"])
-    for label in ("her", "herdt"):
-        out = root / f"Point2D-{label}-seed0"
-        assert _cycles(out) == [1, 2]
-        assert "resume=true" in (out / "stdout.log").read_text()
+    args = ["algo=her,herdt", "seed=0", "cycles=4", f"out_dir={root}", "resume=auto",
+            "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+    # kill the whole sweep (launcher and both jobs) once a job has written its first checkpoint
+    proc = subprocess.Popen([sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.time() + 300
+    while not list(root.glob("*/checkpoint.pt")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(30)
+    before = {job.name: _rows(job) for job in _jobs(root) if (job / "metrics.csv").is_file()}
+    assert before, "no job got to its first checkpoint"
+    # resubmitting the same command continues every job from its checkpoint (a job that never
+    # wrote one starts) into the same folders, named by the job's overrides
+    _multirun(*args, cwd=tmp_path)
+    jobs = _jobs(root)
+    assert [j.name.split(",")[0] for j in jobs] == ["algo=her", "algo=herdt"]
+    for job in jobs:
+        assert _cycles(job) == [1, 2, 3, 4]
+        if job.name in before:  # the cycles finished before the kill are kept, not replayed
+            assert _rows(job)[: len(before[job.name])] == before[job.name]
     capsys.readouterr()
-    sweep.main(["--root", str(root), "--aggregate"])
+    sweep.main(["--root", str(root)])
     table = capsys.readouterr().out
-    assert (root / "success.png").stat().st_size > 0
-    rows = [line for line in table.splitlines() if line.startswith("| Point2D")]
-    assert [row.split(" | ")[1] for row in rows] == ["her", "herdt"]
-    assert all(row.startswith("| Point2D (interval) |") for row in rows)  # the goal distribution is named
-    assert all(row.split(" | ")[3] == "2" for row in rows)  # cycles run
-    assert (root / "table.md").read_text() == table.rstrip("\n") + "\n"
+    rows = [line.split(" | ") for line in table.splitlines() if line.startswith("| Point2D")]
+    assert [r[0] for r in rows] == ["| Point2D (interval)"] * 2  # the goal distribution is named
+    assert [r[1] for r in rows] == ["her-single", "herdt-single"] and [r[3] for r in rows] == ["4", "4"]
+    assert (root / "success.png").stat().st_size > 0 and (root / "table.md").read_text() == table.rstrip("\n") + "\n"
 
 
-def test_sweep_rejects_a_bad_override_before_running(tmp_path):
-    with pytest.raises(ValueError):
-        sweep.main(["--root", str(tmp_path / "s"), "--tasks", "Point2D", "--seeds", "0", "--", "cycels=3"])
-    assert not (tmp_path / "s" / "sweep.json").exists()
+@pytest.mark.slow
+def test_submitit_local_multirun_runs_each_job_in_its_own_process_and_resubmits(tmp_path):
+    root = tmp_path / "sweep"
+    common = ["seed=0,1", f"out_dir={root}", "resume=auto", "hydra/launcher=submitit_local"]
+    _multirun(*common, "cycles=1", cwd=tmp_path)
+    first = {job.name: _rows(job) for job in _jobs(root)}
+    assert len(first) == 2 and [("seed=0" in n, "seed=1" in n) for n in sorted(first)] == [(True, False), (False, True)]
+    _multirun(*common, "cycles=2", cwd=tmp_path)
+    for job in _jobs(root):
+        assert _cycles(job) == [1, 2] and _rows(job)[:1] == first[job.name]
+    # the two seeds' runs differ: each job got its own overrides
+    a, b = (_rows(job)[0] for job in _jobs(root))
+    assert a["loss_value"] != b["loss_value"]
 
 
-def _register(root, label):
-    for s in range(30):  # one at a time: many read-modify-writes to interleave with the other processes'
-        sweep.register_runs(root, [{"task": "T", "label": label, "seed": s, "out_dir": f"{root}/T-{label}-seed{s}", "args": []}])
+def test_multirun_checks_the_keys_before_launching_and_each_jobs_values_when_it_starts(tmp_path):
+    proc = subprocess.run([sys.executable, str(TRAIN), "--multirun", "cycels=1,2"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "did you mean 'cycles'" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs").exists()
 
 
-def test_sweeps_sharing_a_root_keep_each_others_runs(tmp_path):
-    import multiprocessing
+def _fake_runs(root, task, curves, **settings):
+    """Run folders (one seed per label) with the given success curves; each label is a run
+    whose config has ``algo`` = the label, or, for ``nK``, HERDT with ``herdt.n_recursive`` K."""
+    for label, curve in curves.items():
+        algo, extra = (label, {}) if label in ("her", "herdt") else ("herdt", {"herdt": {"n_recursive": int(label[1:])}})
+        out = root / f"{task}-{label}-seed0"
+        out.mkdir(parents=True)
+        lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
+        (out / "metrics.csv").write_text("\n".join(lines) + "\n")
+        config = {"task": task, "algo": algo, "seed": 0, "goal_distribution": "interval", "num_envs": 1,
+                  "herdt": {"n_recursive": 1}, **settings, **extra}
+        (out / "config.yaml").write_text(yaml.safe_dump(config))
 
-    ctx = multiprocessing.get_context("fork")  # the workers only touch files
-    procs = [ctx.Process(target=_register, args=(tmp_path, f"v{i}")) for i in range(4)]
-    for p in procs:
-        p.start()
-    for p in procs:
-        p.join(60)
-    assert all(p.exitcode == 0 for p in procs)
-    runs = json.loads((tmp_path / "sweep.json").read_text())["runs"]
-    assert sorted({r["label"] for r in runs}) == ["v0", "v1", "v2", "v3"] and len(runs) == 120
-    _register(tmp_path, "v0")  # registering again replaces, it does not duplicate
-    assert len(json.loads((tmp_path / "sweep.json").read_text())["runs"]) == 120
+
+def test_labels_are_the_protocol_and_the_settings_that_vary(tmp_path):
+    _fake_runs(tmp_path, "FetchPush", {"her": [0.0], "herdt": [0.1], "n2": [0.2]})
+    labels = sorted(r["label"] for r in sweep.discover_runs(tmp_path))
+    # the HER run has no curriculum settings; the two HERDT runs differ in n_recursive
+    assert labels == ["her-single", "herdt-single,herdt.n_recursive=1", "herdt-single,herdt.n_recursive=2"]
 
 
 def test_cycles_to_level_is_a_censored_median():
@@ -85,26 +132,15 @@ def test_cycles_to_level_is_a_censored_median():
     assert sweep._median_or_miss([sweep.first_cycle_at(old_run, 0.5)], 2, 3, digits=0) == "-"
 
 
-def _fake_sweep(root, task, curves):
-    """A sweep root whose runs (one seed per label) have the given success curves."""
-    runs = []
-    for label, curve in curves.items():
-        out = root / f"{task}-{label}-seed0"
-        out.mkdir(parents=True)
-        lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
-        (out / "metrics.csv").write_text("\n".join(lines) + "\n")
-        runs.append({"task": task, "label": label, "seed": 0, "out_dir": str(out), "args": []})
-    (root / "sweep.json").write_text(json.dumps({"runs": runs}))
-
-
 def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
     root = tmp_path / "abl"
-    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95], "n2": [0.0, 0.2, 0.5], "her": [0.0, 0.0, 0.0]})
-    table = sweep.aggregate(root, labels=["n2", "herdt"], name="fig7", max_cycles=2)
+    _fake_runs(root, "FetchPush", {"n1": [0.1, 0.6, 0.95], "n2": [0.0, 0.2, 0.5], "her": [0.0, 0.0, 0.0]})
+    n1, n2 = "herdt-single,herdt.n_recursive=1", "herdt-single,herdt.n_recursive=2"
+    table = sweep.aggregate(root, labels=[n2, n1], name="fig7", max_cycles=2)
     rows = [row.split(" | ") for row in table.splitlines() if row.startswith("| FetchPush")]
-    assert [r[1] for r in rows] == ["n2", "herdt"]
+    assert [r[1] for r in rows] == [n2, n1]
     assert [r[3] for r in rows] == ["2", "2"]
-    assert rows[1][5:7] == ["2", "not reached in 2"]  # herdt: 0.5 at cycle 2, 0.9 only at cycle 3 (cut)
+    assert rows[1][5:7] == ["2", "not reached in 2"]  # n1: 0.5 at cycle 2, 0.9 only at cycle 3 (cut)
     assert (root / "fig7.png").exists() and (root / "fig7.md").read_text() == table
     with pytest.raises(ValueError, match="no runs labelled"):
         sweep.aggregate(root, labels=["n3"])
@@ -112,12 +148,12 @@ def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
 
 def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
     root = tmp_path / "abl"
-    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6]})
-    runs = json.loads((root / "sweep.json").read_text())["runs"]
-    seed1 = dict(runs[0], seed=1, out_dir=str(root / "FetchPush-herdt-seed1"))
-    (root / "FetchPush-herdt-seed1").mkdir()
-    (root / "FetchPush-herdt-seed1" / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,2500,1.0\n")
-    (root / "sweep.json").write_text(json.dumps({"runs": runs + [seed1]}))
+    _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6]})
+    seed1 = root / "FetchPush-herdt-seed1"
+    seed1.mkdir()
+    (seed1 / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,2500,1.0\n")
+    config = yaml.safe_load((root / "FetchPush-herdt-seed0" / "config.yaml").read_text())
+    (seed1 / "config.yaml").write_text(yaml.safe_dump({**config, "seed": 1}))
     seeds_and_final = lambda table: [r.split(" | ")[2:5] for r in table.splitlines() if r.startswith("| FetchPush")]
     assert seeds_and_final(sweep.aggregate(root)) == [["2", "1", "0.55"]]  # both seeds, cut to 1 cycle
     assert seeds_and_final(sweep.aggregate(root, seeds=[0])) == [["1", "2", "0.60"]]
@@ -125,28 +161,25 @@ def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
 
 def test_aggregate_keeps_only_the_requested_tasks(tmp_path, monkeypatch):
     root = tmp_path / "mixed"
-    _fake_sweep(root, "FetchPush", {"her": [0.0, 0.1]})
-    push = json.loads((root / "sweep.json").read_text())["runs"]
-    _fake_sweep(root, "FetchSlide", {"her": [0.2, 0.3]})  # rewrites sweep.json with Slide alone
-    slide = json.loads((root / "sweep.json").read_text())["runs"]
-    (root / "sweep.json").write_text(json.dumps({"runs": push + slide}))
+    _fake_runs(root, "FetchPush", {"her": [0.0, 0.1]})
+    _fake_runs(root, "FetchSlide", {"her": [0.2, 0.3]})
     drawn = {}
     monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves))
     tasks = lambda table: [r.split(" | ")[0] for r in table.splitlines() if r.startswith("| Fetch")]
-    assert tasks(sweep.aggregate(root)) == ["| FetchPush", "| FetchSlide"]
-    assert tasks(sweep.aggregate(root, tasks=["FetchSlide"])) == ["| FetchSlide"]
-    assert list(drawn["curves"]) == ["FetchSlide"]  # one panel
+    assert tasks(sweep.aggregate(root)) == ["| FetchPush (interval)", "| FetchSlide (interval)"]
+    assert tasks(sweep.aggregate(root, tasks=["FetchSlide"])) == ["| FetchSlide (interval)"]
+    assert list(drawn["curves"]) == ["FetchSlide (interval)"]  # one panel
     with pytest.raises(ValueError, match="no runs of \\['FetchReach'\\]"):
         sweep.aggregate(root, tasks=["FetchReach"])
 
 
 def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_path, monkeypatch):
     root = tmp_path / "abl"
-    _fake_sweep(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
+    _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
     drawn = {}
     monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves, **kw))
     table = sweep.aggregate(root, metric="env_steps", name="steps")
-    assert drawn["curves"] == {"FetchPush": {"herdt": [[2500.0, 5000.0, 7500.0]]}}
+    assert drawn["curves"] == {"FetchPush (interval)": {"herdt-single": [[2500.0, 5000.0, 7500.0]]}}
     assert drawn["ylim"] is None and drawn["ylabel"] == "env_steps"  # not a rate: the axis follows the data
     assert table.splitlines()[2].split(" | ")[4] == "0.95"  # final test success, whatever the figure shows
     sweep.aggregate(root, metric="success_rate")
@@ -156,20 +189,21 @@ def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_
 
 
 def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
-    _fake_sweep(tmp_path / "push", "FetchPush", {"her": [0.0, 0.1], "herdt": [0.2, 0.9]})
-    _fake_sweep(tmp_path / "reach", "FetchReach", {"her": [0.5, 1.0], "herdt": [0.9, 1.0]})
+    _fake_runs(tmp_path / "push", "FetchPush", {"her": [0.0, 0.1], "herdt": [0.2, 0.9]})
+    _fake_runs(tmp_path / "reach", "FetchReach", {"her": [0.5, 1.0], "herdt": [0.9, 1.0]})
     out = tmp_path / "all"
-    sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach"), "--aggregate", "--out", str(out), "--name", "fig6"])
+    sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach"), "--out", str(out), "--name", "fig6"])
     rows = [r.split(" | ")[:2] for r in capsys.readouterr().out.splitlines() if r.startswith("| Fetch")]
-    assert rows == [["| FetchPush", "her"], ["| FetchPush", "herdt"], ["| FetchReach", "her"], ["| FetchReach", "herdt"]]
+    assert rows == [["| FetchPush (interval)", "her-single"], ["| FetchPush (interval)", "herdt-single"],
+                    ["| FetchReach (interval)", "her-single"], ["| FetchReach (interval)", "herdt-single"]]
     assert (out / "fig6.png").stat().st_size > 0 and (out / "fig6.md").is_file()
     assert not (tmp_path / "push" / "fig6.md").exists()  # nothing written into the sweeps themselves
     with pytest.raises(ValueError, match="needs `out`"):
         sweep.aggregate([tmp_path / "push", tmp_path / "reach"])
-    with pytest.raises(FileNotFoundError, match="no sweep.json and no run folders"):
+    with pytest.raises(FileNotFoundError, match="no run folders"):
         sweep.aggregate([tmp_path / "push", tmp_path], out=out)
-    with pytest.raises(SystemExit):  # a sweep runs in one root
-        sweep.main(["--root", str(tmp_path / "a"), str(tmp_path / "b"), "--tasks", "Point2D"])
+    with pytest.raises(SystemExit):  # several roots need --out
+        sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach")])
 
 
 def test_panels_name_the_goal_distribution_and_a_non_uniform_replay():
@@ -194,15 +228,19 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
 
 
-def test_published_runs_aggregate_without_a_sweep_index(tmp_path, capsys):
-    runs = tmp_path / "runs"
-    common = ["--root", str(runs), "--tasks", "Point2D", "--seeds", "0", "--variant", "her", "algo=her", "--"]
-    sweep.main([*common, *TINY, "goal_distribution=interval", "num_envs=2", "episodes_per_cycle=2"])
+@pytest.mark.slow
+def test_published_runs_aggregate_from_the_committed_files_alone(tmp_path, capsys):
+    from recipes.config import parse_config
+    from recipes.train import train
+
+    run = tmp_path / "runs" / "Point2D-her-seed0"
+    train(parse_config([*TINY, "task=Point2D", "goal_distribution=interval", "num_envs=2", "episodes_per_cycle=2",
+                        f"out_dir={run}"]))
     learning = tmp_path / "learning"
-    sweep.main(["--root", str(learning), "--publish", str(runs / "Point2D-her-seed0")])
+    sweep.main(["--root", str(learning), "--publish", str(run)])
     published = learning / "Point2D-interval-her-workers2-seed0"
     assert sorted(p.name for p in published.iterdir()) == ["config.yaml", "metrics.csv"]
-    assert published.joinpath("metrics.csv").read_text() == (runs / "Point2D-her-seed0" / "metrics.csv").read_text()
+    assert published.joinpath("metrics.csv").read_text() == (run / "metrics.csv").read_text()
     capsys.readouterr()
     table = sweep.aggregate(learning, out=tmp_path / "figures", name="point")
     rows = [r.split(" | ")[:3] for r in table.splitlines() if r.startswith("| Point2D")]
@@ -215,7 +253,7 @@ def test_published_runs_aggregate_without_a_sweep_index(tmp_path, capsys):
 def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
     nan = float("nan")
     root = tmp_path / "sparse"
-    _fake_sweep(root, "FetchPush", {"her": [nan, 0.2, nan, 0.6, nan]})
+    _fake_runs(root, "FetchPush", {"her": [nan, 0.2, nan, 0.6, nan]})
     drawn = {}
     monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves))
     row = [r.split(" | ") for r in sweep.aggregate(root).splitlines() if r.startswith("| FetchPush")][0]
@@ -225,9 +263,3 @@ def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
     monkeypatch.undo()
     sweep.aggregate(root, name="drawn")
     assert (root / "drawn.png").stat().st_size > 0
-
-
-def test_jobs_must_be_positive(tmp_path):
-    with pytest.raises(SystemExit):
-        sweep.main(["--root", str(tmp_path / "s"), "--jobs", "0", "--tasks", "Point2D"])
-    assert not (tmp_path / "s").exists()

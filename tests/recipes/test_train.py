@@ -403,7 +403,10 @@ def _interrupt_when(tmp_path, ready, *args):
     from pathlib import Path
 
     train_py = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
-    proc = subprocess.Popen([sys.executable, str(train_py), *args], stderr=subprocess.PIPE, text=True)
+    # the child starts with Ctrl-C's default action even when the test runner ignores it (a
+    # background job of a non-interactive shell does, and Python then raises no KeyboardInterrupt)
+    proc = subprocess.Popen([sys.executable, str(train_py), *args], stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not ready() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)

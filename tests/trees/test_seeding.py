@@ -61,3 +61,12 @@ def test_bracket_share_needs_a_threshold_per_cell():
     with pytest.raises(ValueError, match="num_constants"):
         evolve_trees(torch.zeros(1, 2, dtype=torch.long), torch.ones(1, 2, dtype=torch.long),
                      config=EvolutionConfig(bracket_share=0.5, cells=30, num_constants=20))
+
+
+def test_grids_larger_than_twenty_cells_get_a_constant_per_cell():
+    # the default num_constants follows the grid, so bracket seeding works on a 30-cell grid
+    # and the seeded tree can stop at a target beyond the paper's constants 0..19
+    cfg = EvolutionConfig(cells=30, population_size=10, generations=5)
+    assert cfg.num_constants == 30
+    result = evolve_trees(torch.tensor([[2, 3]]), torch.tensor([[27, 24]]), config=cfg, seed=0)
+    assert result.reached.tolist() == [True]

@@ -47,7 +47,9 @@ class EvolutionConfig:
         reward (str): ``"negative_distance"`` (``-||s - g||``, the default, measured best) or
             ``"inverse_distance"`` (Eq. 5 as the paper writes it).
         cells (int): grid cells per dimension. Default 20.
-        num_constants (int): grammar constants ``0..num_constants-1``. Default 20.
+        num_constants (int | None): grammar constants ``0..num_constants-1``; ``None`` (the
+            default): one per cell, ``cells`` (the paper's 20 for its 20-cell grid), so a
+            condition can name every cell of any grid.
         capacity (int | None): maximum internal nodes; ``None``: the most a genotype can encode.
         early_stop (str): ``"greedy"``: a pair stops once an evaluated tree whose
             leaves are set to ``argmax Q`` walks deterministically to the target with the
@@ -70,8 +72,10 @@ class EvolutionConfig:
 
     Examples:
         >>> cfg = EvolutionConfig(population_size=10, generations=5, reward="negative_distance")
-        >>> cfg.population_size, cfg.tournament_size
-        (10, 2)
+        >>> cfg.population_size, cfg.tournament_size, cfg.num_constants
+        (10, 2, 20)
+        >>> EvolutionConfig(cells=30).num_constants  # a constant for every cell
+        30
         >>> EvolutionConfig(crossover_prob=1.5)
         Traceback (most recent call last):
             ...
@@ -93,7 +97,7 @@ class EvolutionConfig:
     q_init: tuple = (-10.0, 10.0)
     reward: str = DEFAULT_GRID_REWARD
     cells: int = 20
-    num_constants: int = 20
+    num_constants: int | None = None
     capacity: int | None = None
     early_stop: str = "shortest"
     racing: bool = True
@@ -108,6 +112,8 @@ class EvolutionConfig:
             if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
                 raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}.")
 
+        if self.num_constants is None:
+            object.__setattr__(self, "num_constants", self.cells)  # frozen: resolved once, here
         for name in ("population_size", "genotype_length", "codon_max", "tournament_size", "episodes",
                      "cells", "num_constants"):
             positive_int(name)
