@@ -108,6 +108,21 @@ class Config:
     test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each tested cycle")
     test_every: int = setting(1, "test after every k-th cycle and the last (untested cycles log success_rate nan)")
     num_envs: int = setting(1, "episodes played side by side per round in one batched env")
+    # where those episodes are played; every round waits for all of them, so the protocol (and
+    # the learning curve, up to the exploration's random streams) is the same whichever is used
+    collector: str = setting(
+        "single",
+        "who steps the training envs: single (this process), multiprocess (collector_workers processes on "
+        "this machine) or distributed (collector_workers torch.distributed nodes started by collector_launcher), "
+        "each stepping num_envs / collector_workers envs; algo=her only",
+        choices=("single", "multiprocess", "distributed"),
+    )
+    collector_workers: int = setting(2, "processes or nodes of collector=multiprocess|distributed")
+    collector_launcher: str = setting(
+        "mp", "collector=distributed: mp (processes on this machine) or submitit (SLURM jobs)", choices=("mp", "submitit")
+    )
+    collector_slurm_partition: str = setting("cpu", "collector_launcher=submitit: the SLURM partition of the collector jobs")
+    collector_slurm_timeout_min: int = setting(720, "collector_launcher=submitit: the collector jobs' time limit (minutes)")
     # DDPG + HER, the HER paper's values
     buffer_size: int = setting(1_000_000, "replay capacity in transitions")
     gamma: float = setting(0.98, "discount")
@@ -412,6 +427,17 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
+    if cfg.collector != "single":
+        if cfg.collector_workers < 1 or cfg.num_envs % cfg.collector_workers:
+            raise ValueError(
+                f"collector={cfg.collector} splits num_envs ({cfg.num_envs}) evenly among collector_workers "
+                f"({cfg.collector_workers}): make num_envs a multiple of it."
+            )
+        if cfg.algo == "herdt":
+            # the tracks' positions and the critic behind the feedback live in the learner
+            raise ValueError(f"collector={cfg.collector} runs algo=her only: HERDT's curriculum steps with the env in this process (collector=single).")
+        if cfg.collector == "distributed" and cfg.collector_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
+            raise ValueError("collector_launcher=submitit needs the submitit package: pip install -e '.[launchers]'.")
     if cfg.logger in ("tensorboard", "wandb") and importlib.util.find_spec(cfg.logger) is None:
         raise ValueError(f"logger={cfg.logger} needs the {cfg.logger} package: pip install -e '.[{cfg.logger}]'.")
     h = cfg.herdt
@@ -426,7 +452,11 @@ def validate_config(cfg: Config) -> None:
 RESUME_MODES = (False, True, "auto")
 
 # Settings that may change between a run and its resumption without changing its results.
-_RESUMABLE = ("resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads")
+_RESUMABLE = (
+    "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads",
+    # where the distributed collector's nodes run, not what they play
+    "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min",
+)
 
 
 def run_defining_settings(d: dict[str, Any]) -> dict[str, Any]:

@@ -80,6 +80,9 @@ _LEVER_WORDS = {
     ("init", "xavier"): "xavier",
     ("clip_placement", "bootstrap"): "bootclip",
     ("replay_priority", "energy"): "energy",
+    # where the rounds are played (the protocol is the same; the exploration streams are not)
+    ("collector", "multiprocess"): "multiprocess",
+    ("collector", "distributed"): "distributed",
 }
 
 

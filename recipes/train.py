@@ -37,11 +37,13 @@ if __name__ == "__main__":
 
 import contextlib
 import dataclasses
+import functools
 import json
 import logging
 import random
 import shutil
 import signal
+import socket
 import textwrap
 import threading
 import time
@@ -76,6 +78,104 @@ def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBa
     """The task's environment from the task registry; with ``num_envs > 1`` one batched env
     of that many copies."""
     return get_task(task).make(goal_distribution, num_envs=num_envs)
+
+
+def make_worker_env(task: str, goal_distribution: str, num_envs: int, seed: int) -> EnvBase:
+    """A collector worker's envs, built in the worker's process and seeded there, with the
+    worker's torch generator (its exploration's random actions and noise).
+
+    Seeding here rather than through the collector's ``set_seed``: TorchRL 0.14's
+    ``DistributedCollector.set_seed`` fails on its workers (it parses the seed from a list).
+    """
+    torch.manual_seed(seed)
+    env = make_base_env(task, goal_distribution, num_envs=num_envs)
+    env.set_seed(seed)
+    return env
+
+
+def make_collector(
+    cfg: Config, train_env: EnvBase | None, policy, *, frames_per_batch: int, init_random_frames: int, seed: int, device
+):
+    """TorchRL's collector for ``cfg.collector``, yielding one round: ``num_envs`` whole episodes.
+
+    ``single`` steps ``train_env`` in this process. ``multiprocess`` (``MultiSyncCollector``)
+    and ``distributed`` (``DistributedCollector``, torch.distributed over TCP; its nodes are
+    processes here or SLURM jobs) each give ``collector_workers`` workers ``num_envs /
+    collector_workers`` envs; worker ``i``'s envs get the seeds a single batched env's copies
+    ``i * n ...`` would get, so the first episodes are the single collector's. Both wait for
+    every worker before yielding (``sync``), and the learner sends the weights before the next
+    round (:func:`train`), so each round is played by the policy of the round's updates.
+    """
+    common = dict(frames_per_batch=frames_per_batch, init_random_frames=init_random_frames)
+    if cfg.collector == "single":
+        return Collector(
+            train_env,
+            policy,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+            # naming every device lets the collector skip casting the step's tensordict to the
+            # env's device (a no-op copy on CPU; 0.13 ms per step with GymGoalEnv:
+            # benchmarks/bench_collector_step.py in benchmarks/RESULTS.md)
+            env_device=train_env.device,
+            policy_device=device,
+            storing_device=train_env.device,
+            **common,
+        )
+    per_worker = cfg.num_envs // cfg.collector_workers
+    envs = [
+        functools.partial(make_worker_env, cfg.task, cfg.goal_distribution, per_worker, seed + i * per_worker)
+        for i in range(cfg.collector_workers)
+    ]
+    if cfg.collector == "multiprocess":
+        from torchrl.collectors import MultiSyncCollector
+
+        return MultiSyncCollector(
+            envs, policy, total_frames=-1, cat_results="stack", device="cpu", auto_register_policy_transforms=False, **common
+        )
+    from torchrl.collectors.distributed import DistributedCollector
+
+    return DistributedCollector(
+        envs,
+        policy,
+        # TorchRL 0.14's DistributedCollector reads total_frames=-1 as "no frames" (it stops at once)
+        total_frames=frames_per_batch * 10**12,
+        sync=True,
+        launcher=cfg.collector_launcher,
+        collector_class="single",
+        collector_kwargs={"auto_register_policy_transforms": False},
+        # a port of its own: two runs on one machine (a local multirun) must not meet on the default
+        tcp_port=free_tcp_port(),
+        # one core per node: a node's envs step as one batched env in one process (TorchRL's
+        # defaults ask for 32 cores and 10 minutes)
+        slurm_kwargs={
+            "slurm_partition": cfg.collector_slurm_partition,
+            "timeout_min": cfg.collector_slurm_timeout_min,
+            "slurm_cpus_per_task": 1,
+            "slurm_gpus_per_node": 0,
+        },
+        device="cpu",
+        **common,
+    )
+
+
+def free_tcp_port() -> int:
+    """A TCP port no process listens on now (the distributed collector's rendezvous)."""
+    with socket.socket() as s:
+        s.bind(("", 0))
+        return s.getsockname()[1]
+
+
+def next_round(collected, collector, cfg: Config, episode_length: int) -> TensorDictBase:
+    """The next round's episodes, ``[num_envs, T]`` whichever the collector (the workers'
+    batches stacked); worker processes first get the live weights, normaliser statistics
+    included, so that they play the round with the policy of the last updates."""
+    if cfg.collector == "single":
+        return next(collected)  # the collector holds the live policy itself
+    # TorchRL 0.14 already shares CPU weights with its worker processes and has the distributed
+    # collector send them after every batch; the explicit call is the collectors' documented
+    # contract, and covers what is not shared (a policy on a GPU)
+    collector.update_policy_weights_()
+    return next(collected).reshape(cfg.num_envs, episode_length)
 
 
 # --------------------------------------------------------------------------- logging
@@ -317,8 +417,10 @@ def train(cfg: Config) -> dict:
     # environments: the curriculum (HERDT) sits on the training env only. With num_envs > 1
     # the copies step in this process as one batched env (the workers-equivalent protocol:
     # num_envs episodes side by side per round, then the round's updates)
-    train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
-    train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
+    train_env = None  # collector=multiprocess|distributed: the workers build their own
+    if cfg.collector == "single":
+        train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
+        train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
     # one batched env for the test episodes: a policy call and a TorchRL step per time step
     # serve TEST_BATCH episodes at once
     test_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
@@ -341,19 +443,10 @@ def train(cfg: Config) -> dict:
         # random-action warm-up episodes run on the env's own goals: the curriculum starts
         # with the first training episode, not with a critic that has never been trained
         curriculum.freeze()
-    collector = Collector(
-        train_env,
-        HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std),
-        frames_per_batch=frames_per_batch,
-        total_frames=-1,
-        init_random_frames=warmup_left,
-        auto_register_policy_transforms=False,
-        # naming every device lets the collector skip casting the step's tensordict to the
-        # env's device (a no-op copy on CPU; 0.13 ms per step with GymGoalEnv:
-        # benchmarks/bench_collector_step.py in benchmarks/RESULTS.md)
-        env_device=train_env.device,
-        policy_device=device,
-        storing_device=train_env.device,
+    exploration = HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
+    collector = make_collector(
+        cfg, train_env, exploration, frames_per_batch=frames_per_batch, init_random_frames=warmup_left,
+        seed=episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0), device=device,
     )
     collected = iter(collector)
 
@@ -382,7 +475,7 @@ def train(cfg: Config) -> dict:
         set_rng_state(ckpt["rng"])
     elif warmup_left:
         while env_steps < cfg.warmup_steps:
-            batch = next(collected)
+            batch = next_round(collected, collector, cfg, task.episode_length)
             env_steps += batch.numel()
             store(batch, rb, normalizer, cfg.normalizer_feed)
     if curriculum is not None:
@@ -397,7 +490,7 @@ def train(cfg: Config) -> dict:
         t0 = time.perf_counter()
         losses, train_success, moved, towards = [], [], [], []
         for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
-            batch = next(collected)
+            batch = next_round(collected, collector, cfg, task.episode_length)
             env_steps += batch.numel()
             # success at the episode's last step, on the goal it was trained for (the
             # curriculum goal under HERDT), and the leading indicators of a run that does not

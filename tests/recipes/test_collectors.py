@@ -1,0 +1,99 @@
+"""Collection spread over worker processes (``collector=multiprocess|distributed``): the rounds
+the learner receives are the single-process collector's."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from recipes.config import parse_config
+from recipes.train import episode_seed, make_base_env, make_collector, next_round, train
+from tests.recipes.tiny_config import TINY
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+from torchrl_herdt.modules.exploration import HERExploration
+
+pytestmark = pytest.mark.slow
+
+EPISODE = 50
+
+
+def _rounds(collector_kind, actor, normalizer, num_envs=4, launcher="mp"):
+    """Two rounds of FetchReach episodes by a noiseless policy; between them the actor's
+    weights and the normaliser's statistics change, as after a round's updates."""
+    cfg = parse_config(["task=FetchReach", f"num_envs={num_envs}", "episodes_per_cycle=48", f"collector={collector_kind}", "collector_workers=2",
+                       f"collector_launcher={launcher}"])
+    seed = episode_seed(cfg, 0, 0)
+    env = None
+    if collector_kind == "single":
+        env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=num_envs)
+        env.set_seed(seed)
+    policy = HERExploration(actor, random_action_prob=0.0, noise_std=0.0)
+    collector = make_collector(cfg, env, policy, frames_per_batch=num_envs * EPISODE, init_random_frames=0, seed=seed, device="cpu")
+    try:
+        collected = iter(collector)
+        first = next_round(collected, collector, cfg, EPISODE)
+        torch.manual_seed(1)
+        with torch.no_grad():
+            for p in actor.parameters():
+                p.add_(0.1 * torch.randn_like(p))
+        normalizer.update(first.reshape(-1))
+        second = next_round(collected, collector, cfg, EPISODE)
+    finally:
+        collector.shutdown()
+    return first, second
+
+
+@pytest.fixture
+def networks():
+    def build():
+        torch.manual_seed(0)
+        return make_ddpg_actor_critic(10, 3, 4, hidden_sizes=(32, 32))
+
+    return build
+
+
+@pytest.mark.fetch
+@pytest.mark.parametrize("kind, launcher", [("multiprocess", "mp"), ("distributed", "mp"), ("distributed", "submitit")])
+def test_worker_rounds_are_the_single_collectors_rounds(networks, kind, launcher, tmp_path, monkeypatch):
+    # submitit starts the nodes as SLURM jobs where there is SLURM, as local processes here;
+    # TorchRL has it keep their logs in ./log_test. Its jobs are new interpreters that import
+    # the env factory from `recipes`, as `python recipes/train.py` lets them (PYTHONPATH)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[2]))
+    actor, _, normalizer = networks()
+    expected = _rounds("single", actor, normalizer)
+    actor, _, normalizer = networks()
+    got = _rounds(kind, actor, normalizer, launcher=launcher)
+    for want, have in zip(expected, got):
+        assert have.batch_size == want.batch_size == torch.Size([4, EPISODE])
+        assert set(have.keys(True, True)) == set(want.keys(True, True))
+        # worker i's envs carry the seeds of the batched env's copies i*2, i*2+1, and every
+        # worker plays the second round with the changed weights and normaliser statistics
+        for key in want.keys(True, True):
+            if key != ("collector", "traj_ids"):  # numbered per worker
+                torch.testing.assert_close(have[key], want[key], msg=lambda m: f"{key}: {m}")
+
+
+def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path):
+    out = tmp_path / "run"
+    common = ["task=Point2D", "algo=her", "num_envs=2", "collector=multiprocess", *TINY, f"out_dir={out}"]
+    first = train(parse_config([*common, "cycles=1"]))
+    # 100 warm-up steps = one round of 2 episodes, then 2 episodes per cycle: the single path's count
+    assert [row["env_steps"] for row in first["history"]] == [200]
+    resumed = train(parse_config([*common, "cycles=2", "resume=true"]))
+    assert [row["cycle"] for row in resumed["history"]] == [1, 2]
+    assert resumed["history"][0] == first["history"][0]
+    assert resumed["history"][1]["env_steps"] == 300
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["algo=herdt", "collector=multiprocess", "num_envs=2"], "algo=her only"),
+        (["collector=distributed", "num_envs=2", "collector_workers=3"], "multiple of it"),
+    ],
+)
+def test_worker_collectors_refuse_what_they_cannot_run(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        parse_config(overrides)
