@@ -118,6 +118,13 @@ class Config:
         choices=("single", "multiprocess", "distributed"),
     )
     collector_workers: int = setting(2, "processes or nodes of collector=multiprocess|distributed")
+    collection: str = setting(
+        "sync",
+        "sync (each round is played by the policy of the last updates) or async (one process beside the "
+        "learner plays the next round while the learner trains on the last: collection and updates overlap, "
+        "the policy lags by at most one round); async needs collector=single and algo=her",
+        choices=("sync", "async"),
+    )
     collector_launcher: str = setting(
         "mp", "collector=distributed: mp (processes on this machine) or submitit (SLURM jobs)", choices=("mp", "submitit")
     )
@@ -427,6 +434,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
+    if cfg.collection == "async":
+        if cfg.collector != "single":
+            raise ValueError(f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}.")
+        if cfg.algo == "herdt":
+            raise ValueError("collection=async runs algo=her only: HERDT's curriculum steps with the env in this process (collection=sync).")
     if cfg.collector != "single":
         if cfg.collector_workers < 1 or cfg.num_envs % cfg.collector_workers:
             raise ValueError(

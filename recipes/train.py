@@ -104,9 +104,19 @@ def make_collector(
     collector_workers`` envs; worker ``i``'s envs get the seeds a single batched env's copies
     ``i * n ...`` would get, so the first episodes are the single collector's. Both wait for
     every worker before yielding (``sync``), and the learner sends the weights before the next
-    round (:func:`train`), so each round is played by the policy of the round's updates.
+    round (:func:`next_round`), so each round is played by the policy of the last updates.
     """
     common = dict(frames_per_batch=frames_per_batch, init_random_frames=init_random_frames)
+    if cfg.collection == "async":
+        from torchrl.collectors import AsyncCollector
+
+        # the worker starts the next round as soon as it has handed over the last one; the
+        # learner's weight updates reach it through shared memory while it plays
+        env = functools.partial(make_worker_env, cfg.task, cfg.goal_distribution, cfg.num_envs, seed)
+        return AsyncCollector(
+            env, policy, total_frames=-1, device="cpu", auto_register_policy_transforms=False,
+            num_threads=cfg.threads, **common,
+        )
     if cfg.collector == "single":
         return Collector(
             train_env,
@@ -130,7 +140,9 @@ def make_collector(
         from torchrl.collectors import MultiSyncCollector
 
         return MultiSyncCollector(
-            envs, policy, total_frames=-1, cat_results="stack", device="cpu", auto_register_policy_transforms=False, **common
+            envs, policy, total_frames=-1, cat_results="stack", device="cpu", auto_register_policy_transforms=False,
+            # the learner keeps its threads (TorchRL would give it those the workers leave)
+            num_threads=cfg.threads, **common,
         )
     from torchrl.collectors.distributed import DistributedCollector
 
@@ -169,7 +181,7 @@ def next_round(collected, collector, cfg: Config, episode_length: int) -> Tensor
     """The next round's episodes, ``[num_envs, T]`` whichever the collector (the workers'
     batches stacked); worker processes first get the live weights, normaliser statistics
     included, so that they play the round with the policy of the last updates."""
-    if cfg.collector == "single":
+    if cfg.collector == "single" and cfg.collection == "sync":
         return next(collected)  # the collector holds the live policy itself
     # TorchRL 0.14 already shares CPU weights with its worker processes and has the distributed
     # collector send them after every batch; the explicit call is the collectors' documented
@@ -417,8 +429,8 @@ def train(cfg: Config) -> dict:
     # environments: the curriculum (HERDT) sits on the training env only. With num_envs > 1
     # the copies step in this process as one batched env (the workers-equivalent protocol:
     # num_envs episodes side by side per round, then the round's updates)
-    train_env = None  # collector=multiprocess|distributed: the workers build their own
-    if cfg.collector == "single":
+    train_env = None  # collector=multiprocess|distributed, collection=async: the workers build their own
+    if cfg.collector == "single" and cfg.collection == "sync":
         train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
         train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
     # one batched env for the test episodes: a policy call and a TorchRL step per time step

@@ -1,5 +1,6 @@
 """Collection spread over worker processes (``collector=multiprocess|distributed``): the rounds
-the learner receives are the single-process collector's."""
+the learner receives are the single-process collector's; ``collection=async`` overlaps them with
+the updates."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,14 +19,14 @@ pytestmark = pytest.mark.slow
 EPISODE = 50
 
 
-def _rounds(collector_kind, actor, normalizer, num_envs=4, launcher="mp"):
+def _rounds(collector_kind, actor, normalizer, num_envs=4, launcher="mp", collection="sync"):
     """Two rounds of FetchReach episodes by a noiseless policy; between them the actor's
     weights and the normaliser's statistics change, as after a round's updates."""
     cfg = parse_config(["task=FetchReach", f"num_envs={num_envs}", "episodes_per_cycle=48", f"collector={collector_kind}", "collector_workers=2",
-                       f"collector_launcher={launcher}"])
+                       f"collector_launcher={launcher}", f"collection={collection}"])
     seed = episode_seed(cfg, 0, 0)
     env = None
-    if collector_kind == "single":
+    if collector_kind == "single" and collection == "sync":
         env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=num_envs)
         env.set_seed(seed)
     policy = HERExploration(actor, random_action_prob=0.0, noise_std=0.0)
@@ -75,9 +76,10 @@ def test_worker_rounds_are_the_single_collectors_rounds(networks, kind, launcher
                 torch.testing.assert_close(have[key], want[key], msg=lambda m: f"{key}: {m}")
 
 
-def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path):
+@pytest.mark.parametrize("collection", [["collector=multiprocess"], ["collection=async"]])
+def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path, collection):
     out = tmp_path / "run"
-    common = ["task=Point2D", "algo=her", "num_envs=2", "collector=multiprocess", *TINY, f"out_dir={out}"]
+    common = ["task=Point2D", "algo=her", "num_envs=2", *collection, *TINY, f"out_dir={out}"]
     first = train(parse_config([*common, "cycles=1"]))
     # 100 warm-up steps = one round of 2 episodes, then 2 episodes per cycle: the single path's count
     assert [row["env_steps"] for row in first["history"]] == [200]
@@ -92,8 +94,24 @@ def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path):
     [
         (["algo=herdt", "collector=multiprocess", "num_envs=2"], "algo=her only"),
         (["collector=distributed", "num_envs=2", "collector_workers=3"], "multiple of it"),
+        (["collection=async", "collector=multiprocess", "num_envs=2"], "needs collector=single"),
+        (["collection=async", "algo=herdt"], "algo=her only"),
     ],
 )
 def test_worker_collectors_refuse_what_they_cannot_run(overrides, message):
     with pytest.raises(ValueError, match=message):
         parse_config(overrides)
+
+
+@pytest.mark.fetch
+def test_async_collection_plays_the_first_round_as_sync_and_keeps_the_layout(networks):
+    actor, _, normalizer = networks()
+    expected = _rounds("single", actor, normalizer)
+    actor, _, normalizer = networks()
+    got = _rounds("single", actor, normalizer, collection="async")
+    # the first round precedes any update; the second was (partly) played while the weights
+    # changed, so only its layout is the sync round's
+    for key in expected[0].keys(True, True):
+        if key != ("collector", "traj_ids"):
+            torch.testing.assert_close(got[0][key], expected[0][key], msg=lambda m: f"{key}: {m}")
+    assert got[1].batch_size == expected[1].batch_size and set(got[1].keys(True, True)) == set(expected[1].keys(True, True))
