@@ -434,20 +434,21 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
         raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
-    if cfg.collection == "async":
-        if cfg.collector != "single":
-            raise ValueError(f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}.")
-        if cfg.algo == "herdt":
-            raise ValueError("collection=async runs algo=her only: HERDT's curriculum steps with the env in this process (collection=sync).")
+    if cfg.collection == "async" and cfg.collector != "single":
+        raise ValueError(f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}.")
+    if cfg.algo == "herdt" and not envs_in_learner(cfg):
+        # the tracks' positions and the critic behind the feedback live in the learner
+        where = f"collector={cfg.collector}" if cfg.collector != "single" else f"collection={cfg.collection}"
+        raise ValueError(
+            f"{where} runs algo=her only: HERDT's curriculum steps with the env in this process "
+            "(collector=single collection=sync)."
+        )
     if cfg.collector != "single":
         if cfg.collector_workers < 1 or cfg.num_envs % cfg.collector_workers:
             raise ValueError(
                 f"collector={cfg.collector} splits num_envs ({cfg.num_envs}) evenly among collector_workers "
                 f"({cfg.collector_workers}): make num_envs a multiple of it."
             )
-        if cfg.algo == "herdt":
-            # the tracks' positions and the critic behind the feedback live in the learner
-            raise ValueError(f"collector={cfg.collector} runs algo=her only: HERDT's curriculum steps with the env in this process (collector=single).")
         if cfg.collector == "distributed" and cfg.collector_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
             raise ValueError("collector_launcher=submitit needs the submitit package: pip install -e '.[launchers]'.")
     if cfg.logger in ("tensorboard", "wandb") and importlib.util.find_spec(cfg.logger) is None:
@@ -462,6 +463,12 @@ def validate_config(cfg: Config) -> None:
 
 
 RESUME_MODES = (False, True, "auto")
+
+
+def envs_in_learner(cfg: Config) -> bool:
+    """Whether the training envs step in the learner's process (otherwise worker processes or
+    nodes build and step their own)."""
+    return cfg.collector == "single" and cfg.collection == "sync"
 
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (

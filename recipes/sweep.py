@@ -83,6 +83,7 @@ _LEVER_WORDS = {
     # where the rounds are played (the protocol is the same; the exploration streams are not)
     ("collector", "multiprocess"): "multiprocess",
     ("collector", "distributed"): "distributed",
+    ("collection", "async"): "async",
 }
 
 

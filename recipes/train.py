@@ -57,7 +57,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
 
-from recipes.config import Config, config_differences, config_hash, default_out_dir, exit_with_error
+from recipes.config import Config, config_differences, config_hash, default_out_dir, envs_in_learner, exit_with_error
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
@@ -105,6 +105,8 @@ def make_collector(
     ``i * n ...`` would get, so the first episodes are the single collector's. Both wait for
     every worker before yielding (``sync``), and the learner sends the weights before the next
     round (:func:`next_round`), so each round is played by the policy of the last updates.
+    ``collection="async"`` plays all ``num_envs`` envs in one ``AsyncCollector`` process that
+    starts the next round while the learner trains (a policy lag of at most one round).
     """
     common = dict(frames_per_batch=frames_per_batch, init_random_frames=init_random_frames)
     if cfg.collection == "async":
@@ -181,7 +183,7 @@ def next_round(collected, collector, cfg: Config, episode_length: int) -> Tensor
     """The next round's episodes, ``[num_envs, T]`` whichever the collector (the workers'
     batches stacked); worker processes first get the live weights, normaliser statistics
     included, so that they play the round with the policy of the last updates."""
-    if cfg.collector == "single" and cfg.collection == "sync":
+    if envs_in_learner(cfg):
         return next(collected)  # the collector holds the live policy itself
     # TorchRL 0.14 already shares CPU weights with its worker processes and has the distributed
     # collector send them after every batch; the explicit call is the collectors' documented
@@ -429,10 +431,11 @@ def train(cfg: Config) -> dict:
     # environments: the curriculum (HERDT) sits on the training env only. With num_envs > 1
     # the copies step in this process as one batched env (the workers-equivalent protocol:
     # num_envs episodes side by side per round, then the round's updates)
+    train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0)
     train_env = None  # collector=multiprocess|distributed, collection=async: the workers build their own
-    if cfg.collector == "single" and cfg.collection == "sync":
+    if envs_in_learner(cfg):
         train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
-        train_env.set_seed(episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0))
+        train_env.set_seed(train_seed)
     # one batched env for the test episodes: a policy call and a TorchRL step per time step
     # serve TEST_BATCH episodes at once
     test_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
@@ -458,7 +461,7 @@ def train(cfg: Config) -> dict:
     exploration = HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
     collector = make_collector(
         cfg, train_env, exploration, frames_per_batch=frames_per_batch, init_random_frames=warmup_left,
-        seed=episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0), device=device,
+        seed=train_seed, device=device,
     )
     collected = iter(collector)
 
