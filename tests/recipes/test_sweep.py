@@ -89,7 +89,7 @@ def test_submitit_local_multirun_runs_each_job_in_its_own_process_and_resubmits(
     assert a["loss_value"] != b["loss_value"]
 
 
-def test_multirun_checks_the_keys_before_launching_and_each_jobs_values_when_it_starts(tmp_path):
+def test_multirun_checks_the_keys_before_launching_anything(tmp_path):
     proc = subprocess.run([sys.executable, str(TRAIN), "--multirun", "cycels=1,2"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "did you mean 'cycles'" in proc.stderr and "Traceback" not in proc.stderr
