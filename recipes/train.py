@@ -413,9 +413,8 @@ def train(cfg: Config) -> dict:
     actor, critic, normalizer = make_ddpg_actor_critic(
         obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, device=device
     )
-    loss_module = HERDDPGLoss(
-        actor, critic, gamma=cfg.gamma, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement
-    )
+    loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
+    loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = ForeachSoftUpdate(loss_module, eps=cfg.polyak)  # TorchRL's eps is the polyak coefficient
     # the fused kernel does the same Adam step as the default per-tensor loop on CPU, at a
     # third of its cost (0.9 vs 2.9 ms for both nets: benchmarks/RESULTS.md, DDPG section)
@@ -527,6 +526,9 @@ def train(cfg: Config) -> dict:
                 critic_opt.step()
                 losses.append(loss.select("loss_actor", "loss_value").detach())
             target_updater.step()
+        # on an accelerator the loss's NaN checks run behind events (no host sync per update):
+        # the cycle's last ones are read here, before its metrics and its checkpoint
+        loss_module.raise_if_nonfinite()
         train_time = time.perf_counter() - t0
         # test rollouts after every test_every-th cycle and the last (a test costs 100 episodes)
         success = float("nan")

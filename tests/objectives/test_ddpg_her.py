@@ -66,13 +66,21 @@ def _hand_losses(
     return loss_actor, loss_value, y
 
 
+def _loss(actor, critic, *, gamma=None, **kwargs) -> HERDDPGLoss:
+    """A HERDDPGLoss with its discount set the TorchRL way (the value-estimator hook)."""
+    loss = HERDDPGLoss(actor, critic, **kwargs)
+    if gamma is not None:
+        loss.make_value_estimator(gamma=gamma)
+    return loss
+
+
 @pytest.mark.parametrize("clip", [True, False])
 @pytest.mark.parametrize("action_l2", [0.0, 1.0, 2.5])
 def test_loss_matches_hand_computation(clip, action_l2):
     actor, critic, normalizer = _nets()
     normalizer.update(_batch(100))
     gamma = 0.9
-    loss = HERDDPGLoss(actor, critic, gamma=gamma, action_l2=action_l2, clip_target=clip)
+    loss = _loss(actor, critic, gamma=gamma, action_l2=action_l2, clip_target=clip)
     td = _batch(
         8,
         terminated=torch.tensor([[0], [1], [0], [0], [1], [0], [0], [0]], dtype=torch.bool),
@@ -101,7 +109,7 @@ def test_bootstrap_clip_placement_clips_only_the_bootstrapped_value():
     gamma = 0.9
     td = _batch(64, terminated=(torch.rand(64, 1) < 0.2))
     target_actor, target_critic = copy.deepcopy(actor.module), copy.deepcopy(critic.module)
-    loss = HERDDPGLoss(actor, critic, gamma=gamma, clip_placement="bootstrap")
+    loss = _loss(actor, critic, gamma=gamma, clip_placement="bootstrap")
     _, exp_value, exp_y = _hand_losses(
         actor.module, critic.module, target_actor, target_critic, td,
         gamma=gamma, action_l2=1.0, clip=True, placement="bootstrap",
@@ -110,7 +118,7 @@ def test_bootstrap_clip_placement_clips_only_the_bootstrapped_value():
     torch.testing.assert_close(out["target_value"], exp_y)
     torch.testing.assert_close(out["loss_value"], exp_value)
     # where Q' > 0 and r = -1 the placements differ: -1 here, clip(-1 + gamma Q') there
-    at_target = HERDDPGLoss(actor, critic, gamma=gamma)(td.clone())["target_value"]
+    at_target = _loss(actor, critic, gamma=gamma)(td.clone())["target_value"]
     assert not torch.equal(out["target_value"], at_target)
     assert "clip_placement='bootstrap'" in repr(loss)
 
@@ -162,7 +170,7 @@ def test_defaults_and_tau_convention():
 
 def test_target_nets_share_normaliser_statistics():
     actor, critic, normalizer = _nets()
-    loss = HERDDPGLoss(actor, critic, gamma=0.9)
+    loss = _loss(actor, critic, gamma=0.9)
     updater = SoftUpdate(loss, tau=0.05)
     # statistics updated after the loss (and the updater) were built
     big = _batch(200)
@@ -237,7 +245,7 @@ def test_toy_goal_reaching_updates_reduce_critic_loss():
     normalizer.update(td)
     # A short horizon (gamma 0.5) lets the bootstrapped targets settle within 60 updates;
     # with gamma 0.98 the values keep drifting towards -1/(1-gamma) and so does the loss.
-    loss = HERDDPGLoss(actor, critic, gamma=0.5)
+    loss = _loss(actor, critic, gamma=0.5)
     updater = SoftUpdate(loss, tau=0.05)
     opt_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=1e-3)
     opt_critic = torch.optim.Adam(loss.value_network_params.values(True, True), lr=1e-3)
@@ -262,7 +270,7 @@ def test_make_value_estimator_gamma_updates_clip_range():
     loss.make_value_estimator(gamma=0.5)
     assert loss.target_clip_range == pytest.approx((-2.0, 0.0))
     assert loss.value_estimator.gamma.item() == pytest.approx(0.5)
-    one = HERDDPGLoss(actor, critic, gamma=1.0)
+    one = _loss(actor, critic, gamma=1.0)
     assert one.target_clip_range == (-math.inf, 0.0)
     custom = HERDDPGLoss(actor, critic, target_clip_range=(-3.0, 1.0))
     assert custom(_batch(64))["target_value"].min() >= -3.0
@@ -281,9 +289,7 @@ def test_nan_q_fails_early():
 @pytest.mark.parametrize(
     "kwargs, exc, match",
     [
-        ({"gamma": 0.0}, ValueError, "gamma"),
-        ({"gamma": 1.5}, ValueError, "gamma"),
-        ({"gamma": "0.9"}, TypeError, "gamma"),
+        ({"gamma": 0.98}, TypeError, "make_value_estimator"),
         ({"action_l2": -0.1}, ValueError, "action_l2"),
         ({"action_l2": float("nan")}, ValueError, "action_l2"),
         ({"max_action": 0}, ValueError, "max_action"),
@@ -297,6 +303,49 @@ def test_bad_arguments(kwargs, exc, match):
     actor, critic, _ = _nets()
     with pytest.raises(exc, match=match):
         HERDDPGLoss(actor, critic, **kwargs)
+
+
+@pytest.mark.parametrize("gamma, exc", [(0.0, ValueError), (1.5, ValueError), ("0.9", TypeError)])
+def test_bad_gamma_through_the_value_estimator_hook(gamma, exc):
+    actor, critic, _ = _nets()
+    with pytest.raises(exc, match="gamma"):
+        HERDDPGLoss(actor, critic).make_value_estimator(gamma=gamma)
+
+
+class _Event:
+    """Stands in for an accelerator event: ``passed`` says whether the GPU got there."""
+
+    def __init__(self) -> None:
+        self.passed = False
+
+    def query(self) -> bool:
+        return self.passed
+
+    def synchronize(self) -> None:
+        self.passed = True
+
+
+def test_accelerator_finite_checks_raise_once_their_event_has_passed():
+    # on an accelerator the check's flag travels to host memory behind an event; a NaN is
+    # reported by the first forward after that event has passed, never silently dropped
+    actor, critic, _ = _nets()
+    loss = HERDDPGLoss(actor, critic)
+    event = _Event()
+    loss._queue_finite_check(torch.tensor(False), event, "critic target")
+    loss(_batch(4))  # the event has not passed: the update goes on, the check stays queued
+    event.passed = True
+    with pytest.raises(ValueError, match="non-finite .* critic target, found a few updates ago"):
+        loss(_batch(4))
+    loss(_batch(4))  # reported once
+
+    good, late = _Event(), _Event()
+    loss._queue_finite_check(torch.tensor(True), good, "critic target")
+    loss._queue_finite_check(torch.tensor(False), late, "critic prediction")
+    good.passed = True
+    loss(_batch(4))  # the passed check was finite, the NaN one is still in flight
+    with pytest.raises(ValueError, match="critic prediction"):
+        loss.raise_if_nonfinite()  # waits for it
+    loss.raise_if_nonfinite()  # nothing left
 
 
 def test_missing_key_fails():

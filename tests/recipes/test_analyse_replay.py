@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.recipes.test_train import _metrics, _run
+from tests.recipes.tiny_config import read_rows, run_tiny
 
 
 def _analyse_module():
@@ -18,11 +18,11 @@ def _analyse_module():
 
 
 def test_episode_table_matches_the_run(tmp_path):
-    _, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=2", "episodes_per_cycle=3")
+    _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=2", "episodes_per_cycle=3")
     rows = _analyse_module().episode_table(out, warmup_steps=100, episodes_per_cycle=3)
     assert [(r["cycle"], r["episodes"]) for r in rows] == [(0, 2), (1, 3), (2, 3)]
     # the buffer's last-step successes are the run's own training success per cycle
-    trained = [float(r["train_success_rate"]) for r in _metrics(out)]
+    trained = [float(r["train_success_rate"]) for r in read_rows(out)]
     assert [r["goal_reached"] for r in rows[1:]] == pytest.approx(trained)
     for r in rows:
         assert 0.0 <= r["moved_5cm"] <= r["moved_1cm"] <= 1.0
@@ -36,7 +36,7 @@ def test_episode_table_needs_a_saved_buffer(tmp_path):
 
 
 def test_towards_goal_is_the_displacement_along_the_goal_direction(tmp_path):
-    _, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
+    _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
     module = _analyse_module()
     rows = module.episode_table(out)
     # the point mass is the "object": its displacement projected on the goal direction can not exceed how far it moved

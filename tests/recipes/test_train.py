@@ -1,15 +1,13 @@
 """End-to-end runs of the training recipe: tiny budgets, real components."""
 from __future__ import annotations
 
-import csv
 import shutil
 
 import pytest
 import torch
 
 from recipes.config import parse_config
-from recipes.train import train
-from tests.recipes.tiny_config import TINY
+from tests.recipes.tiny_config import TINY, read_rows, run_tiny
 from torchrl_herdt.checkpoint import CheckpointError
 
 # end-to-end training runs (seconds each): `pytest -m "not slow"` skips them
@@ -17,20 +15,10 @@ pytestmark = pytest.mark.slow
 
 
 
-def _run(tmp_path, *overrides, name="run"):
-    cfg = parse_config([*TINY, f"out_dir={tmp_path / name}", *overrides])
-    return train(cfg), tmp_path / name
-
-
-def _metrics(out_dir):
-    with open(out_dir / "metrics.csv") as f:
-        return list(csv.DictReader(f))
-
-
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_point_run_writes_outputs(tmp_path, algo):
-    result, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", f"algo={algo}")
-    rows = _metrics(out)
+    result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", f"algo={algo}")
+    rows = read_rows(out)
     assert [int(r["cycle"]) for r in rows] == [1, 2]
     # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle
     assert [int(r["env_steps"]) for r in rows] == [200, 300]
@@ -57,9 +45,9 @@ def _state_equal(a, b):
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_resume_restores_everything(tmp_path, algo):
     common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
-    first, out = _run(tmp_path, *common, "cycles=2")
+    first, out = run_tiny(tmp_path, *common, "cycles=2")
     # a resume with nothing left to do rebuilds the run from its checkpoint alone
-    again, _ = _run(tmp_path, *common, "cycles=2", "resume=true")
+    again, _ = run_tiny(tmp_path, *common, "cycles=2", "resume=true")
     assert _state_equal(first["actor"].state_dict(), again["actor"].state_dict())
     assert _state_equal(first["loss"].state_dict(), again["loss"].state_dict())  # target nets too
     for opt_a, opt_b in zip(first["optimizers"], again["optimizers"]):
@@ -79,11 +67,11 @@ def test_resume_restores_everything(tmp_path, algo):
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
-    _run(tmp_path, *common, "cycles=1", name="a")
+    run_tiny(tmp_path, *common, "cycles=1", name="a")
     shutil.copytree(tmp_path / "a", tmp_path / "b")
     for name in ("a", "b"):  # the budget may grow on resume
-        _run(tmp_path, *common, "cycles=3", "resume=true", name=name)
-    rows_a, rows_b = _metrics(tmp_path / "a"), _metrics(tmp_path / "b")
+        run_tiny(tmp_path, *common, "cycles=3", "resume=true", name=name)
+    rows_a, rows_b = read_rows(tmp_path / "a"), read_rows(tmp_path / "b")
     assert [int(r["cycle"]) for r in rows_a] == [1, 2, 3]
     assert [int(r["env_steps"]) for r in rows_a] == [200, 300, 400]
     keys = ("cycle", "env_steps", "success_rate", "loss_actor", "loss_value")
@@ -92,33 +80,33 @@ def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
 
 def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval", "replay_priority=energy")
-    first, _ = _run(tmp_path, *common, "cycles=1", name="a")
+    first, _ = run_tiny(tmp_path, *common, "cycles=1", name="a")
     sampler = first["replay_buffer"].sampler
     assert type(sampler).__name__ == "ProportionalSampler" and sampler.priority[:300].max() > 0
     shutil.copytree(tmp_path / "a", tmp_path / "b")
-    again, _ = _run(tmp_path, *common, "cycles=1", "resume=true", name="b")
+    again, _ = run_tiny(tmp_path, *common, "cycles=1", "resume=true", name="b")
     assert torch.equal(again["replay_buffer"].sampler.priority, sampler.priority)
     for name in ("a", "b"):
-        _run(tmp_path, *common, "cycles=2", "resume=true", name=name)
+        run_tiny(tmp_path, *common, "cycles=2", "resume=true", name=name)
     keys = ("cycle", "env_steps", "success_rate", "loss_actor", "loss_value")
-    rows_a, rows_b = _metrics(tmp_path / "a"), _metrics(tmp_path / "b")
+    rows_a, rows_b = read_rows(tmp_path / "a"), read_rows(tmp_path / "b")
     assert [int(r["cycle"]) for r in rows_a] == [1, 2]
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
 def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
-    _run(tmp_path, "task=Point2D", "cycles=1")
+    run_tiny(tmp_path, "task=Point2D", "cycles=1")
     with pytest.raises(CheckpointError, match="another configuration"):
-        _run(tmp_path, "task=Point2D", "seed=3", "resume=true")
+        run_tiny(tmp_path, "task=Point2D", "seed=3", "resume=true")
     (tmp_path / "run" / "checkpoint.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="corrupt"):
-        _run(tmp_path, "task=Point2D", "resume=true")
+        run_tiny(tmp_path, "task=Point2D", "resume=true")
 
 
 def test_fresh_run_refuses_existing_folder(tmp_path):
-    _run(tmp_path, "task=Point2D", "cycles=1")
+    run_tiny(tmp_path, "task=Point2D", "cycles=1")
     with pytest.raises(FileExistsError, match="resume=true"):
-        _run(tmp_path, "task=Point2D", "cycles=1")
+        run_tiny(tmp_path, "task=Point2D", "cycles=1")
 
 
 @pytest.mark.parametrize(
@@ -141,15 +129,15 @@ def test_bad_config_is_rejected(override, message):
 @pytest.mark.fetch
 def test_fetch_reach_her_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
-    _, out = _run(tmp_path, "task=FetchReach", "cycles=1")
-    assert int(_metrics(out)[0]["env_steps"]) == 200
+    _, out = run_tiny(tmp_path, "task=FetchReach", "cycles=1")
+    assert int(read_rows(out)[0]["env_steps"]) == 200
 
 
 @pytest.mark.fetch
 def test_fetch_push_herdt_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
-    _, out = _run(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "cycles=1")
-    rows = _metrics(out)
+    _, out = run_tiny(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "cycles=1")
+    rows = read_rows(out)
     assert int(rows[0]["env_steps"]) == 200
     goals = torch.load(out / "curriculum-00001.pt", weights_only=True)
     warm = torch.load(out / "warmup.pt", weights_only=True)
@@ -175,9 +163,9 @@ def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_pa
     # 2 episodes side by side per round, 4 tracks: every episode takes the next track, so a
     # cycle of 4 episodes serves each track once (the single-worker order), and the rounds
     # take distinct tracks side by side
-    _, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "num_envs=2",
+    _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "num_envs=2",
                   "episodes_per_cycle=4")
-    rows = _metrics(out)
+    rows = read_rows(out)
     assert [int(r["env_steps"]) for r in rows] == [300, 500]
     for cycle in (1, 2):
         goals = torch.load(out / f"curriculum-{cycle:05d}.pt", weights_only=True)
@@ -190,9 +178,9 @@ def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_pa
 @pytest.mark.fetch
 def test_fetch_push_herdt_workers_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
-    _, out = _run(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "num_envs=2",
+    _, out = run_tiny(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "num_envs=2",
                   "cycles=1")
-    assert int(_metrics(out)[0]["env_steps"]) == 200
+    assert int(read_rows(out)[0]["env_steps"]) == 200
     goals = torch.load(out / "curriculum-00001.pt", weights_only=True)
     assert sorted(goals["track"].tolist()) == [0, 1]
     _assert_goals_in_track_boxes(out, goals)
@@ -241,7 +229,7 @@ def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
     from recipes.train import write_metrics
 
     write_metrics(tmp_path, [{"cycle": 1, "success_rate": 0.5}, {"cycle": 2, "success_rate": 0.7, "train_success_rate": 0.2}])
-    rows = _metrics(tmp_path)
+    rows = read_rows(tmp_path)
     assert [r["train_success_rate"] for r in rows] == ["", "0.2"] and [r["success_rate"] for r in rows] == ["0.5", "0.7"]
     from recipes.sweep import read_metrics
 
@@ -250,9 +238,9 @@ def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
 
 def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval")
-    _run(tmp_path, *common, "cycles=1")
-    _run(tmp_path, *common, "cycles=2", "resume=true")
-    rows = _metrics(tmp_path / "run")
+    run_tiny(tmp_path, *common, "cycles=1")
+    run_tiny(tmp_path, *common, "cycles=2", "resume=true")
+    rows = read_rows(tmp_path / "run")
     for row in rows:
         assert 0.0 <= float(row["moved_5cm"]) <= 1.0
         assert abs(float(row["towards_goal_cm"])) < 100 * 4  # within the point env's box
@@ -263,8 +251,8 @@ def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
 
 def test_workers_protocol_plays_episodes_side_by_side_in_one_batched_env(tmp_path):
     # 2 episodes per round, one target update and `updates_per_episode` updates per round
-    result, out = _run(tmp_path, "task=Point2D", "num_envs=2", "episodes_per_cycle=4")
-    assert [int(r["env_steps"]) for r in _metrics(out)] == [300, 500]
+    result, out = run_tiny(tmp_path, "task=Point2D", "num_envs=2", "episodes_per_cycle=4")
+    assert [int(r["env_steps"]) for r in read_rows(out)] == [300, 500]
     assert len(result["replay_buffer"]) == 500
 
 
@@ -278,7 +266,7 @@ def test_workers_presets_scale_the_batch_with_the_episodes_per_round():
 
 @pytest.mark.parametrize("feed", ["episode", "buffer"])
 def test_normalizer_feed(tmp_path, feed):
-    result, _ = _run(tmp_path, "task=Point2D", "cycles=1", f"normalizer_feed={feed}")
+    result, _ = run_tiny(tmp_path, "task=Point2D", "cycles=1", f"normalizer_feed={feed}")
     normalizer = result["actor"].module.normalizer
     # 2 warm-up rounds + 2 training rounds of one 50-step episode each
     if feed == "episode":
@@ -337,7 +325,7 @@ def test_cli_bad_setting_is_one_line_and_exit_status_2(args, message):
 
 
 def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
-    _run(tmp_path, "task=Point2D", "cycles=1")
+    run_tiny(tmp_path, "task=Point2D", "cycles=1")
     proc = _cli("task=Point2D", f"out_dir={tmp_path / 'run'}", "progress=false")
     assert proc.returncode == 2 and "resume=true" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -347,10 +335,10 @@ def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
 def test_point_maze_run_end_to_end(tmp_path, algo):
     pytest.importorskip("gymnasium_robotics")
     with pytest.warns(UserWarning, match="stored rewards differ"):  # the maze's own +1 / 0
-        result, out = _run(
+        result, out = run_tiny(
             tmp_path, "task=PointMaze_UMaze-v3", f"algo={algo}", "cycles=1", "episodes_per_cycle=1", "test_rollouts=1", "warmup_steps=300"
         )
-    rows = _metrics(out)
+    rows = read_rows(out)
     assert [int(r["env_steps"]) for r in rows] == [600]  # 300-step episodes: 1 warm-up, 1 training
     rb = result["replay_buffer"]
     # the maze pays +1 / 0; the buffer holds one convention, SparseGoalReward(0.45)'s -1 / 0
@@ -365,32 +353,32 @@ def test_unknown_task_is_named_when_the_run_starts(tmp_path):
     from torchrl_herdt.envs.tasks import UnknownTaskError
 
     with pytest.raises(UnknownTaskError, match="unknown task 'FetchJump'.*register_task"):
-        _run(tmp_path, "task=FetchJump")
+        run_tiny(tmp_path, "task=FetchJump")
     with pytest.raises(UnknownTaskError, match="offers the goal distributions"):
-        _run(tmp_path, "task=PointMaze_UMaze-v3", "goal_distribution=interval")
+        run_tiny(tmp_path, "task=PointMaze_UMaze-v3", "goal_distribution=interval")
 
 
 
 def test_damaged_run_folders_name_the_file_and_what_to_do(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval")
-    _run(tmp_path, *common, "algo=herdt", "cycles=1")
+    run_tiny(tmp_path, *common, "algo=herdt", "cycles=1")
     run = tmp_path / "run"
     (run / "warmup.pt").write_bytes(b"")
     with pytest.raises(CheckpointError, match="warmup.pt is empty"):
-        _run(tmp_path, *common, "algo=herdt", "cycles=2", "resume=true")
-    _run(tmp_path, *common, "cycles=1", name="her")
+        run_tiny(tmp_path, *common, "algo=herdt", "cycles=2", "resume=true")
+    run_tiny(tmp_path, *common, "cycles=1", name="her")
     for folder in (tmp_path / "her").glob("replay_buffer-*"):
         shutil.rmtree(folder)
     with pytest.raises(CheckpointError, match="replay buffer .*replay_buffer-00001, which is missing.*another out_dir"):
-        _run(tmp_path, *common, "cycles=2", "resume=true", name="her")
+        run_tiny(tmp_path, *common, "cycles=2", "resume=true", name="her")
 
 
 def test_a_finished_run_says_so_instead_of_redrawing(tmp_path, capsys):
-    _run(tmp_path, "task=Point2D", "cycles=1")
+    run_tiny(tmp_path, "task=Point2D", "cycles=1")
     curves = tmp_path / "run" / "curves.png"
     stamp = curves.stat().st_mtime_ns
     capsys.readouterr()
-    _run(tmp_path, "task=Point2D", "cycles=1", "resume=true")
+    run_tiny(tmp_path, "task=Point2D", "cycles=1", "resume=true")
     assert "already complete (1 of 1 cycles)" in capsys.readouterr().out
     assert curves.stat().st_mtime_ns == stamp
 
@@ -422,9 +410,9 @@ def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     assert code == 130 and "Traceback" not in err, err
     assert "keeps the checkpoint of cycle" in err and f"out_dir={out} resume=true" in err
     cycle = int(err.split("checkpoint of cycle ")[1].split(".")[0])
-    assert len(_metrics(out)) == cycle  # the interrupted cycle left nothing half-written
-    _run(tmp_path, "task=Point2D", f"cycles={cycle + 1}", "resume=true")
-    assert len(_metrics(out)) == cycle + 1
+    assert len(read_rows(out)) == cycle  # the interrupted cycle left nothing half-written
+    run_tiny(tmp_path, "task=Point2D", f"cycles={cycle + 1}", "resume=true")
+    assert len(read_rows(out)) == cycle + 1
     # before the first checkpoint there is nothing to resume
     early = tmp_path / "early"
     args = ["task=Point2D", "warmup_steps=1000000", *[a for a in TINY if not a.startswith("warmup_steps=")], f"out_dir={early}"]
@@ -448,7 +436,7 @@ def test_training_curves_tick_whole_cycles(tmp_path, monkeypatch, n):
 def test_test_every_tests_every_kth_cycle_and_the_last(tmp_path):
     from recipes import sweep
 
-    _, out = _run(tmp_path, "task=Point2D", "cycles=5", "test_every=2")
+    _, out = run_tiny(tmp_path, "task=Point2D", "cycles=5", "test_every=2")
     rows = sweep.read_metrics(out)
     tested = [int(r["cycle"]) for r in rows if r["success_rate"] == r["success_rate"]]  # not nan
     assert tested == [2, 4, 5] and len(rows) == 5
@@ -465,9 +453,9 @@ def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_ru
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
     common = ("task=Point2D", "logger=wandb", "wandb_project=tests")
-    _run(tmp_path, *common, "cycles=1")
-    _run(tmp_path, *common, "cycles=2", "resume=true")
-    assert [int(r["cycle"]) for r in _metrics(tmp_path / "run")] == [1, 2]
+    run_tiny(tmp_path, *common, "cycles=1")
+    run_tiny(tmp_path, *common, "cycles=2", "resume=true")
+    assert [int(r["cycle"]) for r in read_rows(tmp_path / "run")] == [1, 2]
     cfg = parse_config([*TINY, *common, "cycles=2", f"out_dir={tmp_path / 'run'}"])
     run_id = f"run-{config_hash(cfg)}"
     # both sessions of the run wrote to the one W&B run of its folder and configuration
@@ -482,7 +470,7 @@ def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_ru
 
 
 def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
-    result, out = _run(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned")
+    result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned")
     from torchrl_herdt.trees.tree import DecisionTree
 
     assert DecisionTree.load(out / "trees.pt").num_tracks == 1

@@ -1,4 +1,8 @@
-"""The tiny budget the recipe tests train with: seconds per run, every component exercised."""
+"""Tiny recipe runs for the tests: the budget (seconds per run, every component exercised), a
+helper that trains one into a folder and one that reads its metrics back."""
+from __future__ import annotations
+
+import csv
 
 TINY = [
     "cycles=2",
@@ -15,3 +19,18 @@ TINY = [
     "herdt.generations=2",
     "herdt.episodes_per_evaluation=2",
 ]
+
+
+def run_tiny(tmp_path, *overrides, name="run"):
+    """Trains the tiny budget with ``overrides`` into ``tmp_path / name``: ``(result, folder)``."""
+    from recipes.config import parse_config
+    from recipes.train import train
+
+    cfg = parse_config([*TINY, f"out_dir={tmp_path / name}", *overrides])
+    return train(cfg), tmp_path / name
+
+
+def read_rows(out_dir):
+    """The rows of a run folder's ``metrics.csv``, as dicts of strings."""
+    with open(out_dir / "metrics.csv") as f:
+        return list(csv.DictReader(f))

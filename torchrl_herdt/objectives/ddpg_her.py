@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import torch
@@ -13,11 +14,15 @@ from torchrl.objectives import DDPGLoss
 from torchrl.objectives.utils import ValueEstimators
 from torchrl.objectives.value import TD0Estimator
 
-__all__ = ["ClippedTD0Estimator", "HERDDPGLoss"]
+__all__ = ["DEFAULT_GAMMA", "ClippedTD0Estimator", "HERDDPGLoss"]
 
 
 #: Names accepted by ``HERDDPGLoss(clip_placement=...)``.
 CLIP_PLACEMENTS: tuple[str, ...] = ("target", "bootstrap")
+
+#: The discount a fresh :class:`HERDDPGLoss` is built with (the HER papers'); another is set,
+#: as for every TorchRL loss, with ``loss.make_value_estimator(gamma=...)``.
+DEFAULT_GAMMA = 0.98
 
 
 def _check_gamma(gamma) -> float:
@@ -103,8 +108,11 @@ class HERDDPGLoss(DDPGLoss):
         value_network (TensorDictModule): the critic, reading the actor's in-keys and
             ``action``, writing ``state_action_value``.
 
+    The discount is set as for every TorchRL loss, through the value-estimator hook:
+    ``loss.make_value_estimator(gamma=0.9)`` (the clip range follows it); a fresh loss uses
+    :data:`DEFAULT_GAMMA` (0.98).
+
     Keyword Args:
-        gamma (float, optional): discount in ``(0, 1]``. Defaults to ``0.98``.
         action_l2 (float, optional): weight (``>= 0``) of the action penalty.
             Defaults to ``1.0``.
         clip_target (bool, optional): clip the TD target. Defaults to ``True``.
@@ -117,7 +125,10 @@ class HERDDPGLoss(DDPGLoss):
         max_action (float, optional): action bound used to scale the penalty.
             Defaults to ``1.0``.
         check_finite (bool, optional): raise a ``ValueError`` if the critic's predictions
-            or the targets contain NaN/inf. Defaults to ``True``.
+            or the targets contain NaN/inf. On CPU the check is immediate; on an accelerator
+            it costs no host sync: the flag is copied to host memory behind an event and read
+            by a later call once the event has passed (a few updates late at most), or by
+            :meth:`raise_if_nonfinite`. Defaults to ``True``.
         loss_function (str, optional): critic loss, ``"l2"`` (mean squared error, the
             HER choice), ``"l1"`` or ``"smooth_l1"``. Defaults to ``"l2"``.
         delay_actor (bool, optional): use a target actor. Defaults to ``True``.
@@ -127,6 +138,8 @@ class HERDDPGLoss(DDPGLoss):
             Defaults to ``"mean"``.
         use_prioritized_weights (str or bool, optional): see ``DDPGLoss``.
             Defaults to ``"auto"``.
+        gamma: not taken: as for ``DDPGLoss``, passing it raises a ``TypeError`` (use
+            ``make_value_estimator(gamma=...)``).
 
     Examples:
         >>> import torch
@@ -134,7 +147,10 @@ class HERDDPGLoss(DDPGLoss):
         >>> from torchrl.objectives import SoftUpdate
         >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
         >>> actor, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(16,))
-        >>> loss = HERDDPGLoss(actor, critic, gamma=0.98, action_l2=1.0)
+        >>> loss = HERDDPGLoss(actor, critic, action_l2=1.0)
+        >>> loss = loss.make_value_estimator(gamma=0.98)  # returns the loss, as in TorchRL
+        >>> loss.target_clip_range == (-1 / (1 - 0.98), 0.0)
+        True
         >>> updater = SoftUpdate(loss, tau=0.05)
         >>> n = 8
         >>> data = TensorDict(
@@ -176,7 +192,6 @@ class HERDDPGLoss(DDPGLoss):
         actor_network: TensorDictModule,
         value_network: TensorDictModule,
         *,
-        gamma: float = 0.98,
         action_l2: float = 1.0,
         clip_target: bool = True,
         clip_placement: str = "target",
@@ -189,8 +204,14 @@ class HERDDPGLoss(DDPGLoss):
         separate_losses: bool = False,
         reduction: str | None = None,
         use_prioritized_weights: str | bool = "auto",
+        gamma: None = None,
     ) -> None:
-        gamma = _check_gamma(gamma)
+        if gamma is not None:
+            # TorchRL's losses take the discount through the value-estimator hook only
+            raise TypeError(
+                "HERDDPGLoss does not take gamma in its constructor (as TorchRL's DDPGLoss): "
+                f"call loss.make_value_estimator(gamma={gamma!r}) after building it."
+            )
         if isinstance(action_l2, bool) or not isinstance(action_l2, (int, float)):
             raise TypeError(f"action_l2 must be a float >= 0, got {action_l2!r}.")
         if not (action_l2 >= 0 and math.isfinite(action_l2)):
@@ -223,19 +244,18 @@ class HERDDPGLoss(DDPGLoss):
             reduction=reduction,
             use_prioritized_weights=use_prioritized_weights,
         )
-        # Read by LossModule._prepare_value_estimator_kwargs when the default TD(0)
-        # estimator is built.
-        self.gamma = gamma
+        self.gamma = DEFAULT_GAMMA  # make_value_estimator(gamma=...) changes it
         self.action_l2 = float(action_l2)
         self.clip_target = bool(clip_target)
         self.clip_placement = clip_placement
         self._target_clip_range = target_clip_range
         self.max_action = float(max_action)
         self.check_finite = bool(check_finite)
+        self._pending_finite_checks: deque = deque()
         self._tie_target_buffers()
         # built now rather than at the first forward, so that a fresh loss's state_dict has
         # the same entries as a trained one's (a checkpoint loads into either)
-        self.make_value_estimator(gamma=gamma)
+        self.make_value_estimator()
 
     # ------------------------------------------------------------------ target nets
     def _tie_target_buffers(self) -> None:
@@ -308,12 +328,47 @@ class HERDDPGLoss(DDPGLoss):
         return (low, 0.0)
 
     # ------------------------------------------------------------------ losses
+    def _nonfinite_error(self, what: str) -> ValueError:
+        return ValueError(
+            f"HERDDPGLoss: non-finite values (NaN/inf) in the {what} "
+            f"(key {self.tensor_keys.state_action_value!r})."
+        )
+
     def _check_finite(self, value: torch.Tensor, what: str) -> None:
-        if self.check_finite and not bool(torch.isfinite(value).all()):
-            raise ValueError(
-                f"HERDDPGLoss: non-finite values (NaN/inf) in the {what} "
-                f"(key {self.tensor_keys.state_action_value!r})."
-            )
+        if not self.check_finite:
+            return
+        finite = torch.isfinite(value).all()
+        if finite.device.type == "cpu":  # reading it is free here
+            if not bool(finite):
+                raise self._nonfinite_error(what)
+            return
+        # on an accelerator, reading the flag now would wait for the whole update to finish
+        # (a host sync per update): it is copied to host memory behind an event instead
+        event = torch.Event(device=finite.device)
+        host_flag = finite.to("cpu", non_blocking=True)
+        event.record()
+        self._queue_finite_check(host_flag, event, what)
+
+    def _queue_finite_check(self, host_flag: torch.Tensor, event, what: str) -> None:
+        self._pending_finite_checks.append((host_flag, event, what))
+
+    def raise_if_nonfinite(self, *, wait: bool = True) -> None:
+        """Reads the finite checks still in flight (accelerators only; on CPU none are).
+
+        Raises the ``ValueError`` of ``check_finite`` if one of them found NaN/inf.
+
+        Keyword Args:
+            wait (bool, optional): wait for the checks whose event has not passed yet (a host
+                sync); ``False`` reads only those already passed, as every forward does.
+                Defaults to ``True``.
+        """
+        pending = self._pending_finite_checks
+        while pending and (wait or pending[0][1].query()):
+            host_flag, event, what = pending.popleft()
+            event.synchronize()
+            if not bool(host_flag):
+                pending.clear()
+                raise self._nonfinite_error(what + ", found a few updates ago")
 
     def _check_keys(self, tensordict: TensorDictBase) -> None:
         required = [
@@ -329,6 +384,7 @@ class HERDDPGLoss(DDPGLoss):
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         # DDPGLoss's own critic loss; the clip lives in the value estimator
+        self.raise_if_nonfinite(wait=False)  # earlier updates' checks that have completed
         self._check_keys(tensordict)
         loss_value, metadata = super().loss_value(tensordict)
         self._check_finite(metadata["pred_value"], "critic prediction Q(s, a)")
