@@ -257,6 +257,28 @@ _HYDRA_FLAGS_WITH_VALUE = ("--cfg", "-c", "--package", "-p", "--config-path", "-
 _HYDRA_FLAGS = ("-m", "--multirun", "--hydra-help", "--info", "-i", "--resolve", "--shell-completion", "-sc", "--version")
 
 
+#: A folder name's limit on the common filesystems is 255 bytes; a job's name longer than this
+#: (a sweep with many fixed overrides) keeps its start and a digest of the whole name.
+MAX_JOB_DIR_BYTES = 200
+
+
+def job_dir_name(override_dirname: str) -> str:
+    """A multirun job's folder name: its overrides, shortened (stably) when too long for a folder.
+
+    Examples:
+        >>> job_dir_name("algo=her,seed=0")
+        'algo=her,seed=0'
+        >>> name = job_dir_name(",".join(f"herdt.population={i}" for i in range(40)))
+        >>> len(name.encode()) <= MAX_JOB_DIR_BYTES, name == job_dir_name(",".join(f"herdt.population={i}" for i in range(40)))
+        (True, True)
+    """
+    if len(override_dirname.encode()) <= MAX_JOB_DIR_BYTES:
+        return override_dirname
+    digest = hashlib.sha1(override_dirname.encode()).hexdigest()[:12]
+    head = override_dirname.encode()[: MAX_JOB_DIR_BYTES - len(digest) - 1].decode(errors="ignore")
+    return f"{head}-{digest}"
+
+
 def register_hydra_configs() -> None:
     """Puts the recipe's configs into hydra's config store (idempotent).
 
@@ -267,7 +289,8 @@ def register_hydra_configs() -> None:
       hydra's own settings: the run folder is ``out_dir`` (default :data:`RUN_DIR_PATTERN`),
       a multirun's jobs are ``<out_dir or SWEEP_DIR>/<the job's overrides>`` (stable across
       resubmissions, so ``resume=auto`` finds each job's checkpoint; the settings that may
-      change on a resume are left out of the name), no working-directory change, no job log
+      change on a resume are left out of the name; :func:`job_dir_name` shortens a name too
+      long for a folder), no working-directory change, no job log
       files or ``.hydra`` copies in the run folder (``config.yaml`` is the run's record).
     """
     from hydra.core.config_store import ConfigStore
@@ -275,6 +298,8 @@ def register_hydra_configs() -> None:
     if not OmegaConf.has_resolver("herdt_run_dir"):
         # the given out_dir, else the default folder (an interpolation cannot say "or")
         OmegaConf.register_new_resolver("herdt_run_dir", lambda out_dir, default: out_dir if out_dir else default)
+    if not OmegaConf.has_resolver("herdt_job_dir"):
+        OmegaConf.register_new_resolver("herdt_job_dir", job_dir_name)
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=Config)
     for name, preset in PRESETS.items():
@@ -286,7 +311,7 @@ def register_hydra_configs() -> None:
             "defaults": ["train_schema", {"preset": None}, {"override hydra/job_logging": "none"}, "_self_"],
             "hydra": {
                 "run": {"dir": "${herdt_run_dir:${out_dir},%s}" % default_dir},
-                "sweep": {"dir": "${herdt_run_dir:${out_dir},%s}" % SWEEP_DIR, "subdir": "${hydra.job.override_dirname}"},
+                "sweep": {"dir": "${herdt_run_dir:${out_dir},%s}" % SWEEP_DIR, "subdir": "${herdt_job_dir:${hydra.job.override_dirname}}"},
                 "job": {"chdir": False, "config": {"override_dirname": {"exclude_keys": list(_RESUMABLE)}}},
                 "output_subdir": None,
             },

@@ -11,6 +11,14 @@ import pytest
 import torchrl_herdt
 
 MODULES = sorted(m.name for m in pkgutil.walk_packages(torchrl_herdt.__path__, "torchrl_herdt."))
+# modules whose examples make a Fetch or maze env (found by running them with MuJoCo hidden):
+# `pytest -m "not fetch"` runs everything else on a machine without it
+_EXAMPLES_NEED_MUJOCO = {
+    "torchrl_herdt.envs.fetch",
+    "torchrl_herdt.envs.gym_goal_env",
+    "torchrl_herdt.envs.interval_goals",
+    "torchrl_herdt.envs.robotics",
+}
 
 
 def test_public_names_resolve():
@@ -18,7 +26,9 @@ def test_public_names_resolve():
         assert getattr(torchrl_herdt, name) is not None, name
 
 
-@pytest.mark.parametrize("name", MODULES)
+@pytest.mark.parametrize(
+    "name", [pytest.param(m, marks=pytest.mark.fetch) if m in _EXAMPLES_NEED_MUJOCO else m for m in MODULES]
+)
 def test_docstring_examples_run(name):
     # every "Examples:" block is documentation a user copies: it must run as printed
     module = importlib.import_module(name)
@@ -60,6 +70,7 @@ def test_imports_and_runs_without_mujoco():
     assert out.stdout.strip().endswith("ok")
 
 
+@pytest.mark.fetch  # the README's examples make Fetch envs
 def test_readme_examples_run(tmp_path, monkeypatch):
     # the README's python blocks are what a new user pastes first: run them, in order, as printed
     import re

@@ -58,3 +58,14 @@ def test_optional_options_accept_none_and_every_choice():
 def test_help_lists_each_options_values():
     text = help_text()
     assert "{her|herdt}" in text and "{cell|distance}" in text and "{episode|buffer}" in text
+
+
+def test_job_folder_names_fit_a_folder_and_stay_stable_and_distinct():
+    from recipes.config import MAX_JOB_DIR_BYTES, job_dir_name
+
+    assert job_dir_name("algo=her,seed=0") == "algo=her,seed=0"
+    fixed = ",".join(f"herdt.setting_{i}=1" for i in range(20))
+    names = [job_dir_name(f"{fixed},seed={seed}") for seed in (0, 1)]
+    assert all(len(n.encode()) <= MAX_JOB_DIR_BYTES for n in names)
+    assert names[0] != names[1]  # the seed is cut off, the digest keeps the jobs apart
+    assert names[0] == job_dir_name(f"{fixed},seed=0")  # a resubmission finds the same folder

@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from recipes import sweep
+from recipes.config import MAX_JOB_DIR_BYTES
 from tests.recipes.tiny_config import TINY
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
@@ -77,10 +78,14 @@ def test_joblib_multirun_resumes_a_killed_sweep_and_aggregates(tmp_path, capsys)
 @pytest.mark.slow
 def test_submitit_local_multirun_runs_each_job_in_its_own_process_and_resubmits(tmp_path):
     root = tmp_path / "sweep"
-    common = ["seed=0,1", f"out_dir={root}", "resume=auto", "hydra/launcher=submitit_local"]
+    # with the herdt settings too, the jobs' override names are longer than a folder name may be
+    herdt = [a for a in TINY if a.startswith("herdt.")]
+    common = ["seed=0,1", f"out_dir={root}", "resume=auto", "hydra/launcher=submitit_local", *herdt]
     _multirun(*common, "cycles=1", cwd=tmp_path)
     first = {job.name: _rows(job) for job in _jobs(root)}
-    assert len(first) == 2 and [("seed=0" in n, "seed=1" in n) for n in sorted(first)] == [(True, False), (False, True)]
+    assert len(first) == 2 and all(len(name.encode()) <= MAX_JOB_DIR_BYTES for name in first)
+    seeds = sorted(yaml.safe_load((root / name / "config.yaml").read_text())["seed"] for name in first)
+    assert seeds == [0, 1]
     _multirun(*common, "cycles=2", cwd=tmp_path)
     for job in _jobs(root):
         assert _cycles(job) == [1, 2] and _rows(job)[:1] == first[job.name]
