@@ -113,11 +113,12 @@ class Config:
     collector: str = setting(
         "single",
         "who steps the training envs: single (this process), multiprocess (collector_workers processes on "
-        "this machine) or distributed (collector_workers torch.distributed nodes started by collector_launcher), "
+        "this machine), distributed (collector_workers torch.distributed nodes started by collector_launcher) "
+        "or ray (collector_workers Ray actors on the cluster collector_ray_address names), "
         "each stepping num_envs / collector_workers envs; algo=her only",
-        choices=("single", "multiprocess", "distributed"),
+        choices=("single", "multiprocess", "distributed", "ray"),
     )
-    collector_workers: int = setting(2, "processes or nodes of collector=multiprocess|distributed")
+    collector_workers: int = setting(2, "processes, nodes or Ray actors of collector=multiprocess|distributed|ray")
     collection: str = setting(
         "sync",
         "sync (each round is played by the policy of the last updates) or async (one process beside the "
@@ -130,6 +131,9 @@ class Config:
     )
     collector_slurm_partition: str = setting("cpu", "collector_launcher=submitit: the SLURM partition of the collector jobs")
     collector_slurm_timeout_min: int = setting(720, "collector_launcher=submitit: the collector jobs' time limit (minutes)")
+    collector_ray_address: Optional[str] = setting(
+        None, "collector=ray: the Ray cluster to join (auto: the one this node belongs to; None: start a local instance)"
+    )
     # DDPG + HER, the HER paper's values
     buffer_size: int = setting(1_000_000, "replay capacity in transitions")
     gamma: float = setting(0.98, "discount")
@@ -476,6 +480,8 @@ def validate_config(cfg: Config) -> None:
             )
         if cfg.collector == "distributed" and cfg.collector_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
             raise ValueError("collector_launcher=submitit needs the submitit package: pip install -e '.[launchers]'.")
+        if cfg.collector == "ray" and importlib.util.find_spec("ray") is None:
+            raise ValueError("collector=ray needs the ray package: pip install -e '.[ray]'.")
     if cfg.logger in ("tensorboard", "wandb") and importlib.util.find_spec(cfg.logger) is None:
         raise ValueError(f"logger={cfg.logger} needs the {cfg.logger} package: pip install -e '.[{cfg.logger}]'.")
     h = cfg.herdt
@@ -498,8 +504,8 @@ def envs_in_learner(cfg: Config) -> bool:
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (
     "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads",
-    # where the distributed collector's nodes run, not what they play
-    "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min",
+    # where the distributed or Ray collector's workers run, not what they play
+    "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min", "collector_ray_address",
 )
 
 

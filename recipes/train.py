@@ -98,10 +98,10 @@ def make_collector(
 ):
     """TorchRL's collector for ``cfg.collector``, yielding one round: ``num_envs`` whole episodes.
 
-    ``single`` steps ``train_env`` in this process. ``multiprocess`` (``MultiSyncCollector``)
-    and ``distributed`` (``DistributedCollector``, torch.distributed over TCP; its nodes are
-    processes here or SLURM jobs) each give ``collector_workers`` workers ``num_envs /
-    collector_workers`` envs; worker ``i``'s envs get the seeds a single batched env's copies
+    ``single`` steps ``train_env`` in this process. ``multiprocess`` (``MultiSyncCollector``),
+    ``distributed`` (``DistributedCollector``, torch.distributed over TCP; its nodes are
+    processes here or SLURM jobs) and ``ray`` (``RayCollector``: :func:`make_ray_collector`)
+    each give ``collector_workers`` workers ``num_envs / collector_workers`` envs; worker ``i``'s envs get the seeds a single batched env's copies
     ``i * n ...`` would get, so the first episodes are the single collector's. Both wait for
     every worker before yielding (``sync``), and the learner sends the weights before the next
     round (:func:`next_round`), so each round is played by the policy of the last updates.
@@ -146,6 +146,8 @@ def make_collector(
             # the learner keeps its threads (TorchRL would give it those the workers leave)
             num_threads=cfg.threads, **common,
         )
+    if cfg.collector == "ray":
+        return make_ray_collector(cfg, envs, policy, **common)
     from torchrl.collectors.distributed import DistributedCollector
 
     return DistributedCollector(
@@ -170,6 +172,46 @@ def make_collector(
         device="cpu",
         **common,
     )
+
+
+def make_ray_collector(cfg: Config, envs: list, policy, **common):
+    """TorchRL's ``RayCollector``: one Ray actor per worker factory (one CPU each), on the
+    cluster at ``cfg.collector_ray_address`` or on a local Ray instance it starts.
+
+    The weights travel through Ray's object store (TorchRL's ``RayWeightUpdater``): TorchRL
+    0.14's default for Ray, ``RayWeightSyncScheme``, opens a torch.distributed rendezvous at
+    the first ``update_policy_weights_()`` that its actors never join, and fails after its
+    60 s timeout (tried here with Ray 2.61 and TorchRL 0.14.1). That updater needs the actors,
+    so a placeholder is handed to the constructor (which would otherwise pick the scheme) and
+    the real one is bound to the actors once they exist.
+    """
+    from tensordict import TensorDict
+    from torchrl.collectors.distributed import RayCollector
+    from torchrl.collectors.weight_update import RayWeightUpdater
+
+    if cfg.collector_ray_address is not None:
+        ray_init = {"address": cfg.collector_ray_address}
+    else:
+        # a local instance: its actors import the env factory from `recipes`, as this process does
+        repo = str(Path(__file__).resolve().parents[1])
+        ray_init = {"num_cpus": cfg.collector_workers, "include_dashboard": False,
+                    "runtime_env": {"env_vars": {"PYTHONPATH": repo}}}
+    collector = RayCollector(
+        envs,
+        policy,
+        # as the distributed collector, TorchRL 0.14's RayCollector reads total_frames=-1 as "no frames"
+        total_frames=common["frames_per_batch"] * 10**12,
+        sync=True,
+        ray_init_config=ray_init,
+        remote_configs={"num_cpus": 1},
+        collector_class="single",
+        collector_kwargs={"auto_register_policy_transforms": False},
+        weight_updater=RayWeightUpdater(TensorDict(), [None] * len(envs)),
+        device="cpu",
+        **common,
+    )
+    collector.weight_updater = RayWeightUpdater(collector.policy_weights, collector.remote_collectors)
+    return collector
 
 
 def free_tcp_port() -> int:

@@ -1,8 +1,10 @@
-"""Collection spread over worker processes (``collector=multiprocess|distributed``): the rounds
+"""Collection spread over worker processes (``collector=multiprocess|distributed|ray``): the rounds
 the learner receives are the single-process collector's; ``collection=async`` overlaps them with
 the updates."""
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,11 +12,13 @@ import torch
 
 from recipes.config import parse_config
 from recipes.train import episode_seed, make_base_env, make_collector, next_round, train
-from tests.recipes.tiny_config import TINY
+from tests.recipes.tiny_config import TINY, read_rows
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 
 pytestmark = pytest.mark.slow
+
+TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 
 EPISODE = 50
 
@@ -55,11 +59,16 @@ def networks():
 
 
 @pytest.mark.fetch
-@pytest.mark.parametrize("kind, launcher", [("multiprocess", "mp"), ("distributed", "mp"), ("distributed", "submitit")])
+@pytest.mark.parametrize(
+    "kind, launcher", [("multiprocess", "mp"), ("distributed", "mp"), ("distributed", "submitit"), ("ray", "mp")]
+)
 def test_worker_rounds_are_the_single_collectors_rounds(networks, kind, launcher, tmp_path, monkeypatch):
     # submitit starts the nodes as SLURM jobs where there is SLURM, as local processes here;
     # TorchRL has it keep their logs in ./log_test. Its jobs are new interpreters that import
-    # the env factory from `recipes`, as `python recipes/train.py` lets them (PYTHONPATH)
+    # the env factory from `recipes`, as `python recipes/train.py` lets them (PYTHONPATH).
+    # Ray starts a local instance here (its start-up takes most of the test's time)
+    if kind == "ray":
+        pytest.importorskip("ray")
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[2]))
     actor, _, normalizer = networks()
@@ -87,6 +96,24 @@ def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path, co
     assert [row["cycle"] for row in resumed["history"]] == [1, 2]
     assert resumed["history"][0] == first["history"][0]
     assert resumed["history"][1]["env_steps"] == 300
+
+
+def test_a_run_on_ray_actors_trains_checkpoints_and_resumes(tmp_path):
+    # each session is its own `python recipes/train.py`, as a user runs it: a second
+    # RayCollector in the process that shut the first one down hangs (TorchRL 0.14.1, Ray 2.61)
+    pytest.importorskip("ray")
+    out = tmp_path / "run"
+    tiny = [a for a in TINY if not a.startswith("cycles=")]
+    common = ["task=Point2D", "algo=her", "num_envs=2", "collector=ray", *tiny, f"out_dir={out}"]
+    for cycles in ("cycles=1", "cycles=2"):
+        proc = subprocess.run([sys.executable, str(TRAIN), *common, cycles, "resume=auto"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=900)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        if cycles == "cycles=1":
+            first = read_rows(out)
+    rows = read_rows(out)
+    assert [(r["cycle"], r["env_steps"]) for r in rows] == [("1", "200"), ("2", "300")]
+    assert rows[0] == first[0]  # the first session's cycle is kept, not replayed
 
 
 @pytest.mark.parametrize(
