@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -37,7 +38,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from recipes import plots
-from recipes.config import run_defining_settings
+from recipes.config import HERDTConfig, run_defining_settings
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
@@ -98,10 +99,22 @@ def protocol_name(settings) -> str:
     return "-".join(words)
 
 
+def algo_name(settings) -> str:
+    """``her``, ``herdt``, or ``herdt`` followed by ``,key=value`` for each curriculum setting
+    that differs from the recipe's default (``herdt,q_scale=10,anchor=episode``), so that two
+    HERDT variants of one task, protocol and seed are committed under different folders."""
+    if settings.algo != "herdt" or "herdt" not in settings:
+        return settings.algo
+    defaults = dataclasses.asdict(HERDTConfig())
+    changed = [f",{k}={v}" for k, v in settings.herdt.items() if k in defaults and v != defaults[k]]
+    return settings.algo + "".join(changed)
+
+
 def run_name(settings) -> str:
-    """``<task>-<goals>-<algo>-<protocol>-seed<k>``: the folder a run's data is committed under."""
+    """``<task>-<goals>-<algo>-<protocol>-seed<k>``: the folder a run's data is committed under
+    (``<algo>``: :func:`algo_name`)."""
     s = settings
-    return f"{s.task}-{s.goal_distribution}-{s.algo}-{protocol_name(s)}-seed{s.seed}"
+    return f"{s.task}-{s.goal_distribution}-{algo_name(s)}-{protocol_name(s)}-seed{s.seed}"
 
 
 # settings a label never names: the seed and the task (a run's own coordinates), and what the

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from omegaconf import OmegaConf
 
 from recipes import sweep
 from recipes.config import MAX_JOB_DIR_BYTES
@@ -231,6 +232,21 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     levers = settings("preset=FetchPush-workers", "normalizer_feed=buffer", "init=xavier", "clip_placement=bootstrap",
                       "replay_priority=energy", "seed=2", "goal_distribution=standard")
     assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
+
+
+def test_herdt_variants_are_published_under_folders_of_their_own():
+    from recipes.config import parse_config
+
+    def name(*overrides):
+        cfg = OmegaConf.structured(parse_config(["preset=FetchPush-workers", "goal_distribution=interval", *overrides]))
+        return sweep.run_name(cfg)
+
+    assert name("algo=herdt") == "FetchPush-interval-herdt-workers8-seed0"
+    assert name("algo=herdt", "herdt.q_scale=10", "herdt.anchor=episode") == (
+        "FetchPush-interval-herdt,q_scale=10.0,anchor=episode-workers8-seed0"
+    )
+    # a HER run's curriculum settings are not part of what it is
+    assert name("algo=her", "herdt.q_scale=10") == "FetchPush-interval-her-workers8-seed0"
 
 
 @pytest.mark.slow
