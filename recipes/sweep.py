@@ -123,26 +123,34 @@ _NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "repl
                   *(key for key, _ in _LEVER_WORDS)}
 
 
-def discover_runs(root: Path) -> list[dict]:
-    """The runs in ``root``'s sub-folders that hold a ``config.yaml`` (a multirun's jobs, or
-    committed learning data).
+def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
+    """The runs in the sub-folders of ``root`` (one folder or several) that hold a
+    ``config.yaml`` (a multirun's jobs, or committed learning data).
 
     Each is labelled ``<algo>-<protocol>`` (:func:`protocol_name`; the goal distribution goes
     into the panel name), followed by ``,key=value`` for every other run-defining setting
-    whose value differs among the runs found, e.g. ``herdt-single,herdt.n_recursive=2`` in a
+    whose value differs among the runs of its panel (:func:`panel_name`: the runs a figure
+    compares, whichever root they come from), e.g. ``herdt-single,herdt.n_recursive=2`` in a
     sweep over ``herdt.n_recursive=1,2,3`` (seeds and tasks never count).
     """
+    roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     found = []
-    for config in sorted(Path(root).glob("*/config.yaml")):
-        s = OmegaConf.load(config)
-        found.append((config.parent, s, run_defining_settings(OmegaConf.to_container(s))))
-    keys = sorted({k for _, _, flat in found for k in flat} - _NOT_IN_LABELS)
-    # among the runs that have the setting (a HER run has no curriculum settings)
-    varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in found if k in flat}) > 1]
+    for r in roots:
+        for config in sorted(r.glob("*/config.yaml")):
+            s = OmegaConf.load(config)
+            found.append((config.parent, s, run_defining_settings(OmegaConf.to_container(s))))
+    panels: dict[str, list] = {}
+    for item in found:
+        panels.setdefault(panel_name(item[1].task, item[1]), []).append(item)
+    varying = {}
+    for panel, items in panels.items():
+        keys = sorted({k for _, _, flat in items for k in flat} - _NOT_IN_LABELS)
+        # among the runs that have the setting (a HER run has no curriculum settings)
+        varying[panel] = [k for k in keys if len({repr(flat[k]) for _, _, flat in items if k in flat}) > 1]
     runs = []
     for folder, s, flat in found:
         label = "-".join([s.algo, protocol_name(s)])
-        label += "".join(f",{k}={flat[k]}" for k in varying if k in flat)
+        label += "".join(f",{k}={flat[k]}" for k in varying[panel_name(s.task, s)] if k in flat)
         runs.append({"task": s.task, "label": label, "seed": int(s.seed), "out_dir": str(folder)})
     return runs
 
@@ -210,12 +218,10 @@ def aggregate(
         if len(roots) != 1:
             raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for the figure and the table.")
         out = roots[0]
-    runs = []
     for r in roots:
-        found = discover_runs(r)
-        if not found:
+        if not any(r.glob("*/config.yaml")):
             raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
-        runs += found
+    runs = discover_runs(roots)
     where = ", ".join(map(str, roots))
     if labels is not None:
         runs = _keep(runs, "label", labels, f"{where} has no runs labelled")

@@ -123,6 +123,17 @@ def test_labels_are_the_protocol_and_the_settings_that_vary(tmp_path):
     assert labels == ["her-single", "herdt-single,herdt.n_recursive=1", "herdt-single,herdt.n_recursive=2"]
 
 
+def test_labels_compare_the_runs_of_a_panel_across_roots(tmp_path):
+    # the default HERDT run in one root, a variant in another: each label says which is which,
+    # and a panel of another task (its own settings) does not add words to them
+    _fake_runs(tmp_path / "a", "FetchPush", {"her": [0.0], "herdt": [0.1]})
+    _fake_runs(tmp_path / "b", "FetchPush", {"n2": [0.2]})
+    _fake_runs(tmp_path / "c", "FetchReach", {"n3": [0.3]})
+    labels = {(r["task"], r["label"]) for r in sweep.discover_runs([tmp_path / "a", tmp_path / "b", tmp_path / "c"])}
+    assert labels == {("FetchPush", "her-single"), ("FetchPush", "herdt-single,herdt.n_recursive=1"),
+                      ("FetchPush", "herdt-single,herdt.n_recursive=2"), ("FetchReach", "herdt-single")}
+
+
 def test_cycles_to_level_is_a_censored_median():
     reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s, "wall_s": 60.0 * c} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
     never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0, "wall_s": 60.0 * c} for c in (1, 2, 3)]
