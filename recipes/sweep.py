@@ -134,24 +134,21 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
     sweep over ``herdt.n_recursive=1,2,3`` (seeds and tasks never count).
     """
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
-    found = []
+    panels: dict[str, list] = {}  # panel name -> its runs' (folder, settings, flat settings)
     for r in roots:
         for config in sorted(r.glob("*/config.yaml")):
             s = OmegaConf.load(config)
-            found.append((config.parent, s, run_defining_settings(OmegaConf.to_container(s))))
-    panels: dict[str, list] = {}
-    for item in found:
-        panels.setdefault(panel_name(item[1].task, item[1]), []).append(item)
-    varying = {}
-    for panel, items in panels.items():
+            item = (config.parent, s, run_defining_settings(OmegaConf.to_container(s)))
+            panels.setdefault(panel_name(s.task, s), []).append(item)
+    runs = []
+    for items in panels.values():
         keys = sorted({k for _, _, flat in items for k in flat} - _NOT_IN_LABELS)
         # among the runs that have the setting (a HER run has no curriculum settings)
-        varying[panel] = [k for k in keys if len({repr(flat[k]) for _, _, flat in items if k in flat}) > 1]
-    runs = []
-    for folder, s, flat in found:
-        label = "-".join([s.algo, protocol_name(s)])
-        label += "".join(f",{k}={flat[k]}" for k in varying[panel_name(s.task, s)] if k in flat)
-        runs.append({"task": s.task, "label": label, "seed": int(s.seed), "out_dir": str(folder)})
+        varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in items if k in flat}) > 1]
+        for folder, s, flat in items:
+            label = "-".join([s.algo, protocol_name(s)])
+            label += "".join(f",{k}={flat[k]}" for k in varying if k in flat)
+            runs.append({"task": s.task, "label": label, "seed": int(s.seed), "out_dir": str(folder)})
     return runs
 
 
@@ -218,10 +215,11 @@ def aggregate(
         if len(roots) != 1:
             raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for the figure and the table.")
         out = roots[0]
-    for r in roots:
-        if not any(r.glob("*/config.yaml")):
-            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
     runs = discover_runs(roots)
+    found_in = {Path(r["out_dir"]).parent for r in runs}
+    for r in roots:
+        if r not in found_in:
+            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
     where = ", ".join(map(str, roots))
     if labels is not None:
         runs = _keep(runs, "label", labels, f"{where} has no runs labelled")

@@ -101,9 +101,9 @@ def make_collector(
     ``single`` steps ``train_env`` in this process. ``multiprocess`` (``MultiSyncCollector``),
     ``distributed`` (``DistributedCollector``, torch.distributed over TCP; its nodes are
     processes here or SLURM jobs) and ``ray`` (``RayCollector``: :func:`make_ray_collector`)
-    each give ``collector_workers`` workers ``num_envs / collector_workers`` envs; worker ``i``'s envs get the seeds a single batched env's copies
-    ``i * n ...`` would get, so the first episodes are the single collector's. Both wait for
-    every worker before yielding (``sync``), and the learner sends the weights before the next
+    each give ``collector_workers`` workers ``num_envs / collector_workers`` envs; worker
+    ``i``'s envs get the seeds a single batched env's copies ``i * n ...`` would get, so the
+    first episodes are the single collector's. Each waits for every worker before yielding (``sync``), and the learner sends the weights before the next
     round (:func:`next_round`), so each round is played by the policy of the last updates.
     ``collection="async"`` plays all ``num_envs`` envs in one ``AsyncCollector`` process that
     starts the next round while the learner trains (a policy lag of at most one round).
@@ -473,7 +473,7 @@ def train(cfg: Config) -> dict:
     # the copies step in this process as one batched env (the workers-equivalent protocol:
     # num_envs episodes side by side per round, then the round's updates)
     train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0)
-    train_env = None  # collector=multiprocess|distributed, collection=async: the workers build their own
+    train_env = None  # collector=multiprocess|distributed|ray, collection=async: the workers build their own
     if envs_in_learner(cfg):
         train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
         train_env.set_seed(train_seed)

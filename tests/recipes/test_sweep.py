@@ -1,7 +1,6 @@
 """Sweeps through hydra's launchers, and the aggregation of the runs they leave."""
 from __future__ import annotations
 
-import csv
 import os
 import signal
 import subprocess
@@ -15,7 +14,7 @@ from omegaconf import OmegaConf
 
 from recipes import sweep
 from recipes.config import MAX_JOB_DIR_BYTES
-from tests.recipes.tiny_config import TINY
+from tests.recipes.tiny_config import TINY, read_rows
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 # a Point2D run of a few seconds per job (the task's override as a sweep job sees it)
@@ -23,13 +22,11 @@ SWEEP_TINY = [a for a in TINY if not a.startswith(("cycles=", "herdt."))] + ["ta
 
 
 def _cycles(out_dir):
-    with open(out_dir / "metrics.csv") as f:
-        return [int(r["cycle"]) for r in csv.DictReader(f)]
+    return [int(r["cycle"]) for r in read_rows(out_dir)]
 
 
 def _rows(out_dir):
-    with open(out_dir / "metrics.csv") as f:
-        return [{k: v for k, v in r.items() if not k.endswith(("time_s", "wall_s"))} for r in csv.DictReader(f)]
+    return [{k: v for k, v in r.items() if not k.endswith(("time_s", "wall_s"))} for r in read_rows(out_dir)]
 
 
 def _multirun(*args, cwd, timeout=600):
