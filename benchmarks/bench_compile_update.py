@@ -9,13 +9,15 @@ medians over the blocks. Here the actor loss also sends gradients into the criti
 (they are zeroed before the next update), so both do the same work. Then one bf16 matmul of the
 first hidden layer's shape against fp32: the question is whether the CPU has bf16 units.
 
-``--torchrl`` adds the recipe's own update (``HERDDPGLoss`` + ``ForeachSoftUpdate``,
-``bench_ddpg_update.TorchRLUpdate``) eager against ``torch.compile(loss)``.
+``--torchrl`` adds the recipe's own update (``HERDDPGLoss`` and fused Adam,
+``bench_ddpg_update.TorchRLUpdate``) eager against ``torch.compile`` of the loss and of the
+whole update (loss, backward, optimiser steps).
 
 Usage::
 
     python benchmarks/bench_compile_update.py --batch 256 2048
-    python benchmarks/bench_compile_update.py --batch 2048 --torchrl
+    python benchmarks/bench_compile_update.py --batch 256 2048 --torchrl
+    python benchmarks/bench_compile_update.py --batch 256 2048 --gemm-share   # what a compiler cannot remove
 """
 from __future__ import annotations
 
@@ -57,31 +59,61 @@ def make_update(forward):
     return update
 
 
-def torchrl_update_ms(td, blocks: int) -> tuple[float, float, float]:
-    """``(eager ms, compiled-loss ms, compile s)`` of the recipe's update."""
-    eager, compiled = ddpg.TorchRLUpdate(), ddpg.TorchRLUpdate()
-    loss = torch.compile(compiled.loss)
+def torchrl_update_ms(td, blocks: int) -> dict[str, tuple[float, float]]:
+    """``{variant: (ms per update, compile s)}`` of the recipe's update (``HERDDPGLoss`` and the
+    two fused Adam steps): ``eager``; ``loss``, ``torch.compile`` of the loss alone; ``update``,
+    ``torch.compile`` of loss, backward and both optimiser steps as one function (what
+    TorchRL's sota recipes compile). The soft update runs once per round, outside."""
+    variants = {}
+    for name in ("eager", "loss", "update"):
+        net = ddpg.TorchRLUpdate()
+        loss = torch.compile(net.loss) if name == "loss" else net.loss
 
-    def compiled_update(batch):
-        out = loss(batch)
-        compiled.opt_actor.zero_grad(set_to_none=True)
-        compiled.opt_critic.zero_grad(set_to_none=True)
-        (out["loss_actor"] + out["loss_value"]).backward()
-        compiled.opt_actor.step()
-        compiled.opt_critic.step()
-        compiled.updater.step()
+        def update(batch, net=net, loss=loss):
+            out = loss(batch)
+            net.opt_actor.zero_grad(set_to_none=True)
+            net.opt_critic.zero_grad(set_to_none=True)
+            (out["loss_actor"] + out["loss_value"]).backward()
+            net.opt_actor.step()
+            net.opt_critic.step()
+            return out.select("loss_actor", "loss_value").detach()
 
-    t0 = time.perf_counter()
-    compiled_update(td), compiled_update(td)
-    compile_s = time.perf_counter() - t0
-    times = {eager: [], compiled_update: []}
+        variants[name] = torch.compile(update) if name == "update" else update
+    compile_s = {}
+    for name, update in variants.items():
+        t0 = time.perf_counter()
+        update(td), update(td)
+        compile_s[name] = time.perf_counter() - t0
+    times = {name: [] for name in variants}
     for _ in range(blocks):
-        for update in times:
+        for name, update in variants.items():
             t0 = time.perf_counter()
             for _ in range(10):
                 update(td)
-            times[update].append((time.perf_counter() - t0) / 10 * 1e3)
-    return statistics.median(times[eager]), statistics.median(times[compiled_update]), compile_s
+            times[name].append((time.perf_counter() - t0) / 10 * 1e3)
+    return {name: (statistics.median(times[name]), compile_s[name]) for name in variants}
+
+
+def gemm_share(batch: int, updates: int = 20) -> float:
+    """The share of the plain eager update's CPU time spent in matrix multiplies (forward and
+    backward), from ``torch.profiler``: the part no compiler removes, since compiled code calls
+    the same GEMM kernels."""
+    from torch.profiler import ProfilerActivity, profile
+
+    td = ddpg.make_batch(batch)
+    tensors = [td[k] for k in ("observation", "desired_goal", "action")] + [
+        td["next", k] for k in ("observation", "desired_goal", "reward", "terminated")]
+    update = make_update(losses)
+    for _ in range(3):
+        update(tensors)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            update(tensors)
+    events = prof.key_averages()
+    # self time: each op counted once, however it nests
+    total = sum(e.self_cpu_time_total for e in events)
+    gemm = sum(e.self_cpu_time_total for e in events if e.key in ("aten::mm", "aten::addmm", "aten::bmm"))
+    return gemm / total
 
 
 def main(argv=None) -> int:
@@ -89,10 +121,18 @@ def main(argv=None) -> int:
     parser.add_argument("--batch", type=int, nargs="+", default=[256, 2048])
     parser.add_argument("--blocks", type=int, default=8)
     parser.add_argument("--torchrl", action="store_true", help="also the recipe's HERDDPGLoss update, eager vs compiled loss")
+    parser.add_argument("--gemm-share", action="store_true", help="only the GEMMs' share of the plain eager update (profiler)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, 1 thread, "
           f"1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    if args.gemm_share:
+        print("| batch | GEMM share of the eager update's CPU time | best compiled / eager if all else vanished |")
+        print("|---|---|---|")
+        for batch in args.batch:
+            share = gemm_share(batch)
+            print(f"| {batch} | {share:.2f} | {share:.2f} |", flush=True)
+        return 0
     print("| batch | eager ms | compiled ms | eager / compiled | compile time |")
     print("|---|---|---|---|---|")
     for batch in args.batch:
@@ -114,8 +154,11 @@ def main(argv=None) -> int:
         e, c = statistics.median(times["eager"]), statistics.median(times["compiled"])
         print(f"| {batch} | {e:.1f} | {c:.1f} | {e / c:.2f} | {compile_s:.0f} s |", flush=True)
         if args.torchrl:
-            e, c, compile_s = torchrl_update_ms(td, args.blocks)
-            print(f"| {batch}, HERDDPGLoss | {e:.1f} | {c:.1f} | {e / c:.2f} | {compile_s:.0f} s |", flush=True)
+            ms = torchrl_update_ms(td, args.blocks)
+            for name in ("loss", "update"):
+                e, c = ms["eager"][0], ms[name][0]
+                print(f"| {batch}, HERDDPGLoss, compiled {name} | {e:.1f} | {c:.1f} | {e / c:.2f} | {ms[name][1]:.0f} s |",
+                      flush=True)
     x, w = torch.randn(2048, 256), torch.randn(256, 256)
     rates = {}
     for dtype in (torch.float32, torch.bfloat16):

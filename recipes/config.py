@@ -164,6 +164,15 @@ class Config:
     # machinery
     device: str = setting("cpu", "torch device of the networks and the buffer")
     threads: int = setting(1, "torch threads")
+    compile: bool = setting(
+        False, "torch.compile the DDPG loss (its forward and backward), as TorchRL's sota recipes' compile option; "
+        "the first update runs eager, the second compiles (minutes on a CPU)"
+    )
+    compile_backend: str = setting(
+        "inductor", "compile=true: torch.compile's backend: inductor (generated kernels; a C++ compiler on a CPU) or "
+        "aot_eager (traced forward and backward run by eager kernels: compiles in seconds, for checks)",
+        choices=("inductor", "aot_eager"),
+    )
     logger: str = setting(
         "csv", "where the metrics rows go besides metrics.csv: nowhere else (csv), tensorboard or wandb (pip install "
         "'torchrl_herdt[tensorboard]' / '[wandb]'; WANDB_MODE=offline needs no account)", choices=("csv", "tensorboard", "wandb"),
@@ -503,7 +512,7 @@ def envs_in_learner(cfg: Config) -> bool:
 
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (
-    "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads",
+    "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads", "compile", "compile_backend",
     # where the distributed or Ray collector's workers run, not what they play
     "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min", "collector_ray_address",
 )

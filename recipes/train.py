@@ -235,6 +235,31 @@ def next_round(collected, collector, cfg: Config, episode_length: int) -> Tensor
 
 
 # --------------------------------------------------------------------------- logging
+def make_update(loss_module, actor_opt, critic_opt, *, compile: bool, backend: str = "inductor"):
+    """One DDPG update on a sampled batch (both losses, one backward, both Adam steps); returns
+    the detached losses. ``compile``: the loss (its forward and, through AOT autograd, its
+    backward) goes through ``torch.compile`` after one eager call (TorchRL's
+    ``compile_with_warmup``); ``HERDDPGLoss`` traces as one graph, its NaN checks then read by
+    ``raise_if_nonfinite``. Compiling the optimiser steps too was slower here
+    (benchmarks/RESULTS.md, "torch.compile and bf16"). ``backend`` is ``torch.compile``'s."""
+    loss_fn = loss_module
+    if compile:
+        from torchrl._utils import compile_with_warmup
+
+        loss_fn = compile_with_warmup(loss_module, warmup=1, backend=backend)
+
+    def update(sample: TensorDictBase) -> TensorDictBase:
+        loss = loss_fn(sample)
+        actor_opt.zero_grad(set_to_none=True)
+        critic_opt.zero_grad(set_to_none=True)
+        (loss["loss_actor"] + loss["loss_value"]).backward()
+        actor_opt.step()
+        critic_opt.step()
+        return loss.select("loss_actor", "loss_value").detach()
+
+    return update
+
+
 def make_logger(cfg: Config, out_dir: Path, run_hash: str):
     """TorchRL's logger for ``cfg.logger`` (``None`` for csv: metrics.csv is always written)."""
     if cfg.logger == "tensorboard":
@@ -462,6 +487,7 @@ def train(cfg: Config) -> dict:
     # third of its cost (0.9 vs 2.9 ms for both nets: benchmarks/RESULTS.md, DDPG section)
     actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr_actor, fused=True)
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr_critic, fused=True)
+    update = make_update(loss_module, actor_opt, critic_opt, compile=cfg.compile, backend=cfg.compile_backend)
 
     # replay buffer with HER relabelling on sampling
     her = HERRelabelTransform(SparseGoalReward(task.threshold), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
@@ -559,17 +585,11 @@ def train(cfg: Config) -> dict:
             towards.append(episode_towards.reshape(-1))
             store(batch, rb, normalizer, cfg.normalizer_feed)
             for _ in range(cfg.updates_per_episode):
-                sample = rb.sample().to(device)
-                loss = loss_module(sample)
-                actor_opt.zero_grad(set_to_none=True)
-                critic_opt.zero_grad(set_to_none=True)
-                (loss["loss_actor"] + loss["loss_value"]).backward()
-                actor_opt.step()
-                critic_opt.step()
-                losses.append(loss.select("loss_actor", "loss_value").detach())
+                losses.append(update(rb.sample().to(device)))
             target_updater.step()
-        # on an accelerator the loss's NaN checks run behind events (no host sync per update):
-        # the cycle's last ones are read here, before its metrics and its checkpoint
+        # on an accelerator and in a compiled update the loss's NaN checks are deferred (no
+        # host sync per update): the cycle's last ones are read here, before its metrics and
+        # its checkpoint
         loss_module.raise_if_nonfinite()
         train_time = time.perf_counter() - t0
         # test rollouts after every test_every-th cycle and the last (a test costs 100 episodes)

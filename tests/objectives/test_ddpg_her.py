@@ -348,6 +348,29 @@ def test_accelerator_finite_checks_raise_once_their_event_has_passed():
     loss.raise_if_nonfinite()  # nothing left
 
 
+@pytest.mark.slow
+def test_loss_compiles_as_one_graph_and_still_reports_nan():
+    # fullgraph=True fails on any graph break (the finite check's host read was one); the
+    # aot_eager backend traces forward and backward as inductor would, without its C++ build
+    actor, critic, _ = _nets()
+    eager, compiled = HERDDPGLoss(actor, critic), HERDDPGLoss(copy.deepcopy(actor), copy.deepcopy(critic))
+    compiled.load_state_dict(eager.state_dict())
+    forward = torch.compile(compiled, fullgraph=True, backend="aot_eager")
+    batch = _batch(16)
+    want, got = eager(batch.clone()), forward(batch.clone())
+    for key in ("loss_actor", "loss_value", "target_value", "action_penalty"):
+        torch.testing.assert_close(got[key], want[key])
+    (got["loss_actor"] + got["loss_value"]).backward()
+    compiled.raise_if_nonfinite()  # all finite: nothing to report
+
+    with torch.no_grad():
+        compiled.value_network_params["module", "mlp", "2", "bias"].fill_(float("nan"))
+    forward(batch.clone())  # compiled code cannot raise mid-graph: the flag is recorded
+    with pytest.raises(ValueError, match="critic prediction .* found by a compiled update"):
+        compiled.raise_if_nonfinite()
+    compiled.raise_if_nonfinite()  # reported once
+
+
 def test_missing_key_fails():
     actor, critic, _ = _nets()
     loss = HERDDPGLoss(actor, critic)

@@ -78,6 +78,21 @@ def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
+def test_compiled_update_trains_as_the_eager_one(tmp_path):
+    # compile=true runs the update through torch.compile: the same batches, so the same
+    # losses up to float reassociation. aot_eager traces forward and backward as inductor
+    # does (a graph break fails as there) without inductor's minutes of C++ builds;
+    # inductor itself is benchmarks/bench_compile_update.py's
+    common = ("task=Point2D", "goal_distribution=interval", "cycles=2")
+    run_tiny(tmp_path, *common, name="eager")
+    run_tiny(tmp_path, *common, "compile=true", "compile_backend=aot_eager", name="compiled")
+    eager, compiled = read_rows(tmp_path / "eager"), read_rows(tmp_path / "compiled")
+    for key in ("loss_actor", "loss_value"):
+        torch.testing.assert_close(
+            torch.tensor([float(r[key]) for r in compiled]), torch.tensor([float(r[key]) for r in eager]), rtol=1e-3, atol=1e-4
+        )
+
+
 def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval", "replay_priority=energy")
     first, _ = run_tiny(tmp_path, *common, "cycles=1", name="a")

@@ -20,6 +20,9 @@ __all__ = ["DEFAULT_GAMMA", "ClippedTD0Estimator", "HERDDPGLoss"]
 #: Names accepted by ``HERDDPGLoss(clip_placement=...)``.
 CLIP_PLACEMENTS: tuple[str, ...] = ("target", "bootstrap")
 
+#: What each NaN/inf check of ``check_finite`` looks at, in the order of the loss's flags.
+_FINITE_CHECKS: tuple[str, ...] = ("critic prediction Q(s, a)", "critic target")
+
 #: The discount a fresh :class:`HERDDPGLoss` is built with (the HER papers'); another is set,
 #: as for every TorchRL loss, with ``loss.make_value_estimator(gamma=...)``.
 DEFAULT_GAMMA = 0.98
@@ -128,7 +131,9 @@ class HERDDPGLoss(DDPGLoss):
             or the targets contain NaN/inf. On CPU the check is immediate; on an accelerator
             it costs no host sync: the flag is copied to host memory behind an event and read
             by a later call once the event has passed (a few updates late at most), or by
-            :meth:`raise_if_nonfinite`. Defaults to ``True``.
+            :meth:`raise_if_nonfinite`. Inside ``torch.compile`` (any device) the flags are
+            kept in a buffer, so the loss compiles as one graph, and
+            :meth:`raise_if_nonfinite` reads them. Defaults to ``True``.
         loss_function (str, optional): critic loss, ``"l2"`` (mean squared error, the
             HER choice), ``"l1"`` or ``"smooth_l1"``. Defaults to ``"l2"``.
         delay_actor (bool, optional): use a target actor. Defaults to ``True``.
@@ -252,6 +257,9 @@ class HERDDPGLoss(DDPGLoss):
         self.max_action = float(max_action)
         self.check_finite = bool(check_finite)
         self._pending_finite_checks: deque = deque()
+        # one flag per entry of _FINITE_CHECKS, set by compiled updates (not saved: a
+        # checkpoint of a loss that has raised holds nothing to restore)
+        self.register_buffer("_nonfinite_seen", torch.zeros(len(_FINITE_CHECKS), dtype=torch.bool), persistent=False)
         self._tie_target_buffers()
         # built now rather than at the first forward, so that a fresh loss's state_dict has
         # the same entries as a trained one's (a checkpoint loads into either)
@@ -334,10 +342,16 @@ class HERDDPGLoss(DDPGLoss):
             f"(key {self.tensor_keys.state_action_value!r})."
         )
 
-    def _check_finite(self, value: torch.Tensor, what: str) -> None:
+    def _check_finite(self, value: torch.Tensor, slot: int) -> None:
         if not self.check_finite:
             return
         finite = torch.isfinite(value).all()
+        if torch.compiler.is_compiling():
+            # reading the flag would break the graph (a data-dependent branch): compiled code
+            # records it in a buffer instead, read by the next raise_if_nonfinite()
+            self._nonfinite_seen[slot] |= ~finite
+            return
+        what = _FINITE_CHECKS[slot]
         if finite.device.type == "cpu":  # reading it is free here
             if not bool(finite):
                 raise self._nonfinite_error(what)
@@ -353,14 +367,15 @@ class HERDDPGLoss(DDPGLoss):
         self._pending_finite_checks.append((host_flag, event, what))
 
     def raise_if_nonfinite(self, *, wait: bool = True) -> None:
-        """Reads the finite checks still in flight (accelerators only; on CPU none are).
+        """Reads the finite checks still in flight: those of eager updates on an accelerator
+        and those compiled updates recorded (eager updates on CPU raise at once).
 
         Raises the ``ValueError`` of ``check_finite`` if one of them found NaN/inf.
 
         Keyword Args:
-            wait (bool, optional): wait for the checks whose event has not passed yet (a host
-                sync); ``False`` reads only those already passed, as every forward does.
-                Defaults to ``True``.
+            wait (bool, optional): wait for the checks whose event has not passed yet and
+                read the compiled updates' flags (a host sync); ``False`` reads only the
+                checks already passed, as every eager forward does. Defaults to ``True``.
         """
         pending = self._pending_finite_checks
         while pending and (wait or pending[0][1].query()):
@@ -369,6 +384,12 @@ class HERDDPGLoss(DDPGLoss):
             if not bool(host_flag):
                 pending.clear()
                 raise self._nonfinite_error(what + ", found a few updates ago")
+        if wait and self.check_finite:
+            # the flags compiled updates recorded (one read: a host sync on an accelerator)
+            seen = self._nonfinite_seen.tolist()
+            if any(seen):
+                self._nonfinite_seen.zero_()
+                raise self._nonfinite_error(_FINITE_CHECKS[seen.index(True)] + ", found by a compiled update")
 
     def _check_keys(self, tensordict: TensorDictBase) -> None:
         required = [
@@ -384,11 +405,12 @@ class HERDDPGLoss(DDPGLoss):
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         # DDPGLoss's own critic loss; the clip lives in the value estimator
-        self.raise_if_nonfinite(wait=False)  # earlier updates' checks that have completed
+        if not torch.compiler.is_compiling():
+            self.raise_if_nonfinite(wait=False)  # earlier updates' checks that have completed
         self._check_keys(tensordict)
         loss_value, metadata = super().loss_value(tensordict)
-        self._check_finite(metadata["pred_value"], "critic prediction Q(s, a)")
-        self._check_finite(metadata["target_value"], "critic target")
+        self._check_finite(metadata["pred_value"], 0)
+        self._check_finite(metadata["target_value"], 1)
         metadata["pred_value"] = metadata["pred_value"].detach()
         return loss_value, metadata
 

@@ -2,7 +2,7 @@ task: FetchPush
 algo: her
 goal_distribution: interval
 seed: 0
-cycles: 210
+cycles: 280
 episodes_per_cycle: 48
 updates_per_episode: 20
 batch_size: 2048
@@ -12,9 +12,11 @@ test_every: 2
 num_envs: 8
 collector: single
 collector_workers: 2
+collection: sync
 collector_launcher: mp
 collector_slurm_partition: cpu
 collector_slurm_timeout_min: 720
+collector_ray_address: null
 buffer_size: 1000000
 gamma: 0.98
 polyak: 0.95
@@ -35,9 +37,9 @@ threads: 1
 logger: csv
 wandb_project: torchrl_herdt
 out_dir: /work/main/benchmarks/runs/push-interval-workers/FetchPush-interval-her-workers8-seed0
-resume: true
+resume: auto
 checkpoint_buffer: true
-progress: false
+progress: true
 herdt:
   num_tracks: 50
   step: null
