@@ -233,6 +233,7 @@ def aggregate(
     curves: dict[str, dict[str, list]] = {}
     results: dict[tuple[str, str], list[list[dict]]] = {}
     paper: dict[str, str] = {}
+    arms: dict[tuple[str, str], tuple[str, str]] = {}  # (panel, label) -> (algo, protocol)
     for run in runs:
         rows = read_metrics(Path(run["out_dir"]))[:max_cycles]
         if rows:
@@ -245,15 +246,18 @@ def aggregate(
                 raise ValueError(f"{run['out_dir']} logs no {metric!r}; its metrics.csv has {sorted(rows[0])}.")
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r[metric] for r in rows])
             results.setdefault((panel, run["label"]), []).append(rows)
+            if settings is not None:
+                arms[(panel, run["label"])] = (settings.algo, protocol_name(settings))
     out.mkdir(parents=True, exist_ok=True)
     if curves:
         rate = metric.endswith("success_rate")
         plots.plot_success_bands(curves, out / f"{name or 'success'}.png", ylabel=METRIC_LABELS.get(metric, metric),
                                  ylim=(-0.02, 1.02) if rate else None)
     lines = [
-        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | wall min to 0.5 / 0.9 (median) | paper HERDT / HER |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    steps_to = {key: _steps_to_levels(seed_rows) for key, seed_rows in results.items()}
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([_last_tested(r[:n_cycles]) for r in seed_rows])
@@ -261,10 +265,47 @@ def aggregate(
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
         cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
         walls = " / ".join(_median_or_miss(hits[level], 2, n_cycles, digits=0) for level in (0.5, 0.9))
-        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {paper[task]} |")
+        ratio = _her_ratio(task, label, arms, steps_to)
+        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
     table = "\n".join(lines) + "\n"
     (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
+
+
+def _steps_to_levels(seed_rows: list[list[dict]]) -> dict[float, tuple[float, float]]:
+    """Per level (0.5, 0.9): ``(median env steps to it, budget)``, the median ``inf`` when most
+    seeds did not get there within the budget (the fewest env steps any seed ran)."""
+    budget = float(min(rows[-1]["env_steps"] for rows in seed_rows))
+    out = {}
+    for level in (0.5, 0.9):
+        hits = [first_cycle_at(rows, level) for rows in seed_rows]
+        out[level] = (float(np.median([h[1] if h is not None else np.inf for h in hits])), budget)
+    return out
+
+
+def _her_ratio(panel: str, label: str, arms: dict, steps_to: dict) -> str:
+    """``HER / this`` in env steps to test success 0.5 and 0.9 (the paper's speed-up measure),
+    against the HER row of the same panel and protocol: ``> r`` where only this row got there
+    (HER's budget over this row's steps), ``< r`` where only HER did, ``-`` where neither did,
+    for HER's own rows or where the panel has no HER row of that protocol."""
+    if (panel, label) not in arms or arms[(panel, label)][0] == "her":
+        return "-"
+    protocol = arms[(panel, label)][1]
+    her = [key for key, (algo, proto) in arms.items() if key[0] == panel and algo == "her" and proto == protocol]
+    if not her:
+        return "-"
+    cells = []
+    for level in (0.5, 0.9):
+        (her_steps, her_budget), (steps, budget) = steps_to[her[0]][level], steps_to[(panel, label)][level]
+        if np.isfinite(her_steps) and np.isfinite(steps):
+            cells.append(f"{her_steps / steps:.2f}")
+        elif np.isfinite(steps):
+            cells.append(f"> {her_budget / steps:.2f}")
+        elif np.isfinite(her_steps):
+            cells.append(f"< {her_steps / budget:.2f}")
+        else:
+            cells.append("-")
+    return " / ".join(cells)
 
 
 def _last_tested(rows: list[dict]) -> float:

@@ -160,6 +160,19 @@ def test_aggregate_selects_variants_and_cuts_cycles(tmp_path):
         sweep.aggregate(root, labels=["n3"])
 
 
+def test_table_gives_the_speed_up_over_her_of_the_same_protocol(tmp_path):
+    root = tmp_path / "push"
+    # HERDT: 0.5 at cycle 2 (5,000 env steps), 0.9 at cycle 3; HER: 0.5 at cycle 4, 0.9 never (4 cycles run)
+    _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95, 0.9], "her": [0.0, 0.1, 0.2, 0.5]})
+    _fake_runs(tmp_path / "workers", "FetchPush", {"n2": [0.6, 0.9]}, num_envs=8)
+    table = sweep.aggregate([root, tmp_path / "workers"], out=tmp_path)
+    ratio = {r.split(" | ")[1]: r.split(" | ")[10] for r in table.splitlines() if r.startswith("| FetchPush")}
+    # env steps HER / HERDT: 10,000 / 5,000 to 0.5; to 0.9 at least HER's budget over HERDT's 7,500
+    assert ratio["herdt-single,herdt.n_recursive=1"] == "2.00 / > 1.33"
+    assert ratio["her-single"] == "-"
+    assert ratio["herdt-workers8,herdt.n_recursive=2"] == "-"  # no HER run of that protocol to compare with
+
+
 def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
     root = tmp_path / "abl"
     _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6]})
