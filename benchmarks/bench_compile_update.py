@@ -30,7 +30,9 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import bench_ddpg_update as ddpg  # noqa: E402  (the shapes, the batch and the plain networks)
+from recipes.train import make_update as make_recipe_update  # noqa: E402
 
 
 def losses(net: ddpg.PlainUpdate, o, g, a, o2, g2, r, term):
@@ -67,17 +69,8 @@ def torchrl_update_ms(td, blocks: int) -> dict[str, tuple[float, float]]:
     variants = {}
     for name in ("eager", "loss", "update"):
         net = ddpg.TorchRLUpdate()
-        loss = torch.compile(net.loss) if name == "loss" else net.loss
-
-        def update(batch, net=net, loss=loss):
-            out = loss(batch)
-            net.opt_actor.zero_grad(set_to_none=True)
-            net.opt_critic.zero_grad(set_to_none=True)
-            (out["loss_actor"] + out["loss_value"]).backward()
-            net.opt_actor.step()
-            net.opt_critic.step()
-            return out.select("loss_actor", "loss_value").detach()
-
+        # the recipe's own update: compile=True compiles its loss (after one eager call)
+        update = make_recipe_update(net.loss, net.opt_actor, net.opt_critic, compile=name == "loss")
         variants[name] = torch.compile(update) if name == "update" else update
     compile_s = {}
     for name, update in variants.items():

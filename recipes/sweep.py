@@ -168,6 +168,10 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     return written
 
 
+#: The test-success levels the table reports cycles and env steps to.
+LEVELS = (0.5, 0.9)
+
+
 def first_cycle_at(rows: list[dict], level: float):
     """``(cycle, env steps, wall minutes)`` of the first row whose test success reaches ``level``
     (wall ``nan`` for runs that predate the ``wall_s`` column), or ``None``."""
@@ -257,52 +261,45 @@ def aggregate(
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    steps_to = {key: _steps_to_levels(seed_rows) for key, seed_rows in results.items()}
+    hits = {key: {level: [first_cycle_at(r, level) for r in seed_rows] for level in LEVELS}
+            for key, seed_rows in results.items()}
+    budgets = {key: float(min(rows[-1]["env_steps"] for rows in seed_rows)) for key, seed_rows in results.items()}
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([_last_tested(r[:n_cycles]) for r in seed_rows])
-        hits = {level: [first_cycle_at(r, level) for r in seed_rows] for level in (0.5, 0.9)}
+        run_hits = hits[(task, label)]
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
-        cells = [_median_or_miss(hits[level], index, n_cycles) for index in (0, 1) for level in (0.5, 0.9)]
-        walls = " / ".join(_median_or_miss(hits[level], 2, n_cycles, digits=0) for level in (0.5, 0.9))
-        ratio = _her_ratio(task, label, arms, steps_to)
+        cells = [_median_or_miss(run_hits[level], index, n_cycles) for index in (0, 1) for level in LEVELS]
+        walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in LEVELS)
+        ratio = _her_ratio(task, label, arms, hits, budgets)
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
     table = "\n".join(lines) + "\n"
     (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
 
 
-def _steps_to_levels(seed_rows: list[list[dict]]) -> dict[float, tuple[float, float]]:
-    """Per level (0.5, 0.9): ``(median env steps to it, budget)``, the median ``inf`` when most
-    seeds did not get there within the budget (the fewest env steps any seed ran)."""
-    budget = float(min(rows[-1]["env_steps"] for rows in seed_rows))
-    out = {}
-    for level in (0.5, 0.9):
-        hits = [first_cycle_at(rows, level) for rows in seed_rows]
-        out[level] = (float(np.median([h[1] if h is not None else np.inf for h in hits])), budget)
-    return out
-
-
-def _her_ratio(panel: str, label: str, arms: dict, steps_to: dict) -> str:
-    """``HER / this`` in env steps to test success 0.5 and 0.9 (the paper's speed-up measure),
-    against the HER row of the same panel and protocol: ``> r`` where only this row got there
-    (HER's budget over this row's steps), ``< r`` where only HER did, ``-`` where neither did,
-    for HER's own rows or where the panel has no HER row of that protocol."""
+def _her_ratio(panel: str, label: str, arms: dict, hits: dict, budgets: dict) -> str:
+    """``HER / this`` in env steps to test success 0.5 and 0.9 (the paper's speed-up measure;
+    medians over seeds), against the HER row of the same panel and protocol: ``> r`` where only
+    this row got there (HER's budget, the fewest env steps any of its seeds ran, over this row's
+    steps), ``< r`` where only HER did, ``-`` where neither did, for HER's own rows or where the
+    panel has no HER row of that protocol."""
     if (panel, label) not in arms or arms[(panel, label)][0] == "her":
         return "-"
     protocol = arms[(panel, label)][1]
     her = [key for key, (algo, proto) in arms.items() if key[0] == panel and algo == "her" and proto == protocol]
     if not her:
         return "-"
+    this = (panel, label)
     cells = []
-    for level in (0.5, 0.9):
-        (her_steps, her_budget), (steps, budget) = steps_to[her[0]][level], steps_to[(panel, label)][level]
+    for level in LEVELS:
+        her_steps, steps = _censored_median(hits[her[0]][level], 1), _censored_median(hits[this][level], 1)
         if np.isfinite(her_steps) and np.isfinite(steps):
             cells.append(f"{her_steps / steps:.2f}")
         elif np.isfinite(steps):
-            cells.append(f"> {her_budget / steps:.2f}")
+            cells.append(f"> {budgets[her[0]] / steps:.2f}")
         elif np.isfinite(her_steps):
-            cells.append(f"< {her_steps / budget:.2f}")
+            cells.append(f"< {her_steps / budgets[this]:.2f}")
         else:
             cells.append("-")
     return " / ".join(cells)
@@ -314,10 +311,14 @@ def _last_tested(rows: list[dict]) -> float:
     return tested[-1] if tested else float("nan")
 
 
+def _censored_median(hits, index: int) -> float:
+    """Median over seeds of entry ``index`` of :func:`first_cycle_at`'s hits; seeds that never
+    got there count as later than any that did (``inf`` when most did not)."""
+    return float(np.median([h[index] if h is not None else np.inf for h in hits]))
+
+
 def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) -> str:
-    # seeds that never got there count as later than any that did (median of a censored set)
-    values = [h[index] if h is not None else np.inf for h in hits]
-    med = float(np.median(values))
+    med = _censored_median(hits, index)
     if np.isinf(med):
         return f"not reached in {n_cycles}"
     if np.isnan(med):

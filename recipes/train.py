@@ -103,8 +103,9 @@ def make_collector(
     processes here or SLURM jobs) and ``ray`` (``RayCollector``: :func:`make_ray_collector`)
     each give ``collector_workers`` workers ``num_envs / collector_workers`` envs; worker
     ``i``'s envs get the seeds a single batched env's copies ``i * n ...`` would get, so the
-    first episodes are the single collector's. Each waits for every worker before yielding (``sync``), and the learner sends the weights before the next
-    round (:func:`next_round`), so each round is played by the policy of the last updates.
+    first episodes are the single collector's. Each waits for every worker before yielding
+    (``sync``), and the learner sends the weights before the next round (:func:`next_round`),
+    so each round is played by the policy of the last updates.
     ``collection="async"`` plays all ``num_envs`` envs in one ``AsyncCollector`` process that
     starts the next round while the learner trains (a policy lag of at most one round).
     """
@@ -234,7 +235,7 @@ def next_round(collected, collector, cfg: Config, episode_length: int) -> Tensor
     return next(collected).reshape(cfg.num_envs, episode_length)
 
 
-# --------------------------------------------------------------------------- logging
+# --------------------------------------------------------------------------- the update
 def make_update(loss_module, actor_opt, critic_opt, *, compile: bool, backend: str = "inductor"):
     """One DDPG update on a sampled batch (both losses, one backward, both Adam steps); returns
     the detached losses. ``compile``: the loss (its forward and, through AOT autograd, its
@@ -260,6 +261,7 @@ def make_update(loss_module, actor_opt, critic_opt, *, compile: bool, backend: s
     return update
 
 
+# --------------------------------------------------------------------------- logging
 def make_logger(cfg: Config, out_dir: Path, run_hash: str):
     """TorchRL's logger for ``cfg.logger`` (``None`` for csv: metrics.csv is always written)."""
     if cfg.logger == "tensorboard":
