@@ -117,9 +117,11 @@ def run_name(settings) -> str:
     return f"{s.task}-{s.goal_distribution}-{algo_name(s)}-{protocol_name(s)}-seed{s.seed}"
 
 
-# settings a label never names: the seed and the task (a run's own coordinates), and what the
-# label's "<algo>-<protocol>" stem or the panel name already says
-_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority",
+# settings a label never names: the seed and the task (a run's own coordinates), what the
+# label's "<algo>-<protocol>" stem or the panel name already says, and test_every: it sets which
+# cycles are tested, not what is learned (the test episodes draw nothing from the training's
+# random streams), so two seeds tested every 2nd and every 5th cycle are one arm's seeds
+_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority", "test_every",
                   *(key for key, _ in _LEVER_WORDS)}
 
 

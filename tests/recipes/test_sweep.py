@@ -131,6 +131,14 @@ def test_labels_compare_the_runs_of_a_panel_across_roots(tmp_path):
                       ("FetchPush", "herdt-single,herdt.n_recursive=2"), ("FetchReach", "herdt-single")}
 
 
+def test_runs_tested_at_another_cadence_are_seeds_of_one_arm(tmp_path):
+    # seed 0 tested every 2nd cycle, seed 1 every 5th: the same arm, so one label (and one row)
+    _fake_runs(tmp_path / "a", "FetchPush", {"her": [0.0]}, test_every=2)
+    _fake_runs(tmp_path / "b", "FetchPush", {"her": [0.0]}, test_every=5, seed=1)
+    runs = sweep.discover_runs([tmp_path / "a", tmp_path / "b"])
+    assert sorted((r["label"], r["seed"]) for r in runs) == [("her-single", 0), ("her-single", 1)]
+
+
 def test_cycles_to_level_is_a_censored_median():
     reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s, "wall_s": 60.0 * c} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
     never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0, "wall_s": 60.0 * c} for c in (1, 2, 3)]
