@@ -88,7 +88,7 @@ def run_ours(args: argparse.Namespace) -> dict:
     return {
         "side": our_side(args.collection[0]),
         "steps": steps,
-        "updates": args.updates * args.episodes * len(measured),
+        "updates": args.updates * args.episodes // args.envs * len(measured),  # updates per round of N episodes
         "seconds": seconds,
         "steps_per_s": steps / seconds,
         "discarded_cycle_s": history[0]["train_time_s"],
@@ -248,12 +248,12 @@ def render(args, runs, ver, load_before, load_after, started, command, collect_r
         "",
         f"Protocol: FetchPush-v4, standard goals; DDPG + HER future (80 % relabelled, SB3 "
         f"`n_sampled_goal=4`), 3 x 256 actor and critic, {args.envs} env(s) side by side, batch {256 * args.envs}, "
-        f"{args.updates} updates after every {args.envs * EPISODE_LENGTH} env steps "
+        f"{args.updates} updates after every {round_steps} env steps "
         f"({args.updates / round_steps:.2f} updates per env step), collection {' and '.join(args.collection)} "
         f"(ours), buffer "
         f"{args.buffer_size}. Each side: {args.warmup_steps} random-action steps, then {cycle_steps} "
         f"training steps discarded (steady-state warm-up), then {args.measure * cycle_steps} timed training "
-        f"steps ({args.measure * args.episodes * args.updates} updates). Timed = env steps + buffer writes + "
+        f"steps ({args.measure * args.episodes // args.envs * args.updates} updates). Timed = env steps + buffer writes + "
         "updates; no test rollouts, no warm-up, no checkpointing. Ours: `recipes/train.py` "
         "(`train_time_s` of the cycles after the first; collector + `HERExploration` + HER buffer + "
         "`HERDDPGLoss`). SB3: `DDPG('MultiInputPolicy', replay_buffer_class=HerReplayBuffer, "
@@ -280,7 +280,6 @@ def render(args, runs, ver, load_before, load_after, started, command, collect_r
         first = our_side(args.collection[0])
         c_ours = rates(collect_runs, first)
         c_sb3 = rates(collect_runs, "sb3")
-        med_ours = med_ours[first]
         per_update = lambda rate, rate0: (1 / rate - 1 / rate0) * round_steps / args.updates * 1e3
         lines += [
             "Decomposition (same run, after the main pairs): the same protocol with **0 updates** "
@@ -290,7 +289,7 @@ def render(args, runs, ver, load_before, load_after, started, command, collect_r
             "| side | env steps/s, 0 updates (median) | runs | implied ms per update (incl. sampling) |",
             "|---|---:|---|---:|",
             f"| {first} (recipe) | {statistics.median(c_ours):.1f} | {', '.join(f'{x:.1f}' for x in c_ours)} | "
-            f"{per_update(med_ours, statistics.median(c_ours)):.1f} |",
+            f"{per_update(med_ours[first], statistics.median(c_ours)):.1f} |",
             f"| SB3 | {statistics.median(c_sb3):.1f} | {', '.join(f'{x:.1f}' for x in c_sb3)} | "
             f"{per_update(med_sb3, statistics.median(c_sb3)):.1f} |",
             "",

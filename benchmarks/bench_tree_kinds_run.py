@@ -20,7 +20,6 @@ Any further ``key=value`` is a recipe override shared by both runs.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 import tempfile
@@ -30,6 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from recipes.config import parse_config  # noqa: E402
+from recipes.sweep import read_metrics  # noqa: E402
 from recipes.train import train  # noqa: E402
 
 KINDS = ("per_pair", "goal_conditioned")
@@ -44,17 +44,13 @@ def run(kind: str, overrides: list[str], cycles: int, root: Path) -> Path:
     return out
 
 
-def same(a: str, b: str) -> bool:
+def same(x: float, y: float) -> bool:
     """Two metrics.csv cells agree (NaN, an untested cycle's success, equals NaN)."""
-    try:
-        x, y = float(a), float(b)
-    except ValueError:
-        return a == b
     return x == y or (math.isnan(x) and math.isnan(y))
 
 
 def compare(dirs: dict[str, Path]) -> str:
-    rows = {kind: list(csv.DictReader((d / "metrics.csv").open())) for kind, d in dirs.items()}
+    rows = {kind: read_metrics(d) for kind, d in dirs.items()}
     lines = [
         "| cycle | metrics row identical | curriculum goals identical | test success, per_pair / goal_conditioned |",
         "|---|---|---|---|",
@@ -64,7 +60,7 @@ def compare(dirs: dict[str, Path]) -> str:
         goals = [torch.load(dirs[kind] / f"curriculum-{int(a['cycle']):05d}.pt")["goal"] for kind in KINDS]
         equal_goals = int((goals[0] == goals[1]).all(-1).sum())
         verdict = "yes" if not differing else "no: " + ", ".join(differing)
-        lines.append(f"| {a['cycle']} | {verdict} | {equal_goals} of {goals[0].shape[0]} | "
+        lines.append(f"| {int(a['cycle'])} | {verdict} | {equal_goals} of {goals[0].shape[0]} | "
                      f"{a['success_rate']} / {b['success_rate']} |")
     return "\n".join(lines)
 
