@@ -11,10 +11,15 @@ Usage::
 
     python benchmarks/bench_cycle_overhead.py --task FetchPush --episodes 50 --test-rollouts 100
     python benchmarks/bench_cycle_overhead.py --collection async  # collection beside the updates
+    python benchmarks/bench_cycle_overhead.py --collection async --evaluation async  # and the tests
 
 With ``--collection async`` the recipe plays the next episode in a process of its own while
 the learner updates, so the cycle can beat the sequential floor (at most by the collection's
-share of it: the test rollouts and the updates stay in the learner's process).
+share of it: the test rollouts and the updates stay in the learner's process). With
+``--evaluation async`` the test rollouts are played in a process of their own as well, from
+a copy of the cycle's weights: the second cycle's time then holds the updates, with the
+first cycle's test and the next round's collection played beside them (the second cycle's
+own test runs after its row is written, beside the cycle that would come next).
 """
 from __future__ import annotations
 
@@ -83,6 +88,7 @@ def main() -> None:
     parser.add_argument("--test-rollouts", type=int, default=100)
     parser.add_argument("--algo", default="her")
     parser.add_argument("--collection", default="sync", choices=("sync", "async"))
+    parser.add_argument("--evaluation", default="sync", choices=("sync", "async"))
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -90,10 +96,14 @@ def main() -> None:
         cfg = parse_config([
             f"task={args.task}", f"goal_distribution={args.goal_distribution}", f"algo={args.algo}",
             "cycles=2", f"episodes_per_cycle={args.episodes}", f"updates_per_episode={args.updates}",
-            f"test_rollouts={args.test_rollouts}", f"collection={args.collection}", "warmup_steps=1000", "buffer_size=200000",
+            f"test_rollouts={args.test_rollouts}", f"collection={args.collection}", f"evaluation={args.evaluation}", "warmup_steps=1000", "buffer_size=200000",
             "progress=false", "checkpoint_buffer=false", f"out_dir={out}/run",
         ])
         history = train(cfg)["history"]
+    # TorchRL's process-based collectors hand their workers' threads back to this process when
+    # they shut down (collection=async leaves it at 2): the floor is timed on 1 thread, as the
+    # recipe's learner was
+    torch.set_num_threads(1)
     cycle = history[-1]
     episode_length = get_task(args.task).episode_length
     train_steps = args.episodes * episode_length
@@ -104,10 +114,10 @@ def main() -> None:
     floor = sim + upd
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
-    print("| task | collection | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| task | collection | evaluation | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     print(
-        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
+        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
         f"{sim:.2f} | {upd:.2f} | {floor:.2f} | {cycle['cycle_time_s'] / floor:.2f} | {peak_mb:.0f} |"
     )
 

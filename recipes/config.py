@@ -107,6 +107,13 @@ class Config:
     warmup_steps: int = setting(10_000, "random-action steps that fill the buffer before any update")
     test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each tested cycle")
     test_every: int = setting(1, "test after every k-th cycle and the last (untested cycles log success_rate nan)")
+    evaluation: str = setting(
+        "sync",
+        "sync (a cycle's test episodes are played here before the next cycle starts) or async (a process of "
+        "its own plays them from a copy of the cycle's weights while training goes on: the same success rate, "
+        "known a cycle or so later; the test episodes leave the learner's critical path on two cores)",
+        choices=("sync", "async"),
+    )
     num_envs: int = setting(1, "episodes played side by side per round in one batched env")
     # where those episodes are played; every round waits for all of them, so the protocol (and
     # the learning curve, up to the exploration's random streams) is the same whichever is used
@@ -513,6 +520,8 @@ def envs_in_learner(cfg: Config) -> bool:
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (
     "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads", "compile", "compile_backend",
+    # where the test episodes are played, not what they measure
+    "evaluation",
     # where the distributed or Ray collector's workers run, not what they play
     "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min", "collector_ray_address",
 )

@@ -36,6 +36,7 @@ if __name__ == "__main__":
     cli_config(sys.argv[1:])
 
 import contextlib
+import copy
 import dataclasses
 import functools
 import json
@@ -53,7 +54,6 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
 
@@ -61,6 +61,7 @@ from recipes.config import Config, config_differences, config_hash, default_out_
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
+from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
 from torchrl_herdt.goals import SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
@@ -358,19 +359,23 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
 
 
 # --------------------------------------------------------------------------- evaluation
-@torch.no_grad()
-def evaluate(env: EnvBase, actor, num_rollouts: int, episode_length: int) -> float:
-    """Success rate of the deterministic actor on the env's own goals (success at the last step).
+def record_tests(history: list[dict], rates: dict[int, float], logger) -> None:
+    """Writes test success rates that arrived after their cycle (evaluation=async, or saved
+    tests replayed on resume) into those cycles' rows, and logs them at those cycles."""
+    rows = {row["cycle"]: row for row in history}
+    for cycle, rate in rates.items():
+        rows[cycle]["success_rate"] = round(rate, 4)
+        if logger is not None:
+            logger.log_scalar("success_rate", rate, step=cycle)
 
-    ``env`` may be batched: each rollout then plays one episode per copy, and the rate is
-    taken over the first ``num_rollouts`` episodes.
-    """
-    successes = []
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        while sum(s.numel() for s in successes) < num_rollouts:
-            rollout = env.rollout(episode_length, actor, break_when_any_done=False)
-            successes.append(rollout["next", "is_success"][..., -1].float().reshape(-1))
-    return torch.cat(successes)[:num_rollouts].mean().item()
+
+def saved_weights_success(test_env: EnvBase, actor, test: dict, cfg: Config, task) -> float:
+    """The test a checkpoint saved unplayed (``{"seed", "weights"}``), played here on a copy
+    of the actor with those weights."""
+    snapshot = copy.deepcopy(actor)
+    snapshot.load_state_dict(test["weights"])
+    test_env.set_seed(test["seed"])
+    return success_rate(test_env, snapshot, cfg.test_rollouts, task.episode_length)
 
 
 def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
@@ -506,8 +511,10 @@ def train(cfg: Config) -> dict:
         train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
         train_env.set_seed(train_seed)
     # one batched env for the test episodes: a policy call and a TorchRL step per time step
-    # serve TEST_BATCH episodes at once
-    test_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
+    # serve TEST_BATCH episodes at once; evaluation=async builds it in the evaluator's process
+    # (the task object travels with it: a task registered in this process only is built there too)
+    make_test_env = functools.partial(task.make, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
+    test_env = make_test_env() if cfg.evaluation == "sync" else None
     curriculum = None
     if cfg.algo == "herdt":
         if ckpt is None:
@@ -564,6 +571,18 @@ def train(cfg: Config) -> dict:
             store(batch, rb, normalizer, cfg.normalizer_feed)
     if curriculum is not None:
         curriculum.unfreeze()
+    # evaluation=async: the tests are played in a process of their own from a copy of the
+    # cycle's weights; a checkpoint keeps the copies of the tests not reported yet
+    evaluator = None
+    if cfg.evaluation == "async":
+        evaluator = ProcessEvaluator(
+            make_test_env, actor, num_rollouts=cfg.test_rollouts, episode_length=task.episode_length, num_threads=cfg.threads
+        )
+    for test_cycle, test in sorted((ckpt.get("pending_tests", {}) if ckpt else {}).items()):
+        if evaluator is not None:
+            evaluator.submit(test_cycle, seed=test["seed"], weights=test["weights"])
+        else:  # a run resumed with evaluation=sync plays the saved weights' test here
+            record_tests(history, {test_cycle: saved_weights_success(test_env, actor, test, cfg, task)}, logger)
 
     cycles = range(start_cycle, cfg.cycles)
     if cfg.progress:
@@ -597,8 +616,11 @@ def train(cfg: Config) -> dict:
         # test rollouts after every test_every-th cycle and the last (a test costs 100 episodes)
         success = float("nan")
         if (cycle + 1) % cfg.test_every == 0 or cycle + 1 == cfg.cycles:
-            test_env.set_seed(episode_seed(cfg, cycle, 1))
-            success = evaluate(test_env, actor, cfg.test_rollouts, task.episode_length)
+            if evaluator is None:
+                test_env.set_seed(episode_seed(cfg, cycle, 1))
+                success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length)
+            else:  # the row's success_rate is filled in when the evaluator reports it
+                evaluator.submit(cycle + 1, seed=episode_seed(cfg, cycle, 1))
         row = {
             "cycle": cycle + 1,
             "env_steps": env_steps,
@@ -620,8 +642,12 @@ def train(cfg: Config) -> dict:
         history.append(row)
         if logger is not None:
             for key, value in row.items():
-                if key != "cycle":
+                if key != "cycle" and not (key == "success_rate" and evaluator and cycle + 1 in evaluator.pending):
                     logger.log_scalar(key, value, step=cycle + 1)
+        if evaluator is not None:
+            # the tests finished meanwhile; the last cycle waits for its own, so a finished
+            # run's record is complete
+            record_tests(history, evaluator.results(wait=cycle + 1 == cfg.cycles), logger)
         state = {
             "config_hash": run_hash,
             "config": dataclasses.asdict(cfg),
@@ -631,6 +657,7 @@ def train(cfg: Config) -> dict:
             **{key: component.state_dict() for key, component in stateful.items()},
             "history": history,
             "rng": rng_state(),
+            "pending_tests": dict(evaluator.pending) if evaluator is not None else {},
         }
         with interrupts_deferred():  # Ctrl-C here waits until the cycle's files are all written
             save_run(out_dir, cfg, state, rb)
@@ -639,7 +666,10 @@ def train(cfg: Config) -> dict:
             cycles.set_postfix(success=f"{success:.2f}", steps=env_steps)
 
     collector.shutdown()
-    test_env.close()
+    if evaluator is not None:
+        evaluator.close()
+    if test_env is not None:
+        test_env.close()
     if start_cycle >= cfg.cycles:
         # a resume with nothing left to do: the figures are the finished run's already
         print(f"{out_dir} is already complete ({start_cycle} of {cfg.cycles} cycles); pass a larger cycles= to continue it.")

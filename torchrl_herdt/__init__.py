@@ -3,6 +3,7 @@ decision trees) as TorchRL components."""
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.data import ProportionalSampler, make_her_replay_buffer
 from torchrl_herdt.envs import FETCH_TASKS, PointGoalEnv, make_fetch_env
+from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
 from torchrl_herdt.modules import (
     GoalObservationNormalizer,
@@ -47,6 +48,7 @@ __all__ = [
     "HERExploration",
     "HERRelabelTransform",
     "PointGoalEnv",
+    "ProcessEvaluator",
     "ProportionalSampler",
     "RunningNormalizer",
     "SparseGoalReward",
@@ -62,5 +64,6 @@ __all__ = [
     "make_her_replay_buffer",
     "sample_start_target_pairs",
     "save_checkpoint",
+    "success_rate",
     "warm_up",
 ]

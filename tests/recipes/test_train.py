@@ -221,25 +221,6 @@ def test_config_differences_accepts_settings_added_later_at_their_default():
     assert config_differences(her, parse_config(["algo=her", "cycles=99", "herdt.n_recursive=3"])) == []
 
 
-def test_evaluate_plays_exactly_the_requested_episodes_on_a_batched_env():
-    from tensordict.nn import TensorDictModule
-
-    from recipes.train import evaluate, make_base_env
-
-    env = make_base_env("Point2D", "interval", num_envs=4)
-    env.set_seed(0)
-    seek = TensorDictModule(
-        lambda ag, g: ((g - ag) / 0.05).clamp(-1, 1), in_keys=["achieved_goal", "desired_goal"], out_keys=["action"]
-    )
-    stay = TensorDictModule(lambda ag: torch.zeros_like(ag), in_keys=["achieved_goal"], out_keys=["action"])
-    calls = []
-    rollout = env.rollout
-    env.rollout = lambda *a, **k: calls.append(1) or rollout(*a, **k)
-    assert evaluate(env, seek, 6, 50) == 1.0
-    assert len(calls) == 2  # 6 episodes on 4 copies: two batched rollouts, 6 of 8 episodes counted
-    assert evaluate(env, stay, 6, 50) == 0.0  # interval starts lie far from their goals
-
-
 def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
     from recipes.train import write_metrics
 
@@ -493,3 +474,54 @@ def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
     assert sorted(goals["track"].tolist()) == [2, 3] or len(goals["track"]) == 2
     _assert_goals_in_track_boxes(out, goals)
     assert "goal-conditioned" in (out / "tree.txt").read_text()
+
+
+def _make_wide_point(goal_distribution, num_envs, device):
+    from torchrl_herdt import PointGoalEnv
+
+    return PointGoalEnv(2, threshold=0.4, batch_size=() if num_envs == 1 else (num_envs,), device=device)
+
+
+def _register_wide_point():
+    # a point task whose goals a barely trained policy reaches now and then: test rates that
+    # differ between cycles. Registered in this process only: the evaluator's process gets
+    # the task with the env factory
+    from torchrl_herdt.envs.tasks import GoalTask, register_task
+
+    register_task(
+        GoalTask(name="WidePoint", factory=_make_wide_point, goal_dim=2, grid_dims=2, curriculum_step=0.1, threshold=0.4),
+        replace=True,
+    )
+
+
+def test_async_evaluation_reports_the_success_rates_of_sync_evaluation(tmp_path):
+    # same weights, same seeds: only when each test's number is known differs
+    _register_wide_point()
+    common = ("task=WidePoint", "cycles=4", "test_rollouts=8")
+    sync, _ = run_tiny(tmp_path, *common, name="sync")
+    asynchronous, out = run_tiny(tmp_path, *common, "evaluation=async", name="async")
+    rates = [row["success_rate"] for row in sync["history"]]
+    assert [row["success_rate"] for row in asynchronous["history"]] == rates
+    assert len(set(rates)) > 1  # the tests tell the cycles apart, so the comparison can fail
+    assert [float(r["success_rate"]) for r in read_rows(out)] == rates
+    assert torch.load(out / "checkpoint.pt", weights_only=False)["pending_tests"] == {}  # the last cycle waited
+
+
+@pytest.mark.parametrize("evaluation", ["sync", "async"])
+def test_a_test_pending_at_the_checkpoint_is_played_on_resume(tmp_path, evaluation):
+    # an evaluation=async run stopped while its last test was still being played: the checkpoint
+    # keeps that test's weights and seed, and the resumed run fills in the row
+    from recipes.train import episode_seed
+    from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
+
+    common = ("task=Point2D", "goal_distribution=standard", "test_rollouts=8")
+    first, out = run_tiny(tmp_path, *common, "cycles=2", "evaluation=async")
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    rate = ckpt["history"][1]["success_rate"]
+    ckpt["history"][1]["success_rate"] = float("nan")
+    seed = episode_seed(parse_config([*common, "seed=0"]), 1, 1)
+    ckpt["pending_tests"] = {2: {"seed": seed, "weights": first["actor"].state_dict()}}
+    save_checkpoint(out / "checkpoint.pt", ckpt)
+    resumed, _ = run_tiny(tmp_path, *common, "cycles=3", f"evaluation={evaluation}", "resume=true")
+    assert resumed["history"][1]["success_rate"] == rate
+    assert [int(r["cycle"]) for r in read_rows(out)] == [1, 2, 3]
