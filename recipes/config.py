@@ -167,6 +167,9 @@ class Config:
     clip_placement: str = setting(
         "target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)", choices=("target", "bootstrap")
     )
+    normalizer_clip: float = setting(
+        5.0, "clip range of the normalised observations and goals, in running standard deviations (the HER paper's 5)"
+    )
     hidden_size: int = setting(256, "width of the 3 hidden layers of both networks")
     # machinery
     device: str = setting("cpu", "torch device of the networks and the buffer")
@@ -463,7 +466,7 @@ def validate_config(cfg: Config) -> None:
     for name, choices, value in _option_fields(cfg):
         if value not in choices and not (value is None and _default_of(name) is None):
             raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}.")
-    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "test_every", "num_envs", "buffer_size", "hidden_size", "threads")
+    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "test_every", "num_envs", "buffer_size", "hidden_size", "threads", "normalizer_clip")
     for name in positive:
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}.")

@@ -485,7 +485,8 @@ def train(cfg: Config) -> dict:
     action_dim = probe.action_spec.shape[-1]
     probe.close()
     actor, critic, normalizer = make_ddpg_actor_critic(
-        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, device=device
+        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
+        device=device,
     )
     loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
     loss_module.make_value_estimator(gamma=cfg.gamma)

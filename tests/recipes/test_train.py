@@ -274,9 +274,20 @@ def test_normalizer_feed(tmp_path, feed):
         assert int(normalizer.observation.count) == int(normalizer.goal.count) == 4 * 2 * 32
 
 
+def test_normalizer_clip_reaches_the_networks_inputs(tmp_path):
+    result, _ = run_tiny(tmp_path, "task=Point2D", "cycles=1", "normalizer_clip=50")
+    normalizer = result["actor"].module.normalizer
+    assert normalizer.observation.clip == normalizer.goal.clip == 50.0
+    far = normalizer.observation.loc + 20 * normalizer.observation.scale  # 20 scales out: kept, not clipped to 5
+    assert torch.allclose(normalizer.observation(far), torch.full_like(far, 20.0), atol=1e-4)
+
+
 @pytest.mark.parametrize(
     "override, message",
-    [("normalizer_feed=all", "normalizer_feed"), ("init=orthogonal", "init"), ("clip_placement=none", "clip_placement")],
+    [
+        ("normalizer_feed=all", "normalizer_feed"), ("init=orthogonal", "init"), ("clip_placement=none", "clip_placement"),
+        ("normalizer_clip=0", "normalizer_clip"),
+    ],
 )
 def test_bad_reference_switch_is_rejected(override, message):
     with pytest.raises(ValueError, match=message):
