@@ -60,7 +60,7 @@ from torchrl.record.loggers import get_logger
 from recipes.config import Config, config_differences, config_hash, default_out_dir, envs_in_learner, exit_with_error
 from recipes import plots
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
+from torchrl_herdt.envs.tasks import GoalTask, UnknownTaskError, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
 from torchrl_herdt.goals import SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
@@ -81,15 +81,17 @@ def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBa
     return get_task(task).make(goal_distribution, num_envs=num_envs)
 
 
-def make_worker_env(task: str, goal_distribution: str, num_envs: int, seed: int) -> EnvBase:
+def make_worker_env(task: GoalTask, goal_distribution: str, num_envs: int, seed: int) -> EnvBase:
     """A collector worker's envs, built in the worker's process and seeded there, with the
-    worker's torch generator (its exploration's random actions and noise).
+    worker's torch generator (its exploration's random actions and noise). The task object
+    travels to the worker with its env factory, so a task registered in the learner's process
+    only (``register_task`` in a user's script) runs there too.
 
     Seeding here rather than through the collector's ``set_seed``: TorchRL 0.14's
     ``DistributedCollector.set_seed`` fails on its workers (it parses the seed from a list).
     """
     torch.manual_seed(seed)
-    env = make_base_env(task, goal_distribution, num_envs=num_envs)
+    env = task.make(goal_distribution, num_envs=num_envs)
     env.set_seed(seed)
     return env
 
@@ -116,7 +118,7 @@ def make_collector(
 
         # the worker starts the next round as soon as it has handed over the last one; the
         # learner's weight updates reach it through shared memory while it plays
-        env = functools.partial(make_worker_env, cfg.task, cfg.goal_distribution, cfg.num_envs, seed)
+        env = functools.partial(make_worker_env, get_task(cfg.task), cfg.goal_distribution, cfg.num_envs, seed)
         return AsyncCollector(
             env, policy, total_frames=-1, device="cpu", auto_register_policy_transforms=False,
             num_threads=cfg.threads, **common,
@@ -137,7 +139,7 @@ def make_collector(
         )
     per_worker = cfg.num_envs // cfg.collector_workers
     envs = [
-        functools.partial(make_worker_env, cfg.task, cfg.goal_distribution, per_worker, seed + i * per_worker)
+        functools.partial(make_worker_env, get_task(cfg.task), cfg.goal_distribution, per_worker, seed + i * per_worker)
         for i in range(cfg.collector_workers)
     ]
     if cfg.collector == "multiprocess":

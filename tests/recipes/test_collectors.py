@@ -12,7 +12,7 @@ import torch
 
 from recipes.config import parse_config
 from recipes.train import episode_seed, make_base_env, make_collector, next_round, train
-from tests.recipes.tiny_config import TINY, read_rows
+from tests.recipes.tiny_config import TINY, read_rows, register_wide_point
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 
@@ -96,6 +96,15 @@ def test_a_run_with_worker_processes_trains_checkpoints_and_resumes(tmp_path, co
     assert [row["cycle"] for row in resumed["history"]] == [1, 2]
     assert resumed["history"][0] == first["history"][0]
     assert resumed["history"][1]["env_steps"] == 300
+
+
+@pytest.mark.parametrize("collection", [["collector=multiprocess"], ["collection=async", "evaluation=async"]])
+def test_a_task_registered_in_the_learner_only_runs_in_worker_processes(tmp_path, collection):
+    # a user's script registers its task, then trains with worker processes: they are new
+    # interpreters whose registry lacks it, so the task travels with its env factory
+    register_wide_point()
+    cfg = parse_config(["task=WidePoint", "num_envs=2", *collection, *TINY, f"out_dir={tmp_path / 'run'}"])
+    assert [row["env_steps"] for row in train(cfg)["history"]] == [200, 300]
 
 
 def test_a_run_on_ray_actors_trains_checkpoints_and_resumes(tmp_path):

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from recipes.config import parse_config
-from tests.recipes.tiny_config import TINY, read_rows, run_tiny
+from tests.recipes.tiny_config import TINY, read_rows, register_wide_point, run_tiny
 from torchrl_herdt.checkpoint import CheckpointError
 
 # end-to-end training runs (seconds each): `pytest -m "not slow"` skips them
@@ -487,27 +487,9 @@ def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
     assert "goal-conditioned" in (out / "tree.txt").read_text()
 
 
-def _make_wide_point(goal_distribution, num_envs, device):
-    from torchrl_herdt import PointGoalEnv
-
-    return PointGoalEnv(2, threshold=0.4, batch_size=() if num_envs == 1 else (num_envs,), device=device)
-
-
-def _register_wide_point():
-    # a point task whose goals a barely trained policy reaches now and then: test rates that
-    # differ between cycles. Registered in this process only: the evaluator's process gets
-    # the task with the env factory
-    from torchrl_herdt.envs.tasks import GoalTask, register_task
-
-    register_task(
-        GoalTask(name="WidePoint", factory=_make_wide_point, goal_dim=2, grid_dims=2, curriculum_step=0.1, threshold=0.4),
-        replace=True,
-    )
-
-
 def test_async_evaluation_reports_the_success_rates_of_sync_evaluation(tmp_path):
     # same weights, same seeds: only when each test's number is known differs
-    _register_wide_point()
+    register_wide_point()
     common = ("task=WidePoint", "cycles=4", "test_rollouts=8")
     sync, _ = run_tiny(tmp_path, *common, name="sync")
     asynchronous, out = run_tiny(tmp_path, *common, "evaluation=async", name="async")

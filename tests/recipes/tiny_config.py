@@ -34,3 +34,21 @@ def read_rows(out_dir):
     """The rows of a run folder's ``metrics.csv``, as dicts of strings."""
     with open(out_dir / "metrics.csv") as f:
         return list(csv.DictReader(f))
+
+
+def _make_wide_point(goal_distribution, num_envs, device):
+    from torchrl_herdt import PointGoalEnv
+
+    return PointGoalEnv(2, threshold=0.4, batch_size=() if num_envs == 1 else (num_envs,), device=device)
+
+
+def register_wide_point():
+    """Registers ``WidePoint``, a point task whose goals a barely trained policy reaches now and
+    then (test rates that differ between cycles), in this process only: worker and evaluator
+    processes get it with the task object."""
+    from torchrl_herdt.envs.tasks import GoalTask, register_task
+
+    register_task(
+        GoalTask(name="WidePoint", factory=_make_wide_point, goal_dim=2, grid_dims=2, curriculum_step=0.1, threshold=0.4),
+        replace=True,
+    )
