@@ -644,8 +644,9 @@ def train(cfg: Config) -> dict:
             torch.save(goals.to_dict(), out_dir / f"curriculum-{cycle + 1:05d}.pt")
         history.append(row)
         if logger is not None:
+            test_pending = evaluator is not None and cycle + 1 in evaluator.pending  # logged when it arrives
             for key, value in row.items():
-                if key != "cycle" and not (key == "success_rate" and evaluator and cycle + 1 in evaluator.pending):
+                if key != "cycle" and not (key == "success_rate" and test_pending):
                     logger.log_scalar(key, value, step=cycle + 1)
         if evaluator is not None:
             # the tests finished meanwhile; the last cycle waits for its own, so a finished
