@@ -518,3 +518,22 @@ def test_a_test_pending_at_the_checkpoint_is_played_on_resume(tmp_path, evaluati
     resumed, _ = run_tiny(tmp_path, *common, "cycles=3", f"evaluation={evaluation}", "resume=true")
     assert resumed["history"][1]["success_rate"] == rate
     assert [int(r["cycle"]) for r in read_rows(out)] == [1, 2, 3]
+
+
+def test_async_evaluation_logs_each_success_rate_once_at_its_cycle(tmp_path, monkeypatch):
+    # the logger gets a test's rate when it arrives, at the cycle it belongs to, never a
+    # placeholder for a test still being played
+    from recipes import train as recipe
+
+    logged = []
+
+    class Recorder:
+        def log_scalar(self, key, value, step):
+            logged.append((key, value, step))
+
+    monkeypatch.setattr(recipe, "make_logger", lambda *args: Recorder())
+    register_wide_point()
+    result, _ = run_tiny(tmp_path, "task=WidePoint", "cycles=4", "test_rollouts=8", "evaluation=async")
+    rates = sorted((step, value) for key, value, step in logged if key == "success_rate")
+    assert rates == [(row["cycle"], pytest.approx(row["success_rate"], abs=1e-4)) for row in result["history"]]
+    assert sorted(step for key, _, step in logged if key == "loss_value") == [1, 2, 3, 4]
