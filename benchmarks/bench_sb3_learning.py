@@ -11,8 +11,9 @@ step, where the recipe updates once per round with polyak 0.95), no observation
 normaliser, no random-action share, no target clip or action penalty.
 
 It writes ``metrics.csv`` in the recipe's format (one row per cycle of ``--episodes-per-cycle``
-episodes: ``cycle, env_steps, success_rate, train_success_rate, wall_s``), so
-``recipes/sweep.py --aggregate`` and the figures read it like a recipe run; ``success_rate``
+episodes: ``cycle, env_steps, success_rate, train_success_rate, wall_s``) and a ``config.yaml``
+with the recipe's names for the settings the two share (``algo: sb3-ddpg-her``, the SB3 specifics
+under ``sb3:``), so ``recipes/sweep.py`` publishes, aggregates and plots it like a recipe run; ``success_rate``
 is over ``--test-rollouts`` deterministic test episodes after every ``--test-every``-th cycle
 (NaN in between). It saves the model and the replay buffer every ``--save-every-min`` minutes
 and at the end; ``--resume`` continues from them, so a run stopped by a wall-clock limit loses
@@ -35,6 +36,8 @@ import platform
 import sys
 import time
 from pathlib import Path
+
+import yaml
 
 EPISODE_LENGTH = 50
 FIELDS = ("cycle", "env_steps", "success_rate", "train_success_rate", "wall_s", "cycle_time_s")
@@ -62,6 +65,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.warmup_steps % (args.n_envs * EPISODE_LENGTH):
         parser.error(f"--warmup-steps must be a multiple of n_envs x {EPISODE_LENGTH} = {args.n_envs * EPISODE_LENGTH}.")
     return args
+
+
+def sweep_config(args: argparse.Namespace, config: dict) -> dict:
+    """The run's settings under the recipe's names (what ``recipes/sweep.py`` reads), the rest
+    of SB3's under ``sb3``."""
+    shared = {
+        "task": args.task.removesuffix("-v4"), "goal_distribution": "standard", "algo": config["algo"], "seed": args.seed,
+        "num_envs": args.n_envs, "batch_size": args.batch_size, "updates_per_episode": args.gradient_steps,
+        "episodes_per_cycle": args.episodes_per_cycle, "cycles": args.cycles, "warmup_steps": args.warmup_steps,
+        "test_rollouts": args.test_rollouts, "test_every": args.test_every, "threads": args.threads,
+    }
+    sb3 = {k: config[k] for k in ("tau", "gamma", "learning_rate", "net_arch", "n_sampled_goal", "action_noise")}
+    sb3["versions"] = {k: str(v) for k, v in config["versions"].items()}  # torch's is a str subclass yaml refuses
+    return {**shared, "sb3": sb3}
 
 
 def main(argv=None) -> int:
@@ -93,6 +110,7 @@ def main(argv=None) -> int:
               "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
                            "gymnasium_robotics": gymnasium_robotics.__version__, "python": platform.python_version()}}
     (out / "config.json").write_text(json.dumps(config, indent=1) + "\n")
+    (out / "config.yaml").write_text(yaml.safe_dump(sweep_config(args, config), sort_keys=False))
 
     round_steps = args.n_envs * EPISODE_LENGTH
     cycle_steps = args.episodes_per_cycle * EPISODE_LENGTH

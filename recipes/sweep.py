@@ -38,7 +38,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from recipes import plots
-from recipes.config import HERDTConfig, run_defining_settings
+from recipes.config import Config, HERDTConfig, run_defining_settings
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
@@ -89,14 +89,32 @@ _LEVER_WORDS = {
 
 
 def protocol_name(settings) -> str:
-    """``single`` (the paper's one worker) or ``workers<N>``, then a word per non-default lever.
+    """``single`` (the paper's one worker) or ``workers<N>``, then a word per non-default lever
+    (``clip<c>`` for a normaliser clip other than the default).
 
-    Examples: ``single``, ``workers8``, ``workers8-bufferfeed-xavier``.
+    Examples: ``single``, ``workers8``, ``workers8-bufferfeed-xavier``, ``workers8-clip100``.
     """
     num_envs = int(settings.get("num_envs", 1))
     words = ["single" if num_envs == 1 else f"workers{num_envs}"]
     words += [word for (key, value), word in _LEVER_WORDS.items() if settings.get(key) == value]
+    clip = float(settings.get("normalizer_clip", Config.normalizer_clip))
+    if clip != Config.normalizer_clip:
+        words.append(f"clip{clip:g}")
     return "-".join(words)
+
+
+def defining_settings(settings) -> dict:
+    """A run's flattened run-defining settings (:func:`recipes.config.run_defining_settings`),
+    a setting its ``config.yaml`` predates counted at the recipe's default: the value the run
+    used, so that a later run that changes it is told apart from the runs before it."""
+    saved = OmegaConf.to_container(settings)
+    defaults = dataclasses.asdict(Config())
+    merged = {**defaults, **saved}
+    if saved.get("algo") == "herdt":
+        merged["herdt"] = {**defaults["herdt"], **saved.get("herdt", {})}
+    elif "herdt" not in saved:  # a peer's run (another library) has no curriculum settings
+        merged.pop("herdt")
+    return run_defining_settings(merged)
 
 
 def algo_name(settings) -> str:
@@ -121,7 +139,7 @@ def run_name(settings) -> str:
 # label's "<algo>-<protocol>" stem or the panel name already says, and test_every: it sets which
 # cycles are tested, not what is learned (the test episodes draw nothing from the training's
 # random streams), so two seeds tested every 2nd and every 5th cycle are one arm's seeds
-_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority", "test_every",
+_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority", "test_every", "normalizer_clip",
                   *(key for key, _ in _LEVER_WORDS)}
 
 
@@ -140,7 +158,7 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
     for r in roots:
         for config in sorted(r.glob("*/config.yaml")):
             s = OmegaConf.load(config)
-            item = (config.parent, s, run_defining_settings(OmegaConf.to_container(s)))
+            item = (config.parent, s, defining_settings(s))
             panels.setdefault(panel_name(s.task, s), []).append(item)
     runs = []
     for items in panels.values():

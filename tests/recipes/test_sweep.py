@@ -261,6 +261,10 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     levers = settings("preset=FetchPush-workers", "normalizer_feed=buffer", "init=xavier", "clip_placement=bootstrap",
                       "replay_priority=energy", "seed=2", "goal_distribution=standard")
     assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
+    assert sweep.run_name(settings("preset=FetchPush-workers", "normalizer_clip=100")) == (
+        "FetchPush-interval-her-workers8-clip100-seed0"
+    )
+    assert sweep.protocol_name(settings("preset=FetchPush-workers", "normalizer_clip=5")) == "workers8"
 
 
 def test_herdt_variants_are_published_under_folders_of_their_own():
@@ -313,3 +317,43 @@ def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
     monkeypatch.undo()
     sweep.aggregate(root, name="drawn")
     assert (root / "drawn.png").stat().st_size > 0
+
+
+def test_a_setting_a_config_predates_counts_at_its_default(tmp_path):
+    # two HER runs written before normalizer_clip existed, one with it at 100: the new run is an
+    # arm of its own (label and folder), not a third seed of the old ones
+    _fake_runs(tmp_path / "old", "FetchPush", {"her": [0.0]})
+    _fake_runs(tmp_path / "old1", "FetchPush", {"her": [0.0]}, seed=1)
+    _fake_runs(tmp_path / "new", "FetchPush", {"her": [0.5]}, normalizer_clip=100.0)
+    runs = sweep.discover_runs([tmp_path / "old", tmp_path / "old1", tmp_path / "new"])
+    assert sorted((r["label"], r["seed"]) for r in runs) == [("her-single", 0), ("her-single", 1), ("her-single-clip100", 0)]
+    # and the same run at the default clip is one of the old arm's
+    _fake_runs(tmp_path / "default", "FetchPush", {"her": [0.0]}, normalizer_clip=5.0, seed=2)
+    runs = sweep.discover_runs([tmp_path / "old", tmp_path / "default"])
+    assert sorted((r["label"], r["seed"]) for r in runs) == [("her-single", 0), ("her-single", 2)]
+
+
+def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
+    # benchmarks/bench_sb3_learning.py writes its settings under the recipe's names: its run is
+    # an arm of the recipe's panel, labelled by its algorithm, published under a folder of its own
+    import importlib.util
+
+    from recipes.config import parse_config
+
+    spec = importlib.util.spec_from_file_location("bench_sb3_learning", Path(__file__).parents[2] / "benchmarks" / "bench_sb3_learning.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    args = bench.parse_args(["--out", str(tmp_path / "sb3"), "--seed", "1"])
+    config = {"algo": "sb3-ddpg-her", "tau": 0.05, "gamma": 0.98, "learning_rate": 1e-3, "net_arch": [256] * 3,
+              "n_sampled_goal": 4, "action_noise": 0.2, "versions": {"torch": "2"}}
+    for name, settings in {
+        "sb3": bench.sweep_config(args, config),
+        "her": OmegaConf.to_container(OmegaConf.structured(parse_config(["preset=FetchPush-workers", "goal_distribution=standard"]))),
+    }.items():
+        (tmp_path / name).mkdir(exist_ok=True)
+        (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(settings))
+        (tmp_path / name / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,12400,0.1\n")
+    runs = sorted((r["label"], r["seed"]) for r in sweep.discover_runs(tmp_path))
+    assert runs == [("her-workers8", 0), ("sb3-ddpg-her-workers8", 1)]
+    (published,) = sweep.publish([tmp_path / "sb3"], tmp_path / "learning")
+    assert published.name == "FetchPush-standard-sb3-ddpg-her-workers8-seed1"
