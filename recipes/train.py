@@ -517,7 +517,10 @@ def train(cfg: Config) -> dict:
     # serve TEST_BATCH episodes at once; evaluation=async builds it in the evaluator's process
     # (the task object travels with it: a task registered in this process only is built there too)
     make_test_env = functools.partial(task.make, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
-    test_env = make_test_env() if cfg.evaluation == "sync" else None
+    with torch.random.fork_rng(devices=[]):
+        # building an env may draw from torch's RNG: where the test env is built (here, or in
+        # the evaluator's process) must not change the training's random streams
+        test_env = make_test_env() if cfg.evaluation == "sync" else None
     curriculum = None
     if cfg.algo == "herdt":
         if ckpt is None:

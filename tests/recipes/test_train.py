@@ -495,6 +495,9 @@ def test_async_evaluation_reports_the_success_rates_of_sync_evaluation(tmp_path)
     asynchronous, out = run_tiny(tmp_path, *common, "evaluation=async", name="async")
     rates = [row["success_rate"] for row in sync["history"]]
     assert [row["success_rate"] for row in asynchronous["history"]] == rates
+    # and the training is the same run: the test env's place does not touch its random streams
+    untimed = lambda history: [{k: v for k, v in row.items() if not k.endswith("_s")} for row in history]
+    assert untimed(asynchronous["history"]) == untimed(sync["history"])
     assert len(set(rates)) > 1  # the tests tell the cycles apart, so the comparison can fail
     assert [float(r["success_rate"]) for r in read_rows(out)] == rates
     assert torch.load(out / "checkpoint.pt", weights_only=False)["pending_tests"] == {}  # the last cycle waited
