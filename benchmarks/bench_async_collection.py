@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import functools
 import logging
 import platform
 import queue
@@ -71,7 +70,7 @@ def episodes(kind: str, policy):
     from torchrl.collectors import AsyncCollector, Collector
 
     if kind == "async":
-        collector = AsyncCollector(functools.partial(make_env), policy, frames_per_batch=EPISODE, total_frames=-1,
+        collector = AsyncCollector(make_env, policy, frames_per_batch=EPISODE, total_frames=-1,
                                    device="cpu", auto_register_policy_transforms=False, num_threads=1)
         it = iter(collector)
 

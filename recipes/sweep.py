@@ -112,7 +112,7 @@ def defining_settings(settings) -> dict:
     merged = {**defaults, **saved}
     if saved.get("algo") == "herdt":
         merged["herdt"] = {**defaults["herdt"], **saved.get("herdt", {})}
-    elif "herdt" not in saved:  # a peer's run (another library) has no curriculum settings
+    else:  # only a HERDT run has curriculum settings (a HER run's or a peer library's run has none)
         merged.pop("herdt")
     return run_defining_settings(merged)
 

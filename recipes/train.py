@@ -376,8 +376,7 @@ def saved_weights_success(test_env: EnvBase, actor, test: dict, cfg: Config, tas
     of the actor with those weights."""
     snapshot = copy.deepcopy(actor)
     snapshot.load_state_dict(test["weights"])
-    test_env.set_seed(test["seed"])
-    return success_rate(test_env, snapshot, cfg.test_rollouts, task.episode_length)
+    return success_rate(test_env, snapshot, cfg.test_rollouts, task.episode_length, seed=test["seed"])
 
 
 def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
@@ -623,8 +622,7 @@ def train(cfg: Config) -> dict:
         success = float("nan")
         if (cycle + 1) % cfg.test_every == 0 or cycle + 1 == cfg.cycles:
             if evaluator is None:
-                test_env.set_seed(episode_seed(cfg, cycle, 1))
-                success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length)
+                success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length, seed=episode_seed(cfg, cycle, 1))
             else:  # the row's success_rate is filled in when the evaluator reports it
                 evaluator.submit(cycle + 1, seed=episode_seed(cfg, cycle, 1))
         row = {

@@ -24,12 +24,13 @@ __all__ = ["ProcessEvaluator", "success_rate"]
 
 
 @torch.no_grad()
-def success_rate(env: EnvBase, policy, num_rollouts: int, episode_length: int) -> float:
+def success_rate(env: EnvBase, policy, num_rollouts: int, episode_length: int, *, seed: int | None = None) -> float:
     """Success rate of ``policy`` played deterministically on ``env``'s own goals (success at
     the episode's last step, the ``("next", "is_success")`` entry).
 
     ``env`` may be batched: each rollout then plays one episode per copy, and the rate is
-    taken over the first ``num_rollouts`` episodes.
+    taken over the first ``num_rollouts`` episodes. With ``seed`` the env is seeded first, so
+    the same seed plays the same test episodes.
 
     Examples:
         >>> import torch
@@ -41,6 +42,8 @@ def success_rate(env: EnvBase, policy, num_rollouts: int, episode_length: int) -
         >>> 0.0 <= rate <= 1.0
         True
     """
+    if seed is not None:
+        env.set_seed(seed)
     successes = []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         while sum(s.numel() for s in successes) < num_rollouts:
@@ -61,8 +64,7 @@ def _serve(env_fn, policy, num_rollouts: int, episode_length: int, num_threads: 
         while (request := requests.get()) is not None:
             label, seed, weights = request
             policy.load_state_dict(weights)
-            env.set_seed(seed)
-            replies.put((label, success_rate(env, policy, num_rollouts, episode_length), None))
+            replies.put((label, success_rate(env, policy, num_rollouts, episode_length, seed=seed), None))
     except BaseException:  # reported to the parent, which raises it
         replies.put((None, None, traceback.format_exc()))
     finally:
