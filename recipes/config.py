@@ -167,6 +167,8 @@ class Config:
     clip_placement: str = setting(
         "target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)", choices=("target", "bootstrap")
     )
+    # 5 hides every push beyond ~5 cm while the object's scale is at its floor: interval FetchPush
+    # learns only at 100 (benchmarks/RESULTS.md, "the normaliser's clip is the lever")
     normalizer_clip: float = setting(
         5.0, "clip range of the normalised observations and goals, in running standard deviations (the HER paper's 5)"
     )
