@@ -168,7 +168,8 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
         for folder, s, flat in items:
             label = "-".join([s.algo, protocol_name(s)])
             label += "".join(f",{k}={flat[k]}" for k in varying if k in flat)
-            runs.append({"task": s.task, "label": label, "seed": int(s.seed), "out_dir": str(folder)})
+            runs.append({"task": s.task, "goals": s.get("goal_distribution", "standard"), "label": label,
+                         "seed": int(s.seed), "out_dir": str(folder)})
     return runs
 
 
@@ -220,6 +221,7 @@ def aggregate(
     metric: str = "success_rate",
     seeds: Sequence[int] | None = None,
     tasks: Sequence[str] | None = None,
+    goals: Sequence[str] | None = None,
 ) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
@@ -229,7 +231,8 @@ def aggregate(
 
     ``labels`` keeps only those variants, in that order (an ablation figure from a shared
     root); ``seeds`` keeps only those seeds (compare variants on the same seeds) and ``tasks``
-    only those tasks (one task's figure from a root shared by several);
+    only those tasks (one task's figure from a root shared by several), ``goals`` only those goal
+    distributions (``standard`` / ``interval``);
     ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
     ``metric`` is the ``metrics.csv`` column the figure shows (e.g. ``train_success_rate``,
     ``curriculum_done``); the table always reports test success.
@@ -249,6 +252,8 @@ def aggregate(
         runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
     if tasks is not None:
         runs = _keep(runs, "task", tasks, f"{where} has no runs of")
+    if goals is not None:
+        runs = _keep(runs, "goals", goals, f"{where} has no runs on goal distributions")
     if seeds is not None:
         keep = set(seeds)
         runs = [r for r in runs if r["seed"] in keep]
@@ -352,6 +357,7 @@ def main(argv=None) -> None:
                         help="folders of run folders (a multirun's out_dir, benchmarks/learning, ...)")
     parser.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="only these seeds (default all)")
+    parser.add_argument("--goals", nargs="+", default=None, help="only these goal distributions (default all)")
     parser.add_argument("--aggregate", action="store_true", help="(the default action; kept for older commands)")
     parser.add_argument("--labels", nargs="+", default=None, help="only these variants, in this order")
     parser.add_argument("--name", default=None, help="figure and table file stem (default success / table)")
@@ -370,7 +376,7 @@ def main(argv=None) -> None:
     if len(args.root) > 1 and args.out is None:
         parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, seeds=args.seeds, tasks=args.tasks))
+                    metric=args.metric, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
 
 
 if __name__ == "__main__":

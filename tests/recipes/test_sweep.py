@@ -208,6 +208,21 @@ def test_aggregate_keeps_only_the_requested_tasks(tmp_path, monkeypatch):
         sweep.aggregate(root, tasks=["FetchReach"])
 
 
+def test_aggregate_keeps_only_the_requested_goal_distributions(tmp_path, monkeypatch):
+    # a figure of standard-goal runs from roots that also hold interval runs of the same task
+    _fake_runs(tmp_path / "a", "FetchPush", {"her": [0.0, 0.1]}, goal_distribution="standard")
+    _fake_runs(tmp_path / "b", "FetchPush", {"her": [0.2, 0.3], "herdt": [0.4, 0.5]})
+    drawn = {}
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: drawn.update(curves=curves))
+    rows = lambda table: [r.split(" | ")[:2] for r in table.splitlines() if r.startswith("| Fetch")]
+    roots = [tmp_path / "a", tmp_path / "b"]
+    assert rows(sweep.aggregate(roots, out=tmp_path, goals=["standard"])) == [["| FetchPush (standard)", "her-single"]]
+    assert list(drawn["curves"]) == ["FetchPush (standard)"]
+    assert len(rows(sweep.aggregate(roots, out=tmp_path, goals=["interval"]))) == 2
+    with pytest.raises(ValueError, match="no runs on goal distributions \\['maze'\\]"):
+        sweep.aggregate(roots, out=tmp_path, goals=["maze"])
+
+
 def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_path, monkeypatch):
     root = tmp_path / "abl"
     _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6, 0.95]})
@@ -357,3 +372,33 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
     assert runs == [("her-workers8", 0), ("sb3-ddpg-her-workers8", 1)]
     (published,) = sweep.publish([tmp_path / "sb3"], tmp_path / "learning")
     assert published.name == "FetchPush-standard-sb3-ddpg-her-workers8-seed1"
+
+
+def _benchmark_figures():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("benchmark_figures", Path(__file__).parents[2] / "benchmarks" / "figures.py")
+    figures = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = figures  # its dataclass looks its module up there
+    spec.loader.exec_module(figures)
+    return figures
+
+
+def test_every_figure_of_the_results_redraws_from_the_committed_data(tmp_path, monkeypatch):
+    # benchmarks/figures.py is what RESULTS.md's learning figures are drawn from: each entry still
+    # finds its runs (a relabelled arm or a moved folder fails here) and gives the committed table
+    figures = _benchmark_figures()
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: None)
+    committed = figures.FIGURE_DIR
+    for name, figure in figures.FIGURES.items():
+        table = figure.draw(name, out=tmp_path)
+        assert table == (committed / f"{name}.md").read_text(), f"{name}: rerun python benchmarks/figures.py {name}"
+        assert (committed / f"{name}.png").is_file()
+    results = (committed.parent / "RESULTS.md").read_text()
+    assert all(f"figures/{name}.png" in results for name in figures.FIGURES)  # each is shown somewhere
+
+
+def test_benchmark_figures_rejects_an_unknown_name(capsys):
+    with pytest.raises(SystemExit):
+        _benchmark_figures().main(["push_nowhere"])
+    assert "unknown figure 'push_nowhere'" in capsys.readouterr().err

@@ -1,0 +1,115 @@
+"""Every learning figure of ``benchmarks/RESULTS.md``, regenerated from the committed run data.
+
+Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
+(``<name>.md``): the folders of ``benchmarks/learning`` whose runs it compares and the
+selection ``recipes/sweep.py`` makes among them. RESULTS.md names the entry under each figure;
+this file is the one place that says what a figure is drawn from.
+
+Usage::
+
+    python benchmarks/figures.py                         # every figure and table
+    python benchmarks/figures.py push_interval_clip      # some of them
+    python benchmarks/figures.py --list                  # the names and what each compares
+
+The single-worker figures of RESULTS.md's older sections (2026-12-13 to 2026-12-15) are not
+here: their run folders were not kept (RESULTS.md, "Learning runs").
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+BENCHMARKS = Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCHMARKS.parent))  # run as a script from anywhere: recipes/ is a package there
+
+from recipes import sweep  # noqa: E402
+
+LEARNING = BENCHMARKS / "learning"
+FIGURE_DIR = BENCHMARKS / "figures"
+
+# the labels of the interval Push arms (sweep.discover_runs names a run by what varies in its panel)
+_PACED_INTERVAL = "herdt-workers8,herdt.anchor=episode,herdt.q_scale=10.0"
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One figure and its table: ``roots`` are folders of ``benchmarks/learning``; the rest are
+    :func:`recipes.sweep.aggregate`'s selection (``None``: everything the roots hold)."""
+
+    roots: tuple[str, ...]
+    what: str
+    tasks: Optional[tuple[str, ...]] = None
+    goals: Optional[tuple[str, ...]] = None
+    seeds: Optional[tuple[int, ...]] = None
+    labels: Optional[tuple[str, ...]] = None
+    metric: str = "success_rate"
+
+    def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
+        """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
+        return sweep.aggregate(
+            [learning / r for r in self.roots], out=out, name=name, metric=self.metric, labels=self.labels,
+            seeds=self.seeds, tasks=self.tasks, goals=self.goals,
+        )
+
+
+FIGURES: dict[str, Figure] = {
+    # Learning the object tasks (#11): FetchPush, standard goals
+    "push_standard_levers": Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,)),
+    "push_standard_levers_moved": Figure(("push-standard-levers",), "the same, share of episodes moving the object >= 5 cm",
+                                         seeds=(0,), metric="moved_5cm"),
+    "push_standard_levers_seed1_partial": Figure(("push-standard-levers",), "lever study, seed 1 (stopped at 187-188 cycles)",
+                                                 seeds=(1,)),
+    "push_standard_target60": Figure(("wall-alone",), "the 60-minute target: 3 seeds, each alone on the 2 cores"),
+    "push_standard_sb3_peer": Figure(("wall-alone", "sb3"), "the recipe's 3 seeds against SB3 DDPG + HerReplayBuffer"),
+    # FetchPush, interval goals
+    "push_interval_workers": Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals"),
+    "push_interval_workers_moved": Figure(("push-interval-workers",), "the same, share of episodes moving the object >= 5 cm",
+                                          metric="moved_5cm"),
+    "push_interval_clip": Figure(
+        ("push-interval-workers", "push-interval-levers", "push-paced"), "HER at clip 5 and 100, paced HERDT, interval goals",
+        goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
+    ),
+    "push_interval_clip_towards": Figure(
+        ("push-interval-workers", "push-interval-levers", "push-paced"), "the same, the object's displacement towards the goal",
+        goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL), metric="towards_goal_cm",
+    ),
+    # HER vs HERDT under the workers protocol (#12)
+    "push_standard_her_vs_herdt": Figure(
+        ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",
+        goals=("standard",),
+    ),
+    "push_workers_her_vs_herdt": Figure(
+        ("wall-alone", "push-standard-workers-herdt", "push-interval-workers", "push-paced"),
+        "HER and HERDT on both goal distributions (clip 5)",
+    ),
+    # where the rounds are played (scale-out)
+    "push_collectors": Figure(("wall-alone", "collectors"), "FetchPush: single, multiprocess and async collection",
+                              tasks=("FetchPush",)),
+    "reach_collectors": Figure(("collectors",), "FetchReach: single, multiprocess, distributed and async collection",
+                               tasks=("FetchReach",)),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("names", nargs="*", help="figures to draw (default: all)")
+    parser.add_argument("--list", action="store_true", help="list the figures and what each compares")
+    parser.add_argument("--out", type=Path, default=FIGURE_DIR, help="folder for the figures and tables")
+    args = parser.parse_args(argv)
+    unknown = [n for n in args.names if n not in FIGURES]
+    if unknown:
+        parser.error(f"unknown figure {unknown[0]!r}; choose from {', '.join(FIGURES)}.")
+    if args.list:
+        for name, figure in FIGURES.items():
+            print(f"{name}: {figure.what} ({', '.join(figure.roots)})")
+        return
+    for name in args.names or FIGURES:
+        FIGURES[name].draw(name, out=args.out)
+        print(args.out / f"{name}.png")
+
+
+if __name__ == "__main__":
+    main()
