@@ -108,7 +108,9 @@ class ProcessEvaluator:
         episode_length (int): steps per episode.
         num_threads (int, optional): torch threads of the process. Defaults to ``1``.
         start_method (str, optional): how the process starts (``torch.multiprocessing``);
-            ``"spawn"`` does not inherit this process's thread pools. Defaults to ``"spawn"``.
+            ``"spawn"`` does not inherit this process's thread pools, but re-imports what
+            ``env_fn`` and the policy are made of: things defined in a script read from stdin
+            (``python -``) cannot be found there (use a file, or ``"fork"``). Defaults to ``"spawn"``.
 
     Examples:
         >>> import functools, torch
