@@ -85,6 +85,7 @@ FIGURES: dict[str, Figure] = {
         ("wall-alone", "push-standard-workers-herdt", "push-interval-workers", "push-paced"),
         "HER and HERDT on both goal distributions (clip 5)",
     ),
+    "reach_interval_workers": Figure(("reach-interval-workers",), "FetchReach, interval goals: HER vs paced HERDT, 3 seeds"),
     # where the rounds are played (scale-out)
     "push_collectors": Figure(("wall-alone", "collectors"), "FetchPush: single, multiprocess and async collection",
                               tasks=("FetchPush",)),
