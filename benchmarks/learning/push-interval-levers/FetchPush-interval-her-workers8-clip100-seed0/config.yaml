@@ -2,7 +2,7 @@ task: FetchPush
 algo: her
 goal_distribution: interval
 seed: 0
-cycles: 280
+cycles: 420
 episodes_per_cycle: 48
 updates_per_episode: 20
 batch_size: 2048
