@@ -1,0 +1,74 @@
+"""Where the observation normaliser's clip binds: a run's object-position scale and clipped share.
+
+Rebuilds, from a run's saved replay buffer (``replay_buffer-NNNNN``, written with
+``checkpoint_buffer=true``), what the observation normaliser of ``normalizer_feed=episode``
+held at the start of chosen cycles (pooled mean and standard deviation of every observation
+stored so far, the standard deviation floored at the normaliser's ``eps`` of 0.01), and the
+share of the next cycle's transitions whose object position (observation entries 3-5 of a
+Fetch task) lies more than ``--clip`` such standard deviations from the mean, i.e. reads as the
+clip's bound. Benchmarks/RESULTS.md, "the normaliser's clip is the lever", uses it to show that
+the clip binds on interval goals (a fixed object start: the scale stays at its floor) and not
+on standard goals (a random start: the scale is ~0.10 m from the warm-up on).
+
+Usage::
+
+    python benchmarks/normalizer_clip_share.py RUN_DIR [RUN_DIR ...] [--clip 5] [--cycles 0 10 40 90 150 210]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+
+EPISODE_LENGTH = 50
+OBJECT_POSITION = slice(3, 6)  # Fetch observation: gripper position, then object position
+EPS = 1e-2  # RunningNormalizer's default floor on the standard deviation
+
+
+def clip_report(run_dir: Path, clip: float, cycles: list[int]) -> list[dict]:
+    dumps = sorted(run_dir.glob("replay_buffer-*"))
+    if not dumps:
+        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
+    config = OmegaConf.load(run_dir / "config.yaml")
+    if config.get("normalizer_feed", "episode") != "episode":
+        raise ValueError(f"{run_dir}: normalizer_feed={config.normalizer_feed}; only the episode feed is rebuilt.")
+    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
+    storage = TensorDict.load_memmap(dumps[-1] / "storage")
+    if written > storage.shape[0]:
+        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {storage.shape[0]}); the early cycles are gone.")
+    x = storage["observation"][:written, OBJECT_POSITION].double()
+    total, total_sq = torch.cumsum(x, 0), torch.cumsum(x * x, 0)
+    per_cycle = config.episodes_per_cycle * EPISODE_LENGTH
+    rows = []
+    for cycle in cycles:
+        seen = config.warmup_steps + cycle * per_cycle  # what the normaliser had at the start of cycle + 1
+        upcoming = x[seen : seen + per_cycle]
+        if seen < 1 or len(upcoming) == 0:
+            break
+        mean = total[seen - 1] / seen
+        scale = (total_sq[seen - 1] / seen - mean**2).clamp_min(0).sqrt().clamp_min(EPS)
+        beyond = ((upcoming - mean) / scale).abs() > clip
+        rows.append({"cycle": cycle, "scale_cm": (100 * scale).tolist(), "clipped_y": beyond[:, 1].float().mean().item(),
+                     "clipped_any": beyond.any(-1).float().mean().item()})
+    return rows
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--clip", type=float, default=5.0)
+    parser.add_argument("--cycles", nargs="+", type=int, default=[0, 10, 40, 90, 150, 210])
+    args = parser.parse_args(argv)
+    for run in args.runs:
+        print(f"{run.name}\n| after cycle | object scale x / y / z (cm) | next cycle: y beyond clip | any beyond |\n|---|---|---|---|")
+        for r in clip_report(run, args.clip, args.cycles):
+            x, y, z = r["scale_cm"]
+            print(f"| {r['cycle']} | {x:.1f} / {y:.1f} / {z:.1f} | {r['clipped_y']:.3f} | {r['clipped_any']:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
