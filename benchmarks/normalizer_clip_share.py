@@ -17,12 +17,15 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDict
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere: recipes/ is a package there
+
+from recipes.analyse_replay import saved_transitions  # noqa: E402
 
 EPISODE_LENGTH = 50
 OBJECT_POSITION = slice(3, 6)  # Fetch observation: gripper position, then object position
@@ -30,17 +33,10 @@ EPS = 1e-2  # RunningNormalizer's default floor on the standard deviation
 
 
 def clip_report(run_dir: Path, clip: float, cycles: list[int]) -> list[dict]:
-    dumps = sorted(run_dir.glob("replay_buffer-*"))
-    if not dumps:
-        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
     config = OmegaConf.load(run_dir / "config.yaml")
     if config.get("normalizer_feed", "episode") != "episode":
         raise ValueError(f"{run_dir}: normalizer_feed={config.normalizer_feed}; only the episode feed is rebuilt.")
-    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
-    storage = TensorDict.load_memmap(dumps[-1] / "storage")
-    if written > storage.shape[0]:
-        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {storage.shape[0]}); the early cycles are gone.")
-    x = storage["observation"][:written, OBJECT_POSITION].double()
+    x = saved_transitions(run_dir)["observation"][:, OBJECT_POSITION].double()
     total, total_sq = torch.cumsum(x, 0), torch.cumsum(x * x, 0)
     per_cycle = config.episodes_per_cycle * EPISODE_LENGTH
     rows = []

@@ -28,6 +28,19 @@ from tensordict import TensorDict
 from torchrl_herdt.goals import episode_progress
 
 
+def saved_transitions(run_dir: Path) -> TensorDict:
+    """Every transition of a run's last saved replay buffer, in the order they were stored
+    (memory-mapped); an error if there is none or if it wrapped (its first cycles are gone)."""
+    dumps = sorted(Path(run_dir).glob("replay_buffer-*"))
+    if not dumps:
+        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
+    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
+    td = TensorDict.load_memmap(dumps[-1] / "storage")
+    if written > td.shape[0]:
+        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone.")
+    return td[:written]
+
+
 def episode_table(
     run_dir: Path, *, episode_len: int = 50, warmup_steps: int | None = None, episodes_per_cycle: int | None = None
 ):
@@ -36,9 +49,7 @@ def episode_table(
     ``warmup_steps`` and ``episodes_per_cycle`` default to the run's ``config.yaml``.
     """
     run_dir = Path(run_dir)
-    dumps = sorted(run_dir.glob("replay_buffer-*"))
-    if not dumps:
-        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
+    td = saved_transitions(run_dir)
     if warmup_steps is None or episodes_per_cycle is None:
         config_file = run_dir / "config.yaml"
         if not config_file.is_file():
@@ -46,12 +57,7 @@ def episode_table(
         config = OmegaConf.load(config_file)
         warmup_steps = config.warmup_steps if warmup_steps is None else warmup_steps
         episodes_per_cycle = config.episodes_per_cycle if episodes_per_cycle is None else episodes_per_cycle
-    storage = dumps[-1] / "storage"
-    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
-    td = TensorDict.load_memmap(storage)
-    if written > td.shape[0]:
-        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone.")
-    td = td[:written]
+    written = td.shape[0]
     n_ep = written // episode_len
     ag = td["achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
     ag_next = td["next", "achieved_goal"][: n_ep * episode_len].reshape(n_ep, episode_len, -1)
