@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -47,6 +47,10 @@ class Figure:
     labels: Optional[tuple[str, ...]] = None
     metric: str = "success_rate"
 
+    def showing(self, metric: str, what: str) -> "Figure":
+        """The same runs through another ``metrics.csv`` column (e.g. a leading indicator)."""
+        return replace(self, metric=metric, what=what)
+
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         return sweep.aggregate(
@@ -55,27 +59,26 @@ class Figure:
         )
 
 
+_LEVERS_SEED0 = Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,))
+_INTERVAL_WORKERS = Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals")
+_INTERVAL_CLIP = Figure(
+    ("push-interval-workers", "push-interval-levers", "push-paced"), "HER at clip 5 and 100, paced HERDT, interval goals",
+    goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
+)
+_MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
+
 FIGURES: dict[str, Figure] = {
     # Learning the object tasks (#11): FetchPush, standard goals
-    "push_standard_levers": Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,)),
-    "push_standard_levers_moved": Figure(("push-standard-levers",), "the same, share of episodes moving the object >= 5 cm",
-                                         seeds=(0,), metric="moved_5cm"),
-    "push_standard_levers_seed1_partial": Figure(("push-standard-levers",), "lever study, seed 1 (stopped at 187-188 cycles)",
-                                                 seeds=(1,)),
+    "push_standard_levers": _LEVERS_SEED0,
+    "push_standard_levers_moved": _LEVERS_SEED0.showing(*_MOVED),
+    "push_standard_levers_seed1_partial": replace(_LEVERS_SEED0, seeds=(1,), what="lever study, seed 1 (stopped at 187-188 cycles)"),
     "push_standard_target60": Figure(("wall-alone",), "the 60-minute target: 3 seeds, each alone on the 2 cores"),
     "push_standard_sb3_peer": Figure(("wall-alone", "sb3"), "the recipe's 3 seeds against SB3 DDPG + HerReplayBuffer"),
     # FetchPush, interval goals
-    "push_interval_workers": Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals"),
-    "push_interval_workers_moved": Figure(("push-interval-workers",), "the same, share of episodes moving the object >= 5 cm",
-                                          metric="moved_5cm"),
-    "push_interval_clip": Figure(
-        ("push-interval-workers", "push-interval-levers", "push-paced"), "HER at clip 5 and 100, paced HERDT, interval goals",
-        goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
-    ),
-    "push_interval_clip_towards": Figure(
-        ("push-interval-workers", "push-interval-levers", "push-paced"), "the same, the object's displacement towards the goal",
-        goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL), metric="towards_goal_cm",
-    ),
+    "push_interval_workers": _INTERVAL_WORKERS,
+    "push_interval_workers_moved": _INTERVAL_WORKERS.showing(*_MOVED),
+    "push_interval_clip": _INTERVAL_CLIP,
+    "push_interval_clip_towards": _INTERVAL_CLIP.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
         ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",

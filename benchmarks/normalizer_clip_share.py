@@ -2,8 +2,8 @@
 
 Rebuilds, from a run's saved replay buffer (``replay_buffer-NNNNN``, written with
 ``checkpoint_buffer=true``), what the observation normaliser of ``normalizer_feed=episode``
-held at the start of chosen cycles (pooled mean and standard deviation of every observation
-stored so far, the standard deviation floored at the normaliser's ``eps`` of 0.01), and the
+held at the start of chosen cycles (a :class:`~torchrl_herdt.modules.normalizer.RunningNormalizer`
+fed every observation stored so far, as the recipe's is, with its floor on the scale), and the
 share of the next cycle's transitions whose object position (observation entries 3-5 of a
 Fetch task) lies more than ``--clip`` such standard deviations from the mean, i.e. reads as the
 clip's bound. Benchmarks/RESULTS.md, "the normaliser's clip is the lever", uses it to show that
@@ -20,36 +20,35 @@ import argparse
 import sys
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere: recipes/ is a package there
 
 from recipes.analyse_replay import saved_transitions  # noqa: E402
+from torchrl_herdt.envs.tasks import get_task  # noqa: E402
+from torchrl_herdt.modules.normalizer import RunningNormalizer  # noqa: E402
 
-EPISODE_LENGTH = 50
 OBJECT_POSITION = slice(3, 6)  # Fetch observation: gripper position, then object position
-EPS = 1e-2  # RunningNormalizer's default floor on the standard deviation
 
 
 def clip_report(run_dir: Path, clip: float, cycles: list[int]) -> list[dict]:
     config = OmegaConf.load(run_dir / "config.yaml")
     if config.get("normalizer_feed", "episode") != "episode":
         raise ValueError(f"{run_dir}: normalizer_feed={config.normalizer_feed}; only the episode feed is rebuilt.")
-    x = saved_transitions(run_dir)["observation"][:, OBJECT_POSITION].double()
-    total, total_sq = torch.cumsum(x, 0), torch.cumsum(x * x, 0)
-    per_cycle = config.episodes_per_cycle * EPISODE_LENGTH
-    rows = []
-    for cycle in cycles:
+    x = saved_transitions(run_dir)["observation"][:, OBJECT_POSITION]
+    normalizer = RunningNormalizer(x.shape[-1], clip=clip)
+    per_cycle = config.episodes_per_cycle * get_task(config.task).episode_length
+    rows, fed = [], 0
+    for cycle in sorted(cycles):
         seen = config.warmup_steps + cycle * per_cycle  # what the normaliser had at the start of cycle + 1
         upcoming = x[seen : seen + per_cycle]
-        if seen < 1 or len(upcoming) == 0:
+        if len(upcoming) == 0:
             break
-        mean = total[seen - 1] / seen
-        scale = (total_sq[seen - 1] / seen - mean**2).clamp_min(0).sqrt().clamp_min(EPS)
-        beyond = ((upcoming - mean) / scale).abs() > clip
-        rows.append({"cycle": cycle, "scale_cm": (100 * scale).tolist(), "clipped_y": beyond[:, 1].float().mean().item(),
-                     "clipped_any": beyond.any(-1).float().mean().item()})
+        normalizer.update(x[fed:seen])
+        fed = seen
+        beyond = ((upcoming - normalizer.loc) / normalizer.scale).abs() > normalizer.clip
+        rows.append({"cycle": cycle, "scale_cm": (100 * normalizer.scale).tolist(),
+                     "clipped_y": beyond[:, 1].float().mean().item(), "clipped_any": beyond.any(-1).float().mean().item()})
     return rows
 
 
