@@ -1,9 +1,10 @@
 """Every learning figure of ``benchmarks/RESULTS.md``, regenerated from the committed run data.
 
 Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
-(``<name>.md``): the folders of ``benchmarks/learning`` whose runs it compares and the
-selection ``recipes/sweep.py`` makes among them. RESULTS.md names the entry under each figure;
-this file is the one place that says what a figure is drawn from.
+(``<name>.md``): either the folders of ``benchmarks/learning`` whose runs it compares and the
+selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or one HERDT run's
+curriculum goals, the Fig. 3 analogue (:class:`CurriculumFigure`). RESULTS.md names the entry
+under each figure; this file is the one place that says what a figure is drawn from.
 
 Usage::
 
@@ -20,12 +21,13 @@ import argparse
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 BENCHMARKS = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCHMARKS.parent))  # run as a script from anywhere: recipes/ is a package there
 
-from recipes import sweep  # noqa: E402
+from recipes import plots, sweep  # noqa: E402
+from recipes.curriculum_history import read_curriculum  # noqa: E402
 
 LEARNING = BENCHMARKS / "learning"
 FIGURE_DIR = BENCHMARKS / "figures"
@@ -59,6 +61,30 @@ class Figure:
         )
 
 
+@dataclass(frozen=True)
+class CurriculumFigure:
+    """Fig. 3 analogue: the curriculum goals one HERDT run handed out (``run``, a folder of
+    ``benchmarks/learning`` published with its ``curriculum.npz``), and the table of its pace."""
+
+    run: str
+    what: str
+
+    @property
+    def roots(self) -> tuple[str, ...]:
+        return (str(Path(self.run).parent),)
+
+    def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
+        """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
+        history = read_curriculum(learning / self.run)
+        if history is None:
+            raise FileNotFoundError(f"{learning / self.run} holds no curriculum (publish the run with recipes/sweep.py --publish).")
+        out.mkdir(parents=True, exist_ok=True)
+        plots.plot_curriculum(history, out / f"{name}.png", title=self.what)
+        table = history.summary_table()
+        (out / f"{name}.md").write_text(table)
+        return table
+
+
 _LEVERS_SEED0 = Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,))
 _INTERVAL_WORKERS = Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals")
 _INTERVAL_CLIP = Figure(
@@ -67,7 +93,7 @@ _INTERVAL_CLIP = Figure(
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
 
-FIGURES: dict[str, Figure] = {
+FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS_SEED0,
     "push_standard_levers_moved": _LEVERS_SEED0.showing(*_MOVED),
@@ -89,6 +115,22 @@ FIGURES: dict[str, Figure] = {
         "HER and HERDT on both goal distributions (clip 5)",
     ),
     "reach_interval_workers": Figure(("reach-interval-workers",), "FetchReach, interval goals: HER vs paced HERDT, 3 seeds"),
+    # Fig. 3 analogues: one HERDT run's curriculum goals each, and the table of its pace
+    "curriculum_push_interval_workers_seed0": CurriculumFigure(
+        "push-interval-workers/FetchPush-interval-herdt-workers8-seed0",
+        "FetchPush interval, HERDT (q_scale 50), workers protocol, seed 0"),
+    "curriculum_push_interval_paced_seed0": CurriculumFigure(
+        "push-paced/FetchPush-interval-herdt,q_scale=10.0,anchor=episode-workers8-seed0",
+        "FetchPush interval, paced HERDT (q_scale 10, anchor episode), seed 0"),
+    "curriculum_push_interval_clip100_seed0": CurriculumFigure(
+        "push-interval-clip100/FetchPush-interval-herdt,q_scale=10.0,anchor=episode-workers8-clip100-seed0",
+        "FetchPush interval, paced HERDT, clip 100, seed 0"),
+    "curriculum_push_standard_paced_seed0": CurriculumFigure(
+        "push-paced/FetchPush-standard-herdt,q_scale=10.0-workers8-seed0",
+        "FetchPush standard, paced HERDT (q_scale 10), seed 0"),
+    "curriculum_reach_interval_workers_seed0": CurriculumFigure(
+        "reach-interval-workers/FetchReach-interval-herdt,q_scale=10.0-workers8-seed0",
+        "FetchReach interval, paced HERDT (q_scale 10), seed 0"),
     # where the rounds are played (scale-out)
     "push_collectors": Figure(("wall-alone", "collectors"), "FetchPush: single, multiprocess and async collection",
                               tasks=("FetchPush",)),

@@ -3,6 +3,7 @@ success bands over seeds (Figs. 6-8)."""
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -44,24 +45,17 @@ def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str =
     plt.close(fig)
 
 
-def plot_run_curriculum(run_dir: Path, path: Path) -> None:
-    """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; desired goals in grey."""
-    files = sorted(Path(run_dir).glob("curriculum-*.pt"))
-    if not files:
-        return
-    warm = torch.load(Path(run_dir) / "warmup.pt", weights_only=True)
-    goals = [torch.load(f, weights_only=True) for f in files]
-    cycles = np.concatenate([np.full(len(g["goal"]), i + 1) for i, g in enumerate(goals)])
-    points = torch.cat([g["goal"] for g in goals]).numpy()
-    handover = torch.cat([g["handover"] for g in goals]).numpy()
-    targets = warm["targets"].numpy()
-    starts = warm["starts"].numpy()
+def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> None:
+    """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; the tracks' targets
+    in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`)."""
+    cycles, points, handover = history.cycle, history.goal, history.handover
+    targets, starts = history.targets, history.starts
     fig, ax = plt.subplots(figsize=(5.5, 5))
     ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
     ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
     cur = ~handover
     sc = ax.scatter(points[cur, 0], points[cur, 1], c=cycles[cur], cmap="coolwarm_r", s=8, alpha=0.8,
-                    vmin=1, vmax=max(len(goals), 2), label="curriculum goals")
+                    vmin=1, vmax=max(history.cycles, 2), label="curriculum goals")
     if handover.any():
         ax.scatter(points[handover, 0], points[handover, 1], facecolors="none", edgecolors="0.4", s=14,
                    linewidths=0.6, label="env goals (after hand-over)")
@@ -70,7 +64,7 @@ def plot_run_curriculum(run_dir: Path, path: Path) -> None:
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title("curriculum goals")
+    ax.set_title(textwrap.fill(title, 48), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -39,6 +39,7 @@ if __package__ in (None, ""):
 
 from recipes import plots
 from recipes.config import Config, HERDTConfig, run_defining_settings
+from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
@@ -174,8 +175,9 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
 
 
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
-    """Copies each run's ``metrics.csv`` and ``config.yaml`` to ``dest/<run_name>/``: the small
-    files behind a learning figure, for committing (``benchmarks/learning``)."""
+    """Copies each run's ``metrics.csv`` and ``config.yaml`` to ``dest/<run_name>/``, and a HERDT
+    run's curriculum as one ``curriculum.npz`` (:mod:`recipes.curriculum_history`): the small
+    files behind a learning figure and a Fig. 3 analogue, for committing (``benchmarks/learning``)."""
     written = []
     for run_dir in map(Path, run_dirs):
         missing = [n for n in ("metrics.csv", "config.yaml") if not (run_dir / n).is_file()]
@@ -185,6 +187,11 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
         target.mkdir(parents=True, exist_ok=True)
         for n in ("metrics.csv", "config.yaml"):
             shutil.copyfile(run_dir / n, target / n)
+        curriculum = read_curriculum(run_dir)
+        if curriculum is not None:
+            # a run under way may have written its next cycle's goals before its metrics row
+            rows = read_metrics(target)
+            curriculum.until(int(rows[-1]["cycle"]) if rows else 0).save(target / CURRICULUM_FILE)
         written.append(target)
     return written
 
@@ -283,7 +290,7 @@ def aggregate(
         plots.plot_success_bands(curves, out / f"{name or 'success'}.png", ylabel=METRIC_LABELS.get(metric, metric),
                                  ylim=(-0.02, 1.02) if rate else None)
     lines = [
-        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median) | cycles to 0.9 (median) | env steps to 0.5 (median) | env steps to 0.9 (median) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
+        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median [range]) | cycles to 0.9 (median [range]) | env steps to 0.5 (median [range]) | env steps to 0.9 (median [range]) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     hits = {key: {level: [first_cycle_at(r, level) for r in seed_rows] for level in LEVELS}
@@ -294,7 +301,8 @@ def aggregate(
         final = np.mean([_last_tested(r[:n_cycles]) for r in seed_rows])
         run_hits = hits[(task, label)]
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
-        cells = [_median_or_miss(run_hits[level], index, n_cycles) for index in (0, 1) for level in LEVELS]
+        cells = [_median_or_miss(run_hits[level], index, n_cycles) + _spread(run_hits[level], index)
+                 for index in (0, 1) for level in LEVELS]
         walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in LEVELS)
         ratio = _her_ratio(task, label, arms, hits, budgets)
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
@@ -349,6 +357,16 @@ def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) 
     if np.isnan(med):
         return "-"  # runs that predate the wall_s column
     return f"{med:g}" if digits is None else f"{med:.{digits}f}"
+
+
+def _spread(hits, index: int) -> str:
+    """`` [first-last]`` over the seeds (``-not reached`` where a seed never got there); empty for
+    one seed, or where none got there."""
+    values = sorted(h[index] for h in hits if h is not None)
+    if len(hits) < 2 or not values:
+        return ""
+    last = f"{values[-1]:g}" if len(values) == len(hits) else "not reached"
+    return f" [{values[0]:g}-{last}]"
 
 
 def main(argv=None) -> None:

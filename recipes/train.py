@@ -59,6 +59,7 @@ from torchrl.record.loggers import get_logger
 
 from recipes.config import Config, config_differences, config_hash, default_out_dir, envs_in_learner, exit_with_error
 from recipes import plots
+from recipes.curriculum_history import read_curriculum
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import GoalTask, UnknownTaskError, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
@@ -696,7 +697,9 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
     """The run's figures: curves; with HERDT the curriculum, the tree of track 0, the warm-up."""
     plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
     if cfg.algo == "herdt":
-        plots.plot_run_curriculum(out_dir, out_dir / "curriculum.png")
+        curriculum = read_curriculum(out_dir)
+        if curriculum is not None:
+            plots.plot_curriculum(curriculum, out_dir / "curriculum.png", title=f"{cfg.task} curriculum goals, seed {cfg.seed}")
         grid, trees = _load_warmup(out_dir)[:2]
         cells = f"thresholds are grid cells: {grid.describe_cells()}"
         if cfg.herdt.tree == "goal_conditioned":  # one tree for every track, over relative cells

@@ -389,13 +389,15 @@ def test_every_figure_of_the_results_redraws_from_the_committed_data(tmp_path, m
     # finds its runs (a relabelled arm or a moved folder fails here) and gives the committed table
     figures = _benchmark_figures()
     monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: None)
+    monkeypatch.setattr(sweep.plots, "plot_curriculum", lambda history, path, **kw: None)
     committed = figures.FIGURE_DIR
     for name, figure in figures.FIGURES.items():
         table = figure.draw(name, out=tmp_path)
         assert table == (committed / f"{name}.md").read_text(), f"{name}: rerun python benchmarks/figures.py {name}"
         assert (committed / f"{name}.png").is_file()
     results = (committed.parent / "RESULTS.md").read_text()
-    assert all(f"figures/{name}.png" in results for name in figures.FIGURES)  # each is shown somewhere
+    unshown = [name for name in figures.FIGURES if f"figures/{name}.png" not in results]
+    assert not unshown, f"RESULTS.md shows no {unshown}"
 
 
 def test_benchmark_figures_rejects_an_unknown_name(capsys):

@@ -1,0 +1,102 @@
+"""The curriculum goals a HERDT run handed out, cycle by cycle: the data of the Fig. 3 analogue.
+
+A training run writes one ``curriculum-<cycle>.pt`` per cycle (the episodes' rows of
+:meth:`torchrl_herdt.CurriculumGoalTransform.pop_issued_goals`) beside its ``warmup.pt`` (the
+tracks' starts and targets). Publishing a run (``recipes/sweep.py --publish``) keeps all of it in
+one small ``curriculum.npz``, so the Fig. 3 analogue and its table redraw from the committed data
+(``benchmarks/figures.py``). :func:`read_curriculum` reads either form.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+#: The published form of a run's curriculum, in its ``benchmarks/learning`` folder.
+FILE = "curriculum.npz"
+
+
+@dataclass(frozen=True)
+class CurriculumHistory:
+    """Every training episode's curriculum row, in the order the episodes were reset.
+
+    ``cycle``, ``track``, ``q`` (the critic's Q at the goal, Eq. 7; NaN on hand-over or without
+    feedback), ``factor`` (Eq. 7's step factor) and ``handover`` (the track was done and the
+    env's own goal was used) are ``[E]``; ``goal`` is ``[E, D]``; ``starts`` and ``targets`` are
+    the tracks' ``[K, D]`` ends (Sect. 3.3).
+    """
+
+    cycle: np.ndarray
+    track: np.ndarray
+    goal: np.ndarray
+    q: np.ndarray
+    factor: np.ndarray
+    handover: np.ndarray
+    starts: np.ndarray
+    targets: np.ndarray
+
+    @property
+    def cycles(self) -> int:
+        """The last cycle with curriculum episodes (0 when there are none)."""
+        return int(self.cycle.max()) if self.cycle.size else 0
+
+    def until(self, cycle: int) -> "CurriculumHistory":
+        """The episodes of cycles ``1..cycle`` (e.g. those a run's ``metrics.csv`` has rows for)."""
+        keep = self.cycle <= cycle
+        per_episode = {f.name: getattr(self, f.name)[keep] for f in fields(self) if f.name not in ("starts", "targets")}
+        return CurriculumHistory(**per_episode, starts=self.starts, targets=self.targets)
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+
+    def summary_table(self, *, rows: int = 8) -> str:
+        """The Fig. 3 analogue's table: per block of cycles (about ``rows`` blocks), the share of
+        episodes on curriculum goals, the tracks handed over by the block's end, the critic's Q
+        and Eq. 7's factor at the curriculum goals, and how far those goals were from their
+        track's target."""
+        n = self.cycles
+        if n == 0:
+            raise ValueError("the run handed out no curriculum goals: there is nothing to tabulate.")
+        block = max(1, math.ceil(n / rows))
+        lines = [
+            "| cycles | episodes | on curriculum goals | tracks handed over (by the block's end) | "
+            "critic Q at the goals (mean) | Eq. 7 factor (mean) | goal to its track's target (cm, mean) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        to_target = 100 * np.linalg.norm(self.goal - self.targets[self.track], axis=-1)
+        for first in range(1, n + 1, block):
+            last = min(first + block - 1, n)
+            here = (self.cycle >= first) & (self.cycle <= last)
+            on_curriculum = here & ~self.handover
+            handed = len(np.unique(self.track[(self.cycle <= last) & self.handover]))
+            cells = [_mean_or_dash(a[on_curriculum], d) for a, d in ((self.q, 2), (self.factor, 2), (to_target, 1))]
+            share = on_curriculum.sum() / max(here.sum(), 1)
+            cycles = f"{first}-{last}" if last > first else f"{first}"
+            lines.append(f"| {cycles} | {int(here.sum())} | {share:.2f} | {handed} of {len(self.starts)} | {' | '.join(cells)} |")
+        return "\n".join(lines) + "\n"
+
+
+def _mean_or_dash(values: np.ndarray, digits: int) -> str:
+    values = values[~np.isnan(values)]
+    return f"{values.mean():.{digits}f}" if values.size else "-"
+
+
+def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
+    """The curriculum of a run folder or a published one; ``None`` for a run without one (HER)."""
+    run_dir = Path(run_dir)
+    if (run_dir / FILE).is_file():
+        with np.load(run_dir / FILE) as saved:
+            return CurriculumHistory(**{f.name: saved[f.name] for f in fields(CurriculumHistory)})
+    files = sorted(run_dir.glob("curriculum-*.pt"))
+    if not files:
+        return None
+    if not (run_dir / "warmup.pt").is_file():
+        raise FileNotFoundError(f"{run_dir} has curriculum files but no warmup.pt (the tracks' starts and targets).")
+    warm = torch.load(run_dir / "warmup.pt", weights_only=True)
+    per_cycle = [torch.load(f, weights_only=True) for f in files]
+    cycle = [np.full(len(rows["track"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
+    column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "q", "factor", "handover")}
+    return CurriculumHistory(cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy())

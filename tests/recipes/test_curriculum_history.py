@@ -1,0 +1,69 @@
+"""A HERDT run's curriculum goals: read from the run folder, published as one file, tabulated."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from recipes import sweep
+from recipes.curriculum_history import FILE, CurriculumHistory, read_curriculum
+from tests.recipes.tiny_config import run_tiny
+
+
+def _history(**columns):
+    base = dict(
+        cycle=np.array([1, 1, 2, 2, 3, 3]),
+        track=np.array([0, 1, 0, 1, 0, 1]),
+        goal=np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.0], [1.0, 0.5], [1.0, 0.0], [1.0, 1.0]]),
+        q=np.array([-1.0, -3.0, -2.0, -4.0, np.nan, -6.0]),
+        factor=np.array([0.9, 0.7, 0.8, 0.6, 1.0, 0.4]),
+        handover=np.array([False, False, False, False, True, False]),
+        starts=np.zeros((2, 2)),
+        targets=np.array([[1.0, 0.0], [1.0, 1.0]]),
+    )
+    return CurriculumHistory(**{**base, **columns})
+
+
+def test_the_table_reads_the_pace_of_the_tracks_per_block_of_cycles():
+    rows = [r.split(" | ") for r in _history().summary_table(rows=2).splitlines()[2:]]
+    # blocks of 2 cycles: 1-2, then 3
+    assert [r[0] for r in rows] == ["| 1-2", "| 3"]
+    first, last = rows
+    assert first[1:4] == ["4", "1.00", "0 of 2"]
+    # Q and the factor over the curriculum episodes; distance to the track's own target in cm
+    assert first[4:6] == ["-2.50", "0.75"] and first[6] == "75.0 |"
+    # cycle 3: track 0 is handed over (its episode is not a curriculum goal), track 1 reached its target
+    assert last[1:4] == ["2", "0.50", "1 of 2"] and last[4:6] == ["-6.00", "0.40"] and last[6] == "0.0 |"
+
+
+def test_until_keeps_the_first_cycles_and_the_tracks():
+    cut = _history().until(2)
+    assert cut.cycles == 2 and len(cut.track) == 4 and cut.targets.shape == (2, 2)
+
+
+def test_a_run_without_curriculum_goals_has_no_table():
+    with pytest.raises(ValueError, match="no curriculum goals"):
+        _history().until(0).summary_table()
+
+
+@pytest.mark.slow
+def test_a_herdt_run_publishes_its_curriculum_and_it_reads_back_the_same(tmp_path):
+    _, run = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "cycles=3")
+    from_run = read_curriculum(run)
+    assert from_run.cycles == 3 and from_run.goal.shape[1] == 2 and len(from_run.starts) == 4
+    (published,) = sweep.publish([run], tmp_path / "learning")
+    assert sorted(p.name for p in published.iterdir()) == ["config.yaml", FILE, "metrics.csv"]
+    from_file = read_curriculum(published)
+    for name in ("cycle", "track", "goal", "q", "factor", "handover", "starts", "targets"):
+        np.testing.assert_array_equal(getattr(from_file, name), getattr(from_run, name), err_msg=name)
+    assert from_file.summary_table() == from_run.summary_table()
+    # a run under way: the goals of a cycle whose metrics row is not written yet stay out
+    rows = (run / "metrics.csv").read_text().splitlines()
+    (run / "metrics.csv").write_text("\n".join(rows[:-1]) + "\n")
+    (published,) = sweep.publish([run], tmp_path / "learning")
+    assert read_curriculum(published).cycles == 2
+    # a HER run has none; curriculum files without the warm-up's tracks are named
+    assert read_curriculum(tmp_path) is None
+    (run / "warmup.pt").unlink()
+    (run / FILE).unlink(missing_ok=True)
+    with pytest.raises(FileNotFoundError, match="no warmup.pt"):
+        read_curriculum(run)
