@@ -11,7 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -90,10 +90,15 @@ def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None 
     plt.close(fig)
 
 
+def _thousands(value: float, _position) -> str:
+    return f"{value / 1e6:g}M" if abs(value) >= 1e6 else f"{value / 1e3:g}k" if value else "0"
+
+
 def plot_success_bands(
     curves: Mapping[str, Mapping[str, Sequence[np.ndarray]]],
     path: Path,
     *,
+    steps: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
     title: str = "",
     ylabel: str = "test success rate",
     ylim: tuple[float, float] | None = (-0.02, 1.02),
@@ -102,29 +107,35 @@ def plot_success_bands(
     over seeds (line) and the inter-quartile range (band).
 
     ``curves[panel][label]`` is a list of per-seed arrays indexed by cycle; runs of different
-    lengths are cut to the shortest. ``ylim=None`` leaves the y-axis to the data (a metric
-    that is not a rate).
+    lengths are cut to the shortest. ``steps[panel][label]``, where given, is the env steps at
+    the end of each cycle (a label's seeds share the schedule): the x-axis is then env steps,
+    which compares protocols whose cycles differ in size. ``ylim=None`` leaves the y-axis to the
+    data (a metric that is not a rate).
     """
     panels = list(curves)
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.4), squeeze=False)
     for ax, panel in zip(axes[0], panels):
         for label, runs in curves[panel].items():
             n = min(len(r) for r in runs)
             data = np.stack([np.asarray(r[:n], dtype=float) for r in runs])
             # cycles without a value (runs testing every k-th cycle) are left out, not drawn as gaps
             keep = ~np.isnan(data).all(0)
-            x, data = np.arange(1, n + 1)[keep], data[:, keep]
+            x = np.asarray(steps[panel][label][:n], dtype=float) if steps is not None else np.arange(1, n + 1)
+            x, data = x[keep], data[:, keep]
             ax.plot(x, np.nanmean(data, 0), label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
             ax.fill_between(x, np.nanpercentile(data, 25, 0), np.nanpercentile(data, 75, 0), alpha=0.25)
         ax.set_title(panel)
-        ax.set_xlabel("cycle")
+        ax.set_xlabel("env steps" if steps is not None else "cycle")
+        if steps is not None:
+            ax.xaxis.set_major_formatter(FuncFormatter(_thousands))
         ax.set_ylabel(ylabel)
         if ylim is not None:
             ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        # below the axes: labels of ablations are long, and the curves need the whole panel
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.2), frameon=False)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight")  # the legends lie below the axes
     plt.close(fig)

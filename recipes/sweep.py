@@ -267,6 +267,7 @@ def aggregate(
     order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
     runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
     curves: dict[str, dict[str, list]] = {}
+    steps: dict[str, dict[str, list]] = {}
     results: dict[tuple[str, str], list[list[dict]]] = {}
     paper: dict[str, str] = {}
     arms: dict[tuple[str, str], tuple[str, str]] = {}  # (panel, label) -> (algo, protocol)
@@ -281,13 +282,17 @@ def aggregate(
             if metric not in rows[0]:
                 raise ValueError(f"{run['out_dir']} logs no {metric!r}; its metrics.csv has {sorted(rows[0])}.")
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r[metric] for r in rows])
+            # the longest seed's schedule: every seed's cycles end at the same env steps
+            label_steps = steps.setdefault(panel, {}).setdefault(run["label"], [])
+            if len(rows) > len(label_steps):
+                label_steps[:] = [r["env_steps"] for r in rows]
             results.setdefault((panel, run["label"]), []).append(rows)
             if settings is not None:
                 arms[(panel, run["label"])] = (settings.algo, protocol_name(settings))
     out.mkdir(parents=True, exist_ok=True)
     if curves:
         rate = metric.endswith("success_rate")
-        plots.plot_success_bands(curves, out / f"{name or 'success'}.png", ylabel=METRIC_LABELS.get(metric, metric),
+        plots.plot_success_bands(curves, out / f"{name or 'success'}.png", steps=steps, ylabel=METRIC_LABELS.get(metric, metric),
                                  ylim=(-0.02, 1.02) if rate else None)
     lines = [
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median [range]) | cycles to 0.9 (median [range]) | env steps to 0.5 (median [range]) | env steps to 0.9 (median [range]) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",

@@ -231,6 +231,8 @@ def test_aggregate_plots_another_column_and_keeps_the_table_on_test_success(tmp_
     table = sweep.aggregate(root, metric="env_steps", name="steps")
     assert drawn["curves"] == {"FetchPush (interval)": {"herdt-single": [[2500.0, 5000.0, 7500.0]]}}
     assert drawn["ylim"] is None and drawn["ylabel"] == "env_steps"  # not a rate: the axis follows the data
+    # the x-axis is env steps (protocols whose cycles differ in size compare on one axis)
+    assert drawn["steps"] == {"FetchPush (interval)": {"herdt-single": [2500.0, 5000.0, 7500.0]}}
     assert table.splitlines()[2].split(" | ")[4] == "0.95"  # final test success, whatever the figure shows
     sweep.aggregate(root, metric="success_rate")
     assert drawn["ylim"] == (-0.02, 1.02) and drawn["ylabel"] == "test success rate"
