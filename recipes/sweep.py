@@ -48,6 +48,7 @@ METRIC_LABELS = {
     "train_success_rate": "training success (curriculum goals)",
     "curriculum_done": "tracks handed over",
     "curriculum_q": "critic Q at the curriculum goals",
+    "clipped_share": "transitions with an input beyond the normaliser's clip",
 }
 
 

@@ -597,7 +597,7 @@ def train(cfg: Config) -> dict:
         cycles = tqdm(cycles, desc=f"{cfg.task} {cfg.algo} seed {cfg.seed}", initial=start_cycle, total=cfg.cycles)
     for cycle in cycles:
         t0 = time.perf_counter()
-        losses, train_success, moved, towards = [], [], [], []
+        losses, train_success, moved, towards, clipped = [], [], [], [], []
         for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
             batch = next_round(collected, collector, cfg, task.episode_length)
             env_steps += batch.numel()
@@ -610,6 +610,8 @@ def train(cfg: Config) -> dict:
             )
             moved.append(episode_moved.reshape(-1))
             towards.append(episode_towards.reshape(-1))
+            # what the actor saw while playing the round: inputs the normaliser's clip flattened
+            clipped.append(normalizer.clipped_share(batch["observation"], batch["desired_goal"]))
             store(batch, rb, normalizer, cfg.normalizer_feed)
             for _ in range(cfg.updates_per_episode):
                 losses.append(update(rb.sample().to(device)))
@@ -633,6 +635,7 @@ def train(cfg: Config) -> dict:
             "train_success_rate": round(float(torch.cat(train_success).mean()), 4),
             "moved_5cm": round(float((torch.cat(moved) > MOVED_DISTANCE).float().mean()), 4),
             "towards_goal_cm": round(100 * float(torch.cat(towards).mean()), 3),
+            "clipped_share": round(sum(clipped) / len(clipped), 4),
             "loss_actor": float(torch.stack([l["loss_actor"] for l in losses]).mean()) if losses else float("nan"),
             "loss_value": float(torch.stack([l["loss_value"] for l in losses]).mean()) if losses else float("nan"),
             "train_time_s": round(train_time, 2),

@@ -160,3 +160,20 @@ def test_device_follows_to():
         norm = norm.to("cuda")
         norm.update_tensors(torch.randn(10, 2, device="cuda"), torch.randn(10, 2, device="cuda"))
         assert norm.goal.loc.device.type == "cuda"
+
+
+def test_the_clipped_share_counts_the_rows_the_clip_flattens():
+    # an object that sat at its start through the warm-up (the scale at its floor, 1 cm) and is
+    # then pushed: with clip 5 every push beyond 5 cm reads the same, and the share says so
+    norm = GoalObservationNormalizer(2, 1, clip=5.0)
+    norm.update_tensors(torch.zeros(100, 2), torch.zeros(100, 1))
+    pushed = torch.tensor([[0.0, 0.0], [0.03, 0.0], [0.06, 0.0], [0.0, -0.2]])
+    goal = torch.zeros(4, 1)
+    assert norm.observation.beyond_clip(pushed).tolist() == [[False, False], [False, False], [True, False], [False, True]]
+    assert norm.clipped_share(pushed, goal) == 0.5
+    # a goal beyond the clip counts too; a wider clip sees every push
+    assert norm.clipped_share(torch.zeros(4, 2), torch.tensor([[0.0], [0.0], [0.0], [1.0]])) == 0.25
+    wide = GoalObservationNormalizer(2, 1, clip=100.0)
+    wide.update_tensors(torch.zeros(100, 2), torch.zeros(100, 1))
+    assert wide.clipped_share(pushed, goal) == 0.0
+    assert norm.clipped_share(torch.zeros(0, 2), torch.zeros(0, 1)) == 0.0

@@ -245,6 +245,16 @@ def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
     assert walls[0] > 0 and walls[1] >= walls[0] + float(rows[1]["cycle_time_s"]) - 0.1
 
 
+def test_the_clipped_share_follows_the_normalisers_clip(tmp_path):
+    # the indicator of inputs the clip flattens: nearly every transition at a clip of a hundredth
+    # of a scale, none at a clip no input reaches
+    common = ("task=Point2D", "goal_distribution=interval", "cycles=1")
+    run_tiny(tmp_path, *common, "normalizer_clip=0.01", name="tight")
+    run_tiny(tmp_path, *common, "normalizer_clip=1e6", name="wide")
+    assert float(read_rows(tmp_path / "tight")[0]["clipped_share"]) > 0.9
+    assert float(read_rows(tmp_path / "wide")[0]["clipped_share"]) == 0.0
+
+
 def test_workers_protocol_plays_episodes_side_by_side_in_one_batched_env(tmp_path):
     # 2 episodes per round, one target update and `updates_per_episode` updates per round
     result, out = run_tiny(tmp_path, "task=Point2D", "num_envs=2", "episodes_per_cycle=4")

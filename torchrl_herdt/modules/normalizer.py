@@ -129,6 +129,12 @@ class RunningNormalizer(nn.Module):
         return ((x - self.loc) / self.scale).clamp(-self.clip, self.clip)
 
     @torch.no_grad()
+    def beyond_clip(self, x: torch.Tensor) -> torch.Tensor:
+        """The entries of ``x`` that :meth:`forward` clips (bool, the shape of ``x``): values
+        more than ``clip`` scales from the mean, which the networks cannot tell apart."""
+        return ((x - self.loc) / self.scale).abs() > self.clip
+
+    @torch.no_grad()
     def reset_statistics(self) -> None:
         """Forgets every sample: back to ``loc = 0``, ``scale = 1``."""
         self.count.zero_()
@@ -262,6 +268,15 @@ class GoalObservationNormalizer(nn.Module):
         """Updates the statistics from plain tensors ``[*B, obs_dim]`` and ``[*B, goal_dim]``."""
         self.observation.update(observation)
         self.goal.update(goal)
+
+    @torch.no_grad()
+    def clipped_share(self, observation: torch.Tensor, goal: torch.Tensor) -> float:
+        """The share of the rows ``[*B, obs_dim]`` / ``[*B, goal_dim]`` in which an observation
+        or goal entry lies beyond the clip (:meth:`RunningNormalizer.beyond_clip`): the inputs
+        the networks see flattened. A run whose object leaves the range its statistics know
+        (e.g. pushed far from a fixed start) shows it here before its success does."""
+        beyond = self.observation.beyond_clip(observation).any(-1) | self.goal.beyond_clip(goal).any(-1)
+        return float(beyond.float().mean()) if beyond.numel() else 0.0
 
     def forward(
         self, observation: torch.Tensor, goal: torch.Tensor
