@@ -270,6 +270,14 @@ PRESETS.update(
 )
 
 
+# The authors' code's settings where they differ from this recipe's defaults (DESIGN 4.10):
+# energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per episode,
+# Xavier-uniform weights, the clip on the bootstrapped value. ``preset=FetchPush-reference`` is
+# the paper's single-worker protocol with them (benchmarks/RESULTS.md: it learns interval Push).
+_REFERENCE_SWITCHES = {"replay_priority": "energy", "normalizer_feed": "buffer", "init": "xavier", "clip_placement": "bootstrap"}
+PRESETS.update({f"{task}-reference": {**PRESETS[task], **_REFERENCE_SWITCHES} for task in _WORKERS_CYCLES})
+
+
 # One home for the default run folder: default_out_dir and hydra's run dir are both this.
 RUN_DIR_PATTERN = "runs/{task}-{algo}-{goal_distribution}-seed{seed}"
 #: hydra's multirun folder when ``out_dir`` is not given; each job is a sub-folder of it

@@ -69,3 +69,20 @@ def test_job_folder_names_fit_a_folder_and_stay_stable_and_distinct():
     assert all(len(n.encode()) <= MAX_JOB_DIR_BYTES for n in names)
     assert names[0] != names[1]  # the seed is cut off, the digest keeps the jobs apart
     assert names[0] == job_dir_name(f"{fixed},seed=0")  # a resubmission finds the same folder
+
+
+def test_reference_presets_are_the_single_worker_protocol_with_the_authors_settings():
+    from omegaconf import OmegaConf
+
+    from recipes import sweep
+
+    for task in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace"):
+        plain, reference = parse_config([f"preset={task}"]), parse_config([f"preset={task}-reference"])
+        assert (reference.task, reference.goal_distribution, reference.cycles, reference.num_envs) == (
+            plain.task, plain.goal_distribution, plain.cycles, 1)
+        assert (reference.replay_priority, reference.normalizer_feed, reference.init, reference.clip_placement) == (
+            "energy", "buffer", "xavier", "bootstrap")
+    settings = OmegaConf.structured(parse_config(["preset=FetchPush-reference", "algo=her"]))
+    assert sweep.run_name(settings) == "FetchPush-interval-her-single-bufferfeed-xavier-bootclip-energy-seed0"
+    # the command line still has the last word
+    assert parse_config(["preset=FetchPush-reference", "normalizer_feed=episode"]).normalizer_feed == "episode"
