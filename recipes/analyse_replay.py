@@ -25,7 +25,7 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from torchrl_herdt.goals import episode_progress
+from torchrl_herdt.goals import MOVED_DISTANCE, episode_progress
 
 
 def saved_transitions(run_dir: Path) -> TensorDict:
@@ -78,7 +78,7 @@ def episode_table(
                 "cycle": b,
                 "episodes": int(m.sum()),
                 "moved_1cm": float((moved[m] > 0.01).float().mean()),
-                "moved_5cm": float((moved[m] > 0.05).float().mean()),
+                "moved_5cm": float((moved[m] > MOVED_DISTANCE).float().mean()),
                 "dy_mean_cm": float(100 * (end[m, 1] - start[m, 1]).mean()),
                 "towards_goal_cm": float(100 * towards_goal[m].mean()),
                 "goal_from_object_cm": float(100 * (goal[m] - start[m]).norm(dim=-1).mean()),

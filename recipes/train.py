@@ -63,7 +63,7 @@ from recipes.curriculum_history import read_curriculum
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import GoalTask, UnknownTaskError, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
-from torchrl_herdt.goals import SparseGoalReward, episode_progress
+from torchrl_herdt.goals import MOVED_DISTANCE, SparseGoalReward, episode_progress
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration
 from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
@@ -72,7 +72,6 @@ from torchrl_herdt.data import make_her_replay_buffer
 from torchrl_herdt.transforms.her import HERRelabelTransform
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
-MOVED_DISTANCE = 0.05  # an episode "moved the object" when its achieved goal moved this far (metres)
 
 
 # --------------------------------------------------------------------------- environments

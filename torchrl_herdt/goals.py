@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["goal_distance", "episode_progress", "SparseGoalReward"]
+__all__ = ["goal_distance", "episode_progress", "MOVED_DISTANCE", "SparseGoalReward"]
 
 
 def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
@@ -29,6 +29,11 @@ def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> to
     if not (difference.is_floating_point() or difference.is_complex()):  # integer goals (grid cells)
         difference = difference.to(torch.float32)
     return torch.linalg.vector_norm(difference, dim=-1)
+
+
+#: An episode "moved the object" when its achieved goal ended this far from where it started
+#: (metres; the recipe's ``moved_5cm`` and ``recipes/analyse_replay.py``).
+MOVED_DISTANCE = 0.05
 
 
 def episode_progress(
