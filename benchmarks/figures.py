@@ -92,6 +92,12 @@ _INTERVAL_CLIP = Figure(
     goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
+_REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # preset=<Task>-reference's protocol name
+_INTERVAL_REFERENCE = Figure(
+    ("push-interval-reference", "push-interval-levers"),
+    "HER, interval goals: the single-worker protocol with the authors' settings against the workers protocol at clip 100",
+    goals=("interval",), labels=("her-workers8-clip100", f"her-{_REFERENCE}"),
+)
 
 FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
@@ -105,6 +111,8 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     "push_interval_workers_moved": _INTERVAL_WORKERS.showing(*_MOVED),
     "push_interval_clip": _INTERVAL_CLIP,
     "push_interval_clip_towards": _INTERVAL_CLIP.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "push_interval_reference": _INTERVAL_REFERENCE,
+    "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
         ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",

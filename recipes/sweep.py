@@ -68,13 +68,12 @@ def run_settings(run: dict):
 
 
 def panel_name(task: str, settings) -> str:
-    """``task (goal distribution)``, plus the replay when it is not uniform: what a row compares under."""
-    if settings is None:
+    """``task (goal distribution)``: what a row compares under. The replay and the other levers
+    name the row's protocol instead (:func:`protocol_name`), so that a figure can set them side
+    by side on one task."""
+    if settings is None or not settings.get("goal_distribution"):
         return task
-    parts = [settings.get("goal_distribution")]
-    if settings.get("replay_priority", "uniform") != "uniform":
-        parts.append(f"{settings.replay_priority} replay")
-    return f"{task} ({', '.join(p for p in parts if p)})"
+    return f"{task} ({settings.goal_distribution})"
 
 
 # settings that make a protocol differ from the paper's, and the word each adds to its name
@@ -152,8 +151,10 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
     Each is labelled ``<algo>-<protocol>`` (:func:`protocol_name`; the goal distribution goes
     into the panel name), followed by ``,key=value`` for every other run-defining setting
     whose value differs among the runs of its panel (:func:`panel_name`: the runs a figure
-    compares, whichever root they come from), e.g. ``herdt-single,herdt.n_recursive=2`` in a
-    sweep over ``herdt.n_recursive=1,2,3`` (seeds and tasks never count).
+    compares, whichever root they come from) that share its algorithm and protocol, e.g.
+    ``herdt-single,herdt.n_recursive=2`` in a sweep over ``herdt.n_recursive=1,2,3`` (seeds and
+    tasks never count; nor does a setting that only differs between protocols, such as the
+    workers protocol's batch, which the protocol's name says).
     """
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     panels: dict[str, list] = {}  # panel name -> its runs' (folder, settings, flat settings)
@@ -164,14 +165,18 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
             panels.setdefault(panel_name(s.task, s), []).append(item)
     runs = []
     for items in panels.values():
-        keys = sorted({k for _, _, flat in items for k in flat} - _NOT_IN_LABELS)
-        # among the runs that have the setting (a HER run has no curriculum settings)
-        varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in items if k in flat}) > 1]
-        for folder, s, flat in items:
-            label = "-".join([s.algo, protocol_name(s)])
-            label += "".join(f",{k}={flat[k]}" for k in varying if k in flat)
-            runs.append({"task": s.task, "goals": s.get("goal_distribution", "standard"), "label": label,
-                         "seed": int(s.seed), "out_dir": str(folder)})
+        # a setting is named where it varies among the runs of one algorithm and protocol: what
+        # differs between protocols (the workers' batch, a test budget) their names already say
+        arms: dict[str, list] = {}
+        for item in items:
+            arms.setdefault("-".join([item[1].algo, protocol_name(item[1])]), []).append(item)
+        for arm, arm_items in arms.items():
+            keys = sorted({k for _, _, flat in arm_items for k in flat} - _NOT_IN_LABELS)
+            varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in arm_items if k in flat}) > 1]
+            for folder, s, flat in arm_items:
+                label = arm + "".join(f",{k}={flat[k]}" for k in varying if k in flat)
+                runs.append({"task": s.task, "goals": s.get("goal_distribution", "standard"), "label": label,
+                             "seed": int(s.seed), "out_dir": str(folder)})
     return runs
 
 

@@ -176,9 +176,10 @@ def test_table_gives_the_speed_up_over_her_of_the_same_protocol(tmp_path):
     table = sweep.aggregate([root, tmp_path / "workers"], out=tmp_path)
     ratio = {r.split(" | ")[1]: r.split(" | ")[10] for r in table.splitlines() if r.startswith("| FetchPush")}
     # env steps HER / HERDT: 10,000 / 5,000 to 0.5; to 0.9 at least HER's budget over HERDT's 7,500
-    assert ratio["herdt-single,herdt.n_recursive=1"] == "2.00 / > 1.33"
+    # (n_recursive differs only between the two protocols, whose names tell the arms apart)
+    assert ratio["herdt-single"] == "2.00 / > 1.33"
     assert ratio["her-single"] == "-"
-    assert ratio["herdt-workers8,herdt.n_recursive=2"] == "-"  # no HER run of that protocol to compare with
+    assert ratio["herdt-workers8"] == "-"  # no HER run of that protocol to compare with
 
 
 def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
@@ -258,13 +259,15 @@ def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
         sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach")])
 
 
-def test_panels_name_the_goal_distribution_and_a_non_uniform_replay():
+def test_panels_name_the_goal_distribution_and_the_protocol_names_the_replay():
     from omegaconf import OmegaConf
 
     assert sweep.panel_name("FetchPush", None) == "FetchPush"
     assert sweep.panel_name("FetchPush", OmegaConf.create({"goal_distribution": "interval"})) == "FetchPush (interval)"
+    # energy replay is one of the levers a figure compares on the task's panel
     energy = OmegaConf.create({"goal_distribution": "interval", "replay_priority": "energy"})
-    assert sweep.panel_name("FetchPush", energy) == "FetchPush (interval, energy replay)"
+    assert sweep.panel_name("FetchPush", energy) == "FetchPush (interval)"
+    assert sweep.protocol_name(energy) == "single-energy"
 
 
 def test_protocol_names_say_workers_and_every_non_default_lever():
