@@ -111,6 +111,10 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     "push_interval_workers_moved": _INTERVAL_WORKERS.showing(*_MOVED),
     "push_interval_clip": _INTERVAL_CLIP,
     "push_interval_clip_towards": _INTERVAL_CLIP.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "push_interval_clip100_her_vs_herdt": Figure(
+        ("push-interval-levers", "push-interval-clip100"), "HER and paced HERDT at clip 100, workers protocol, interval goals",
+        goals=("interval",), labels=("her-workers8-clip100", "herdt-workers8-clip100"),
+    ),
     "push_interval_reference": _INTERVAL_REFERENCE,
     "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     # HER vs HERDT under the workers protocol (#12)
