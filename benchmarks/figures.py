@@ -117,6 +117,18 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     ),
     "push_interval_reference": _INTERVAL_REFERENCE,
     "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "push_interval_reference_switches": Figure(
+        ("push-interval-reference",), "HER, interval goals, single worker, seed 0: the authors' four settings against some of them",
+        seeds=(0,), labels=(f"her-{_REFERENCE}", "her-single-bufferfeed"),
+    ),
+    # HER vs HERDT under the reference protocol (#12)
+    "push_interval_reference_her_vs_herdt": Figure(
+        ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    ),
+    "curriculum_push_interval_reference_seed0": CurriculumFigure(
+        f"push-interval-reference/FetchPush-interval-herdt-{_REFERENCE}-seed0",
+        "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
         ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",
