@@ -182,6 +182,20 @@ def test_table_gives_the_speed_up_over_her_of_the_same_protocol(tmp_path):
     assert ratio["herdt-workers8"] == "-"  # no HER run of that protocol to compare with
 
 
+def test_the_table_gives_the_range_over_seeds_beside_the_median(tmp_path):
+    # seed 0: 0.5 at cycle 2, 0.9 at 3; seed 1: 0.5 at cycle 1, never 0.9; seed 2: never 0.5
+    for seed, curve in enumerate([[0.0, 0.6, 0.9], [0.6, 0.6, 0.6], [0.0, 0.0, 0.0]]):
+        _fake_runs(tmp_path / f"s{seed}", "FetchPush", {"her": curve}, seed=seed)
+    table = sweep.aggregate([tmp_path / f"s{seed}" for seed in range(3)], out=tmp_path)
+    row = [r.split(" | ") for r in table.splitlines() if r.startswith("| FetchPush")][0]
+    assert row[2] == "3"
+    assert row[5:9] == ["2 [1-not reached]", "not reached in 3 [3-not reached]", "5000 [2500-not reached]",
+                        "not reached in 3 [7500-not reached]"]
+    # one seed: the median alone
+    one = sweep.aggregate(tmp_path / "s0", name="one")
+    assert [r.split(" | ") for r in one.splitlines() if r.startswith("| FetchPush")][0][5:7] == ["2", "3"]
+
+
 def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
     root = tmp_path / "abl"
     _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6]})
