@@ -46,7 +46,7 @@ def clip_report(run_dir: Path, clip: float, cycles: list[int]) -> list[dict]:
             break
         normalizer.update(x[fed:seen])
         fed = seen
-        beyond = ((upcoming - normalizer.loc) / normalizer.scale).abs() > normalizer.clip
+        beyond = normalizer.beyond_clip(upcoming)
         rows.append({"cycle": cycle, "scale_cm": (100 * normalizer.scale).tolist(),
                      "clipped_y": beyond[:, 1].float().mean().item(), "clipped_any": beyond.any(-1).float().mean().item()})
     return rows

@@ -270,7 +270,7 @@ PRESETS.update(
 )
 
 
-# The authors' code's settings where they differ from this recipe's defaults (DESIGN 4.10):
+# The authors' code's settings where they differ from this recipe's defaults (DESIGN 4.8-4.9):
 # energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per episode,
 # Xavier-uniform weights, the clip on the bootstrapped value. ``preset=FetchPush-reference`` is
 # the paper's single-worker protocol with them (benchmarks/RESULTS.md: it learns interval Push).

@@ -634,7 +634,7 @@ def train(cfg: Config) -> dict:
             "train_success_rate": round(float(torch.cat(train_success).mean()), 4),
             "moved_5cm": round(float((torch.cat(moved) > MOVED_DISTANCE).float().mean()), 4),
             "towards_goal_cm": round(100 * float(torch.cat(towards).mean()), 3),
-            "clipped_share": round(sum(clipped) / len(clipped), 4),
+            "clipped_share": round(float(torch.stack(clipped).mean()), 4),
             "loss_actor": float(torch.stack([l["loss_actor"] for l in losses]).mean()) if losses else float("nan"),
             "loss_value": float(torch.stack([l["loss_value"] for l in losses]).mean()) if losses else float("nan"),
             "train_time_s": round(train_time, 2),

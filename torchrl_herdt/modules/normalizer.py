@@ -270,13 +270,14 @@ class GoalObservationNormalizer(nn.Module):
         self.goal.update(goal)
 
     @torch.no_grad()
-    def clipped_share(self, observation: torch.Tensor, goal: torch.Tensor) -> float:
+    def clipped_share(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """The share of the rows ``[*B, obs_dim]`` / ``[*B, goal_dim]`` in which an observation
         or goal entry lies beyond the clip (:meth:`RunningNormalizer.beyond_clip`): the inputs
         the networks see flattened. A run whose object leaves the range its statistics know
-        (e.g. pushed far from a fixed start) shows it here before its success does."""
+        (e.g. pushed far from a fixed start) shows it here before its success does. A 0-dim
+        float tensor on the inputs' device (no host sync; 0 for no rows)."""
         beyond = self.observation.beyond_clip(observation).any(-1) | self.goal.beyond_clip(goal).any(-1)
-        return float(beyond.float().mean()) if beyond.numel() else 0.0
+        return beyond.float().mean() if beyond.numel() else beyond.new_zeros((), dtype=torch.float32)
 
     def forward(
         self, observation: torch.Tensor, goal: torch.Tensor
