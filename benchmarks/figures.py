@@ -48,6 +48,8 @@ class Figure:
     seeds: Optional[tuple[int, ...]] = None
     labels: Optional[tuple[str, ...]] = None
     metric: str = "success_rate"
+    #: the table's test success: ``success_rate_retest`` where the runs were retested (recipes/retest.py)
+    success: str = "success_rate"
 
     def showing(self, metric: str, what: str) -> "Figure":
         """The same runs through another ``metrics.csv`` column (e.g. a leading indicator)."""
@@ -56,7 +58,7 @@ class Figure:
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         return sweep.aggregate(
-            [learning / r for r in self.roots], out=out, name=name, metric=self.metric, labels=self.labels,
+            [learning / r for r in self.roots], out=out, name=name, metric=self.metric, success=self.success, labels=self.labels,
             seeds=self.seeds, tasks=self.tasks, goals=self.goals,
         )
 

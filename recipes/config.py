@@ -199,6 +199,9 @@ class Config:
         "otherwise (auto: resubmitting a sweep) {false|true|auto}"
     )
     checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
+    keep_policies: bool = setting(
+        False, "keep each tested cycle's policy weights under policies/ (recipes/retest.py tests them again with more episodes)"
+    )
     progress: bool = setting(True, "show a progress bar")
     herdt: HERDTConfig = setting(HERDTConfig, "curriculum settings")
 
@@ -533,8 +536,8 @@ def envs_in_learner(cfg: Config) -> bool:
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (
     "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads", "compile", "compile_backend",
-    # where the test episodes are played, not what they measure
-    "evaluation",
+    # where the test episodes are played, not what they measure; which cycles' weights are kept for a retest
+    "evaluation", "keep_policies",
     # where the distributed or Ray collector's workers run, not what they play
     "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min", "collector_ray_address",
 )

@@ -40,6 +40,7 @@ if __package__ in (None, ""):
 from recipes import plots
 from recipes.config import Config, HERDTConfig, run_defining_settings
 from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
+from recipes.retest import RETEST_FILE, read_retest
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
@@ -49,16 +50,28 @@ METRIC_LABELS = {
     "curriculum_done": "tracks handed over",
     "curriculum_q": "critic Q at the curriculum goals",
     "clipped_share": "transitions with an input beyond the normaliser's clip",
+    "success_rate_retest": "test success (retested cycles: on the retest's episodes)",
 }
+#: the column :func:`read_metrics` adds for a run with a ``retest.csv`` (``recipes/retest.py``)
+RETEST_COLUMN = "success_rate_retest"
 
 
 def read_metrics(out_dir: Path) -> list[dict]:
+    """The rows of a run's ``metrics.csv``, as floats; with a ``retest.csv`` beside it each row
+    also has ``success_rate_retest``: the retest's success where the cycle was retested on more
+    episodes, the training's test where it was not."""
     path = Path(out_dir) / "metrics.csv"
     if not path.is_file():
         return []
     with open(path) as f:
         # a column the recipe added after a run's first cycles is empty in those rows
-        return [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(f)]
+        rows = [{k: float(v) if v != "" else float("nan") for k, v in row.items()} for row in csv.DictReader(f)]
+    retested = read_retest(out_dir)
+    if retested:
+        for row in rows:
+            hit = retested.get(int(row["cycle"]))
+            row[RETEST_COLUMN] = hit["success_rate"] if hit is not None else row["success_rate"]
+    return rows
 
 
 def run_settings(run: dict):
@@ -181,9 +194,10 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
 
 
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
-    """Copies each run's ``metrics.csv`` and ``config.yaml`` to ``dest/<run_name>/``, and a HERDT
-    run's curriculum as one ``curriculum.npz`` (:mod:`recipes.curriculum_history`): the small
-    files behind a learning figure and a Fig. 3 analogue, for committing (``benchmarks/learning``)."""
+    """Copies each run's ``metrics.csv`` and ``config.yaml`` (and ``retest.csv`` where it has one)
+    to ``dest/<run_name>/``, and a HERDT run's curriculum as one ``curriculum.npz``
+    (:mod:`recipes.curriculum_history`): the small files behind a learning figure and a Fig. 3
+    analogue, for committing (``benchmarks/learning``)."""
     written = []
     for run_dir in map(Path, run_dirs):
         missing = [n for n in ("metrics.csv", "config.yaml") if not (run_dir / n).is_file()]
@@ -191,8 +205,9 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
             raise FileNotFoundError(f"{run_dir} has no {' or '.join(missing)}: it is not a training run (yet).")
         target = Path(dest) / run_name(OmegaConf.load(run_dir / "config.yaml"))
         target.mkdir(parents=True, exist_ok=True)
-        for n in ("metrics.csv", "config.yaml"):
-            shutil.copyfile(run_dir / n, target / n)
+        for n in ("metrics.csv", "config.yaml", RETEST_FILE):
+            if (run_dir / n).is_file():
+                shutil.copyfile(run_dir / n, target / n)
         curriculum = read_curriculum(run_dir)
         if curriculum is not None:
             # a run under way may have written its next cycle's goals before its metrics row
@@ -206,11 +221,12 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
 LEVELS = (0.5, 0.9)
 
 
-def first_cycle_at(rows: list[dict], level: float):
-    """``(cycle, env steps, wall minutes)`` of the first row whose test success reaches ``level``
-    (wall ``nan`` for runs that predate the ``wall_s`` column), or ``None``."""
+def first_cycle_at(rows: list[dict], level: float, success: str = "success_rate"):
+    """``(cycle, env steps, wall minutes)`` of the first row whose test success (column
+    ``success``) reaches ``level`` (wall ``nan`` for runs that predate the ``wall_s`` column),
+    or ``None``."""
     for row in rows:
-        if row["success_rate"] >= level:
+        if row[success] >= level:
             return int(row["cycle"]), int(row["env_steps"]), row.get("wall_s", float("nan")) / 60
     return None
 
@@ -232,6 +248,7 @@ def aggregate(
     name: str | None = None,
     max_cycles: int | None = None,
     metric: str = "success_rate",
+    success: str = "success_rate",
     seeds: Sequence[int] | None = None,
     tasks: Sequence[str] | None = None,
     goals: Sequence[str] | None = None,
@@ -248,7 +265,9 @@ def aggregate(
     distributions (``standard`` / ``interval``);
     ``max_cycles`` cuts every run to its first cycles (compare at an equal budget).
     ``metric`` is the ``metrics.csv`` column the figure shows (e.g. ``train_success_rate``,
-    ``curriculum_done``); the table always reports test success.
+    ``curriculum_done``); the table always reports test success, from the column ``success``:
+    ``success_rate`` (the training's tests) or ``success_rate_retest`` (the retest's, where
+    ``recipes/retest.py`` played a cycle again on more episodes; the table then says so).
     """
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     if out is None:
@@ -285,8 +304,10 @@ def aggregate(
             # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
             known = run["task"] in PAPER_CYCLES and (settings is None or settings.get("goal_distribution") != "standard")
             paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
-            if metric not in rows[0]:
-                raise ValueError(f"{run['out_dir']} logs no {metric!r}; its metrics.csv has {sorted(rows[0])}.")
+            for column in (metric, success):
+                if column not in rows[0]:
+                    hint = " (run recipes/retest.py on it)" if column == RETEST_COLUMN else ""
+                    raise ValueError(f"{run['out_dir']} logs no {column!r}{hint}; its metrics.csv has {sorted(rows[0])}.")
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r[metric] for r in rows])
             # the longest seed's schedule: every seed's cycles end at the same env steps
             label_steps = steps.setdefault(panel, {}).setdefault(run["label"], [])
@@ -304,12 +325,12 @@ def aggregate(
         "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median [range]) | cycles to 0.9 (median [range]) | env steps to 0.5 (median [range]) | env steps to 0.9 (median [range]) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    hits = {key: {level: [first_cycle_at(r, level) for r in seed_rows] for level in LEVELS}
+    hits = {key: {level: [first_cycle_at(r, level, success) for r in seed_rows] for level in LEVELS}
             for key, seed_rows in results.items()}
     budgets = {key: float(min(rows[-1]["env_steps"] for rows in seed_rows)) for key, seed_rows in results.items()}
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
-        final = np.mean([_last_tested(r[:n_cycles]) for r in seed_rows])
+        final = np.mean([_last_tested(r[:n_cycles], success) for r in seed_rows])
         run_hits = hits[(task, label)]
         # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
         cells = [_median_or_miss(run_hits[level], index, n_cycles) + _spread(run_hits[level], index)
@@ -317,6 +338,8 @@ def aggregate(
         walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in LEVELS)
         ratio = _her_ratio(task, label, arms, hits, budgets)
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
+    if success != "success_rate":
+        lines += ["", f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."]
     table = "\n".join(lines) + "\n"
     (out / (f"{name}.md" if name else "table.md")).write_text(table)
     return table
@@ -349,9 +372,9 @@ def _her_ratio(panel: str, label: str, arms: dict, hits: dict, budgets: dict) ->
     return " / ".join(cells)
 
 
-def _last_tested(rows: list[dict]) -> float:
+def _last_tested(rows: list[dict], success: str = "success_rate") -> float:
     """Test success of the last tested cycle (runs may test every k-th cycle only), nan if none."""
-    tested = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]
+    tested = [r[success] for r in rows if not np.isnan(r[success])]
     return tested[-1] if tested else float("nan")
 
 
@@ -393,6 +416,8 @@ def main(argv=None) -> None:
     parser.add_argument("--max-cycles", type=int, default=None, help="cut runs to their first cycles")
     parser.add_argument("--metric", default="success_rate",
                         help="the metrics.csv column to plot (the table stays on test success)")
+    parser.add_argument("--success", default="success_rate", choices=("success_rate", RETEST_COLUMN),
+                        help="the table's test success: the training's tests, or the retest's where recipes/retest.py ran")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the figure and the table (default: the root; required for several roots)")
     parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
@@ -405,7 +430,7 @@ def main(argv=None) -> None:
     if len(args.root) > 1 and args.out is None:
         parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
+                    metric=args.metric, success=args.success, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
 
 
 if __name__ == "__main__":

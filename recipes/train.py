@@ -15,7 +15,8 @@ transform; everything else is identical, so HER and HERDT compare fairly.
 
 The run folder holds ``metrics.csv`` (and tensorboard files with ``logger=tensorboard``), ``checkpoint.pt`` (written after
 every cycle; ``resume=true`` continues from it exactly), the replay buffer, the trees and
-the figures.
+the figures; with ``keep_policies=true`` each tested cycle's policy under ``policies/``, for
+``recipes/retest.py`` to test again on more episodes.
 """
 from __future__ import annotations
 
@@ -60,6 +61,7 @@ from torchrl.record.loggers import get_logger
 from recipes.config import Config, config_differences, config_hash, default_out_dir, envs_in_learner, exit_with_error
 from recipes import plots
 from recipes.curriculum_history import read_curriculum
+from recipes.retest import policy_path
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import GoalTask, UnknownTaskError, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
@@ -627,6 +629,8 @@ def train(cfg: Config) -> dict:
                 success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length, seed=episode_seed(cfg, cycle, 1))
             else:  # the row's success_rate is filled in when the evaluator reports it
                 evaluator.submit(cycle + 1, seed=episode_seed(cfg, cycle, 1))
+            if cfg.keep_policies:  # the tested weights, for a retest on more episodes (recipes/retest.py)
+                save_checkpoint(policy_path(out_dir, cycle + 1), {"env_steps": env_steps, "weights": actor.state_dict()})
         row = {
             "cycle": cycle + 1,
             "env_steps": env_steps,

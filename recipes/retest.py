@@ -1,0 +1,132 @@
+"""Test a run's kept policies again on more episodes: a 100-episode verdict where it matters.
+
+A cycle's test in training plays ``test_rollouts`` episodes (20 in the long runs, to save
+time). At 20 a policy that succeeds 80% of the time still tests 0.9 (18 of 20) once in five
+cycles, so "the first cycle at 0.9" comes early by chance. A run started (or resumed) with
+``keep_policies=true`` keeps each tested cycle's actor weights under ``policies/``; this
+script plays them again on ``--rollouts`` fresh deterministic episodes on the task's own
+goals (the training's batched test env; episodes of their own random stream, so the
+retest is independent of the training's test) and writes ``retest.csv`` beside
+``metrics.csv``: ``cycle, env_steps, rollouts, success_rate``.
+
+Only the cycles whose training test reached ``--from`` (default 0.7) are played: a policy
+whose success is 0.9 tests below 0.7 on 20 episodes with probability 0.0024, so the first
+cycle at 0.9 of the retest is (almost surely) the first among all cycles. Cycles already
+in ``retest.csv`` with as many rollouts are skipped: the script resumes, and can follow a
+run under way. ``recipes/sweep.py`` reads the file (column ``success_rate_retest``: the
+retest's success where a cycle was retested, the training's test elsewhere)::
+
+    python recipes/retest.py benchmarks/runs/push/FetchPush-her-seed0 --rollouts 100
+    python recipes/sweep.py --root benchmarks/runs/push --success success_rate_retest
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import torch
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from recipes.config import Config
+
+#: the folder of a run's kept policies, and the retest's record, inside the run folder
+POLICIES_DIR = "policies"
+RETEST_FILE = "retest.csv"
+RETEST_COLUMNS = ("cycle", "env_steps", "rollouts", "success_rate")
+#: the random stream of the retest's episodes (``recipes.train.episode_seed``: 0 training, 1 test)
+RETEST_STREAM = 2
+
+
+def policy_path(out_dir: Path, cycle: int) -> Path:
+    """Where a run keeps the policy it tested after ``cycle`` (1-based, as ``metrics.csv``)."""
+    return Path(out_dir) / POLICIES_DIR / f"cycle-{cycle:05d}.pt"
+
+
+def read_retest(out_dir: Path) -> dict[int, dict]:
+    """``retest.csv`` of a run folder by cycle (empty when it has none)."""
+    path = Path(out_dir) / RETEST_FILE
+    if not path.is_file():
+        return {}
+    with open(path) as f:
+        return {int(row["cycle"]): {"cycle": int(row["cycle"]), "env_steps": int(row["env_steps"]),
+                                    "rollouts": int(row["rollouts"]), "success_rate": float(row["success_rate"])}
+                for row in csv.DictReader(f)}
+
+
+def write_retest(out_dir: Path, rows: dict[int, dict]) -> None:
+    lines = [",".join(RETEST_COLUMNS)] + [",".join(str(rows[c][k]) for k in RETEST_COLUMNS) for c in sorted(rows)]
+    tmp = Path(out_dir) / (RETEST_FILE + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(Path(out_dir) / RETEST_FILE)
+
+
+def cycles_to_retest(metrics: list[dict], kept: set[int], done: dict[int, dict], *, level: float, rollouts: int) -> list[int]:
+    """The kept cycles whose training test reached ``level`` and that ``done`` does not hold
+    at ``rollouts`` episodes or more."""
+    return [int(row["cycle"]) for row in metrics
+            if row["success_rate"] >= level and int(row["cycle"]) in kept
+            and done.get(int(row["cycle"]), {}).get("rollouts", 0) < rollouts]
+
+
+def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: int = 1) -> dict[int, dict]:
+    """Plays the run's kept policies of the cycles :func:`cycles_to_retest` selects on
+    ``rollouts`` episodes each, adding each result to ``retest.csv`` as it comes; returns the
+    file's rows by cycle."""
+    from omegaconf import OmegaConf
+
+    from recipes.sweep import read_metrics
+    from recipes.train import TEST_BATCH, episode_seed
+    from torchrl_herdt.checkpoint import load_checkpoint
+    from torchrl_herdt.envs.tasks import get_task
+    from torchrl_herdt.evaluation import success_rate
+    from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+
+    out_dir = Path(out_dir)
+    if rollouts <= 0:
+        raise ValueError(f"rollouts must be positive, got {rollouts}.")
+    if not (out_dir / "config.yaml").is_file():
+        raise FileNotFoundError(f"{out_dir} has no config.yaml: it is not a training run.")
+    kept = {int(p.stem.split("-")[1]) for p in (out_dir / POLICIES_DIR).glob("cycle-*.pt")}
+    if not kept:
+        raise FileNotFoundError(
+            f"{out_dir} keeps no policies ({out_dir / POLICIES_DIR} is empty or missing): run or resume it with keep_policies=true."
+        )
+    saved = OmegaConf.to_container(OmegaConf.load(out_dir / "config.yaml"))
+    cfg = Config(**{k: v for k, v in saved.items() if k in Config.__dataclass_fields__ and k != "herdt"})
+    torch.set_num_threads(threads)
+    task = get_task(cfg.task)
+    env = task.make(cfg.goal_distribution, num_envs=min(rollouts, TEST_BATCH))
+    actor, _, _ = make_ddpg_actor_critic(
+        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
+        env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
+    )
+    rows = read_retest(out_dir)
+    for cycle in cycles_to_retest(read_metrics(out_dir), kept, rows, level=level, rollouts=rollouts):
+        kept_policy = load_checkpoint(policy_path(out_dir, cycle))
+        actor.load_state_dict(kept_policy["weights"])
+        rate = success_rate(env, actor, rollouts, task.episode_length, seed=episode_seed(cfg, cycle - 1, RETEST_STREAM))
+        rows[cycle] = {"cycle": cycle, "env_steps": kept_policy["env_steps"], "rollouts": rollouts, "success_rate": round(rate, 4)}
+        write_retest(out_dir, rows)
+        print(f"cycle {cycle}: {rate:.2f} on {rollouts} episodes")
+    env.close()
+    return rows
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", type=Path, nargs="+", help="run folders trained with keep_policies=true")
+    parser.add_argument("--rollouts", type=int, default=100, help="test episodes per retested cycle (default 100)")
+    parser.add_argument("--from", dest="level", type=float, default=0.7,
+                        help="retest the cycles whose training test reached this success (default 0.7)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    args = parser.parse_args(argv)
+    for run in args.runs:
+        retest(run, rollouts=args.rollouts, level=args.level, threads=args.threads)
+
+
+if __name__ == "__main__":
+    main()

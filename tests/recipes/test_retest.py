@@ -1,0 +1,101 @@
+"""Kept policies and their retest on more episodes (``keep_policies=true``, ``recipes/retest.py``)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+import yaml
+
+from recipes import retest, sweep
+from torchrl_herdt.checkpoint import load_checkpoint
+from tests.recipes.tiny_config import read_rows, register_wide_point, run_tiny
+
+
+def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_path, capsys):
+    register_wide_point()
+    # two cycles without kept policies, then resumed with them: the setting does not define the run
+    run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4")
+    result, run = run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4", "cycles=3", "resume=true", "keep_policies=true")
+    assert sorted(p.name for p in (run / retest.POLICIES_DIR).iterdir()) == ["cycle-00003.pt"]
+    kept = load_checkpoint(retest.policy_path(run, 3))
+    assert kept["env_steps"] == int(read_rows(run)[-1]["env_steps"])
+    # the kept weights are the ones the cycle's test played: the run's final actor
+    final = result["actor"].state_dict()
+    assert kept["weights"].keys() == final.keys()
+    assert all(torch.equal(kept["weights"][k], final[k]) for k in final)
+
+    rows = retest.retest(run, rollouts=16, level=0.0)
+    assert list(rows) == [3] and rows[3]["rollouts"] == 16 and 0.0 <= rows[3]["success_rate"] <= 1.0
+    assert retest.read_retest(run) == rows
+    capsys.readouterr()
+    # a second call has nothing left to play; more episodes play the cycle again
+    assert retest.retest(run, rollouts=16, level=0.0) == rows
+    assert capsys.readouterr().out == ""
+    # the same kept policy and episodes give the same rate (the retest's own random stream)
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for name in ("config.yaml", "metrics.csv"):
+        (copy / name).write_text((run / name).read_text())
+    (copy / retest.POLICIES_DIR).mkdir()
+    (copy / retest.POLICIES_DIR / "cycle-00003.pt").write_bytes(retest.policy_path(run, 3).read_bytes())
+    assert retest.retest(copy, rollouts=16, level=0.0) == rows
+    # the sweep reads it beside metrics.csv: the retest where run, the training's test elsewhere
+    metrics = sweep.read_metrics(run)
+    assert metrics[-1][sweep.RETEST_COLUMN] == rows[3]["success_rate"]
+    assert metrics[0][sweep.RETEST_COLUMN] == metrics[0]["success_rate"]
+
+
+def test_a_run_that_kept_no_policies_is_named_with_the_setting_it_needs(tmp_path):
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"task": "FetchPush", "seed": 0}))
+    with pytest.raises(FileNotFoundError, match="keep_policies=true"):
+        retest.retest(tmp_path)
+    with pytest.raises(FileNotFoundError, match="not a training run"):
+        retest.retest(tmp_path / "nothing")
+    with pytest.raises(ValueError, match="rollouts must be positive"):
+        retest.retest(tmp_path, rollouts=0)
+
+
+def test_the_retest_plays_the_kept_cycles_that_reached_the_level_and_are_not_done():
+    metrics = [{"cycle": c, "success_rate": s} for c, s in enumerate([0.0, 0.75, math.nan, 0.9, 0.95, 0.7], 1)]
+    done = {4: {"rollouts": 100}, 5: {"rollouts": 50}}
+    # cycle 3's test is still pending (nan), cycle 6 kept no policy
+    assert retest.cycles_to_retest(metrics, {1, 2, 3, 4, 5}, done, level=0.7, rollouts=100) == [2, 5]
+    assert retest.cycles_to_retest(metrics, {1, 2, 3, 4, 5}, done, level=0.0, rollouts=50) == [1, 2]
+
+
+def _run_with_retest(root, name, curve, retested):
+    out = root / name
+    out.mkdir(parents=True)
+    lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
+    (out / "metrics.csv").write_text("\n".join(lines) + "\n")
+    config = {"task": "FetchPush", "algo": "her", "seed": int(name[-1]), "goal_distribution": "interval", "num_envs": 1}
+    (out / "config.yaml").write_text(yaml.safe_dump(config))
+    if retested is not None:
+        retest.write_retest(out, {c: {"cycle": c, "env_steps": 2500 * c, "rollouts": 100, "success_rate": s}
+                                  for c, s in retested.items()})
+    return out
+
+
+def test_the_table_counts_cycles_to_success_on_the_retest_when_asked(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda *a, **kw: None)
+    root = tmp_path / "runs"
+    # 20-episode tests reach 0.9 at cycle 2 by chance; 100 episodes say 0.8 there, 0.92 at cycle 3
+    run = _run_with_retest(root, "seed0", [0.1, 0.9, 0.95, 0.9], {2: 0.8, 3: 0.92, 4: 0.91})
+
+    def cycles_to(success):
+        table = sweep.aggregate(root, success=success)
+        row = [r.split(" | ") for r in table.splitlines() if r.startswith("| FetchPush")][0]
+        return row[6], table
+
+    assert cycles_to("success_rate")[0] == "2"
+    hit, table = cycles_to(sweep.RETEST_COLUMN)
+    assert hit == "3" and f"`{sweep.RETEST_COLUMN}`" in table
+    # publishing keeps the retest beside the metrics
+    learning = tmp_path / "learning"
+    (published,) = sweep.publish([run], learning)
+    assert retest.read_retest(published) == retest.read_retest(run)
+    # a run without a retest is named, with what to run
+    _run_with_retest(root, "seed1", [0.1, 0.9, 0.95, 0.9], None)
+    with pytest.raises(ValueError, match="retest.py"):
+        sweep.aggregate(root, success=sweep.RETEST_COLUMN)
