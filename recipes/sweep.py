@@ -15,6 +15,8 @@ committed ``benchmarks/learning``)::
         herdt-single,herdt.n_recursive=3 --name fig7 --max-cycles 60 --seeds 0 1
     # the same runs through another metrics.csv column, e.g. success on the curriculum's own goals
     python recipes/sweep.py --root runs/push --name push-train --metric train_success_rate
+    # the table's cycles to success on 100-episode retests of kept policies (recipes/retest.py)
+    python recipes/sweep.py --root runs/push --success success_rate_retest
     # one figure (a panel per task) and one table from several roots
     python recipes/sweep.py --root runs/push runs/reach --labels her-single herdt-single --out runs/all --name fig6
     # commit a run's data (metrics.csv, config.yaml) under benchmarks/learning, then figure it
