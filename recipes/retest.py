@@ -76,6 +76,8 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
     """Plays the run's kept policies of the cycles :func:`cycles_to_retest` selects on
     ``rollouts`` episodes each, adding each result to ``retest.csv`` as it comes; returns the
     file's rows by cycle."""
+    # imported here: recipes.train imports this module (policy_path), and recipes.sweep reads
+    # retest.csv without needing torchrl or a simulator
     from omegaconf import OmegaConf
 
     from recipes.sweep import read_metrics
