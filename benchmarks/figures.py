@@ -121,7 +121,8 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     "push_interval_reference_switches": Figure(
         ("push-interval-reference",), "HER, interval goals, single worker, seed 0: the authors' four settings against some of them",
-        seeds=(0,), labels=(f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-bufferfeed"),
+        seeds=(0,), labels=(f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-xavier-bootclip-energy",
+                           "her-single-bufferfeed"),
     ),
     # HER vs HERDT under the reference protocol (#12)
     "push_interval_reference_her_vs_herdt": Figure(
