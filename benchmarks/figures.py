@@ -129,6 +129,14 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
         ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
         labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
     ),
+    "push_interval_reference_feedback": Figure(
+        ("push-interval-reference", "push-interval-reference-feedback"),
+        "Fig. 8 analogue: HERDT with and without the feedback (Eq. 7), against HER, the authors' settings",
+        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE},herdt.feedback=True", f"herdt-{_REFERENCE},herdt.feedback=False"),
+    ),
+    "curriculum_push_interval_reference_nofeedback_seed0": CurriculumFigure(
+        f"push-interval-reference-feedback/FetchPush-interval-herdt,feedback=False-{_REFERENCE}-seed0",
+        "FetchPush interval, HERDT without feedback (the authors' code's pace), the authors' settings, seed 0"),
     "curriculum_push_interval_reference_seed0": CurriculumFigure(
         f"push-interval-reference/FetchPush-interval-herdt-{_REFERENCE}-seed0",
         "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
