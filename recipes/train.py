@@ -537,9 +537,12 @@ def train(cfg: Config) -> dict:
     wall_start = time.perf_counter() - (ckpt.get("wall_s", 0.0) if ckpt else 0.0)
     warmup_left = max(0, cfg.warmup_steps - env_steps)
     frames_per_batch = cfg.num_envs * task.episode_length
-    if curriculum is not None and warmup_left:
+    if curriculum is not None and (warmup_left or ckpt is not None):
         # random-action warm-up episodes run on the env's own goals: the curriculum starts
-        # with the first training episode, not with a critic that has never been trained
+        # with the first training episode, not with a critic that has never been trained. A
+        # resumed run's collector resets its env while it is built, before the checkpoint
+        # restores the curriculum: that episode gets the env's goal too, as the first training
+        # episode of a fresh run does (its reset came at the warm-up's end)
         curriculum.freeze()
     exploration = HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
     collector = make_collector(

@@ -78,6 +78,16 @@ def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
+def test_a_resumed_herdt_run_hands_out_goals_from_its_restored_curriculum_only(tmp_path):
+    # the resumed run's collector resets its env while it is built, before the checkpoint
+    # restores the curriculum: no goal may come from the curriculum's state before the restore
+    common = ("task=Point2D", "goal_distribution=interval", "algo=herdt")
+    run_tiny(tmp_path, *common, "cycles=1")
+    _, out = run_tiny(tmp_path, *common, "cycles=2", "resume=true")
+    first, second = (torch.load(out / f"curriculum-{c:05d}.pt", weights_only=False) for c in (1, 2))
+    assert second["episode"].tolist() == list(range(first["episode"].max().item() + 1, first["episode"].max().item() + 3))
+
+
 def test_compiled_update_trains_as_the_eager_one(tmp_path):
     # compile=true runs the update through torch.compile: the same batches, so the same
     # losses up to float reassociation. aot_eager traces forward and backward as inductor
