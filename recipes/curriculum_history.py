@@ -97,6 +97,15 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
         raise FileNotFoundError(f"{run_dir} has curriculum files but no warmup.pt (the tracks' starts and targets).")
     warm = torch.load(run_dir / "warmup.pt", weights_only=True)
     per_cycle = [torch.load(f, weights_only=True) for f in files]
+    # episode indices only grow; a resume by the recipe before 2026-12-18 logged one stale row
+    # (episode 0, handed out by the curriculum before the checkpoint restored it) in its first
+    # cycle: keep each file's rows past the episodes of the files before it
+    last = -1
+    for i, rows in enumerate(per_cycle):
+        fresh = rows["episode"] > last
+        if rows["episode"].numel():
+            last = max(last, int(rows["episode"].max()))
+        per_cycle[i] = {key: value[fresh] for key, value in rows.items()}
     cycle = [np.full(len(rows["track"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
     column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "q", "factor", "handover")}
     return CurriculumHistory(cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy())

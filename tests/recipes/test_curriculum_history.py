@@ -67,3 +67,19 @@ def test_a_herdt_run_publishes_its_curriculum_and_it_reads_back_the_same(tmp_pat
     (run / FILE).unlink(missing_ok=True)
     with pytest.raises(FileNotFoundError, match="no warmup.pt"):
         read_curriculum(run)
+
+
+def test_a_stale_row_an_older_resume_logged_is_not_read(tmp_path):
+    # a resume before 2026-12-18 logged one goal of the curriculum before its restore (episode 0)
+    import torch
+
+    def rows(episodes):
+        n = len(episodes)
+        return {"episode": torch.tensor(episodes), "track": torch.arange(n), "goal": torch.zeros(n, 2),
+                "q": torch.zeros(n), "factor": torch.ones(n), "handover": torch.zeros(n, dtype=torch.bool)}
+
+    torch.save(rows([0, 1]), tmp_path / "curriculum-00001.pt")
+    torch.save(rows([0, 2, 3]), tmp_path / "curriculum-00002.pt")
+    torch.save({"starts": torch.zeros(3, 2), "targets": torch.ones(3, 2)}, tmp_path / "warmup.pt")
+    history = read_curriculum(tmp_path)
+    assert history.cycle.tolist() == [1, 1, 2, 2] and history.track.tolist() == [0, 1, 1, 2]
