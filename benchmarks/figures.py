@@ -140,6 +140,13 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     "curriculum_push_interval_reference_seed0": CurriculumFigure(
         f"push-interval-reference/FetchPush-interval-herdt-{_REFERENCE}-seed0",
         "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
+    "slide_interval_reference_her_vs_herdt": Figure(
+        ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    ),
+    "curriculum_slide_interval_reference_seed0": CurriculumFigure(
+        f"slide-interval-reference/FetchSlide-interval-herdt-{_REFERENCE}-seed0",
+        "FetchSlide interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
         ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",
