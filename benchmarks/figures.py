@@ -101,6 +101,11 @@ _INTERVAL_REFERENCE = Figure(
     goals=("interval",), labels=("her-workers8-clip100", f"her-{_REFERENCE}"),
 )
 
+_SLIDE_REFERENCE = Figure(
+    ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+)
+
 FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS_SEED0,
@@ -140,9 +145,10 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     "curriculum_push_interval_reference_seed0": CurriculumFigure(
         f"push-interval-reference/FetchPush-interval-herdt-{_REFERENCE}-seed0",
         "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
-    "slide_interval_reference_her_vs_herdt": Figure(
-        ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    "slide_interval_reference_her_vs_herdt": _SLIDE_REFERENCE,
+    "slide_interval_reference_her_vs_herdt_retest": replace(
+        _SLIDE_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN,
+        what="the same, the cycles that tested >= 0.3 on 20 episodes retested on 100 (recipes/retest.py)",
     ),
     "curriculum_slide_interval_reference_seed0": CurriculumFigure(
         f"slide-interval-reference/FetchSlide-interval-herdt-{_REFERENCE}-seed0",
