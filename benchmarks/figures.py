@@ -150,6 +150,16 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
         _SLIDE_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN,
         what="the same, the cycles that tested >= 0.3 on 20 episodes retested on 100 (recipes/retest.py)",
     ),
+    "reach_interval_reference_her_vs_herdt": Figure(
+        ("reach-interval-reference",), "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    ),
+    # Fig. 6 analogue: every task run under the authors' settings, a panel per task
+    "fig6_reference": Figure(
+        ("reach-interval-reference", "push-interval-reference", "slide-interval-reference"),
+        "Fig. 6 analogue: HER vs HERDT under the authors' settings, interval goals, a panel per task",
+        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    ),
     "curriculum_slide_interval_reference_seed0": CurriculumFigure(
         f"slide-interval-reference/FetchSlide-interval-herdt-{_REFERENCE}-seed0",
         "FetchSlide interval, HERDT (recipe defaults), the authors' settings, seed 0"),
