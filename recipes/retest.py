@@ -74,8 +74,19 @@ def cycles_to_retest(metrics: list[dict], kept: set[int], done: dict[int, dict],
 
 def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: int = 1) -> dict[int, dict]:
     """Plays the run's kept policies of the cycles :func:`cycles_to_retest` selects on
-    ``rollouts`` episodes each, adding each result to ``retest.csv`` as it comes; returns the
-    file's rows by cycle."""
+    ``rollouts`` episodes each, adding each result to ``retest.csv`` as it comes.
+
+    Args:
+        out_dir (path-like): a run folder trained (or resumed) with ``keep_policies=true``.
+
+    Keyword Args:
+        rollouts (int): test episodes per retested cycle. Defaults to 100.
+        level (float): retest the cycles whose training test reached this success. Defaults to 0.7.
+        threads (int): torch threads. Defaults to 1.
+
+    Returns:
+        the rows of ``retest.csv`` by cycle (``cycle``, ``env_steps``, ``rollouts``, ``success_rate``).
+    """
     # imported here: recipes.train imports this module (policy_path), and recipes.sweep reads
     # retest.csv without needing torchrl or a simulator
     from omegaconf import OmegaConf
