@@ -139,6 +139,11 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
         "Fig. 8 analogue: HERDT with and without the feedback (Eq. 7), against HER, the authors' settings",
         labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE},herdt.feedback=True", f"herdt-{_REFERENCE},herdt.feedback=False"),
     ),
+    "push_interval_reference_n": Figure(
+        ("push-interval-reference", "push-interval-reference-n"),
+        "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings", seeds=(0,),
+        labels=(f"her-{_REFERENCE}", *(f"herdt-{_REFERENCE},herdt.n_recursive={n}" for n in (1, 2, 3))),
+    ),
     "curriculum_push_interval_reference_nofeedback_seed0": CurriculumFigure(
         f"push-interval-reference-feedback/FetchPush-interval-herdt,feedback=False-{_REFERENCE}-seed0",
         "FetchPush interval, HERDT without feedback (the authors' code's pace), the authors' settings, seed 0"),
