@@ -373,6 +373,14 @@ def _check_keys(overrides: Sequence[str]) -> None:
         raise ValueError(f"unknown preset {unknown_presets[0]!r}; choose one of {sorted(PRESETS)}.")
 
 
+def saved_config(saved: dict[str, Any]) -> Config:
+    """The :class:`Config` a run recorded (its ``config.yaml`` or its checkpoint's ``config``): a
+    setting it predates takes its default, one no longer in :class:`Config` is dropped."""
+    herdt = {k: v for k, v in (saved.get("herdt") or {}).items() if k in HERDTConfig.__dataclass_fields__}
+    top = {k: v for k, v in saved.items() if k in Config.__dataclass_fields__ and k != "herdt"}
+    return Config(**top, herdt=HERDTConfig(**herdt))
+
+
 def config_from_hydra(composed) -> Config:
     """The validated :class:`Config` of a config hydra composed (the ``hydra`` node dropped)."""
     composed = OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]) if "hydra" in composed else composed

@@ -22,9 +22,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from recipes.config import saved_config
+from recipes.train import make_networks
 from torchrl_herdt.checkpoint import load_checkpoint
 from torchrl_herdt.envs.fetch import make_fetch_env
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
 
 def gripper_object_distance(rollout) -> torch.Tensor:
@@ -42,9 +43,8 @@ def main(argv=None) -> None:
     ckpt = load_checkpoint(args.run / "checkpoint.pt")
     cfg = ckpt["config"]
     env = make_fetch_env(cfg["task"], goal_distribution=cfg["goal_distribution"], num_envs=args.episodes)
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    goal_dim = env.observation_spec["desired_goal"].shape[-1]
-    actor, critic, _ = make_ddpg_actor_critic(obs_dim, goal_dim, env.action_spec.shape[-1], hidden_sizes=(cfg["hidden_size"],) * 3)
+    # the run's own networks: its normaliser clip shapes what the actor sees
+    actor, critic, _ = make_networks(saved_config(cfg), env)
     actor.load_state_dict(ckpt["actor"])
     critic.load_state_dict(ckpt["critic"])
 

@@ -31,7 +31,7 @@ import torch
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.config import Config
+from recipes.config import saved_config
 
 #: the folder of a run's kept policies, and the retest's record, inside the run folder
 POLICIES_DIR = "policies"
@@ -92,11 +92,10 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
     from omegaconf import OmegaConf
 
     from recipes.sweep import read_metrics
-    from recipes.train import TEST_BATCH, episode_seed
+    from recipes.train import TEST_BATCH, episode_seed, make_networks
     from torchrl_herdt.checkpoint import load_checkpoint
     from torchrl_herdt.envs.tasks import get_task
     from torchrl_herdt.evaluation import success_rate
-    from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
     out_dir = Path(out_dir)
     if rollouts <= 0:
@@ -108,15 +107,11 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
         raise FileNotFoundError(
             f"{out_dir} keeps no policies ({out_dir / POLICIES_DIR} is empty or missing): run or resume it with keep_policies=true."
         )
-    saved = OmegaConf.to_container(OmegaConf.load(out_dir / "config.yaml"))
-    cfg = Config(**{k: v for k, v in saved.items() if k in Config.__dataclass_fields__ and k != "herdt"})
+    cfg = saved_config(OmegaConf.to_container(OmegaConf.load(out_dir / "config.yaml")))
     torch.set_num_threads(threads)
     task = get_task(cfg.task)
     env = task.make(cfg.goal_distribution, num_envs=min(rollouts, TEST_BATCH))
-    actor, _, _ = make_ddpg_actor_critic(
-        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
-        env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
-    )
+    actor, _, _ = make_networks(cfg, env)
     rows = read_retest(out_dir)
     for cycle in cycles_to_retest(read_metrics(out_dir), kept, rows, level=level, rollouts=rollouts):
         kept_policy = load_checkpoint(policy_path(out_dir, cycle))

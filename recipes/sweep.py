@@ -44,6 +44,8 @@ from recipes.config import Config, HERDTConfig, run_defining_settings
 from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
 from recipes.retest import RETEST_FILE, read_retest
 
+#: the column :func:`read_metrics` adds for a run with a ``retest.csv`` (``recipes/retest.py``)
+RETEST_COLUMN = "success_rate_retest"
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
 PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
 METRIC_LABELS = {
@@ -52,10 +54,8 @@ METRIC_LABELS = {
     "curriculum_done": "tracks handed over",
     "curriculum_q": "critic Q at the curriculum goals",
     "clipped_share": "transitions with an input beyond the normaliser's clip",
-    "success_rate_retest": "test success (retested cycles: on the retest's episodes)",
+    RETEST_COLUMN: "test success (retested cycles: on the retest's episodes)",
 }
-#: the column :func:`read_metrics` adds for a run with a ``retest.csv`` (``recipes/retest.py``)
-RETEST_COLUMN = "success_rate_retest"
 
 
 def read_metrics(out_dir: Path) -> list[dict]:

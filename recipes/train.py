@@ -98,6 +98,16 @@ def make_worker_env(task: GoalTask, goal_distribution: str, num_envs: int, seed:
     return env
 
 
+def make_networks(cfg: Config, env: EnvBase, device=None):
+    """The run's actor, critic and their shared normaliser, sized by ``env``'s specs: what a
+    checkpoint's or a kept policy's weights load into."""
+    return make_ddpg_actor_critic(
+        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
+        env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
+        device=device,
+    )
+
+
 def make_collector(
     cfg: Config, train_env: EnvBase | None, policy, *, frames_per_batch: int, init_random_frames: int, seed: int, device
 ):
@@ -483,14 +493,9 @@ def train(cfg: Config) -> dict:
 
     # networks, loss, optimisers
     probe = make_base_env(cfg.task, cfg.goal_distribution)
-    obs_dim = probe.observation_spec["observation"].shape[-1]
     goal_dim = probe.observation_spec["desired_goal"].shape[-1]
-    action_dim = probe.action_spec.shape[-1]
+    actor, critic, normalizer = make_networks(cfg, probe, device=device)
     probe.close()
-    actor, critic, normalizer = make_ddpg_actor_critic(
-        obs_dim, goal_dim, action_dim, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
-        device=device,
-    )
     loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
     loss_module.make_value_estimator(gamma=cfg.gamma)
     target_updater = ForeachSoftUpdate(loss_module, eps=cfg.polyak)  # TorchRL's eps is the polyak coefficient
