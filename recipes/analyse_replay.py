@@ -7,7 +7,9 @@ warm-up block and every cycle: how often the object moved at least 1 cm and 5 cm
 displacement along +y (towards FetchPush's interval goals) and along the line from where it
 started to the episode's desired goal (the curriculum goal in a HERDT run; positive: towards
 it, any task), how far that goal lay from where the object started, and how often it was
-reached at the last step. The warm-up length and the episodes per cycle are read from the
+reached at the last step; with 3-D goals also how often the object rose at least 5 cm above
+where it started at some step (``lifted_5cm``: FetchPickAndPlace's interval goals lie up to
+45 cm in the air, so HER relabels goals there only from episodes that lift it). The warm-up length and the episodes per cycle are read from the
 run's ``config.yaml``.
 
 Usage::
@@ -65,6 +67,8 @@ def episode_table(
     success = td["next", "is_success"][: n_ep * episode_len].reshape(n_ep, episode_len)[:, -1]
     start, end = ag[:, 0], ag_next[:, -1]
     moved, towards_goal = episode_progress(start, end, goal)
+    # the third coordinate is height for the Fetch tasks (and the point env's third axis)
+    lifted = (ag_next[..., 2].amax(dim=1) - start[:, 2]) > MOVED_DISTANCE if ag.shape[-1] == 3 else None
     # block 0 = warm-up episodes, block c = training cycle c
     warm_eps = warmup_steps // episode_len
     block = torch.where(
@@ -85,6 +89,8 @@ def episode_table(
                 "goal_reached": float(success[m].float().mean()),
             }
         )
+        if lifted is not None:
+            rows[-1]["lifted_5cm"] = float(lifted[m].float().mean())
     return rows
 
 

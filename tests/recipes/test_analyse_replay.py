@@ -50,3 +50,20 @@ def test_towards_goal_is_the_displacement_along_the_goal_direction(tmp_path):
     unit = (goal - start) / (goal - start).norm(dim=-1, keepdim=True)
     expected = 100 * ((end - start) * unit).sum(-1).mean()
     assert rows[-1]["towards_goal_cm"] == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_lifted_counts_episodes_whose_third_coordinate_rose(tmp_path):
+    _, out = run_tiny(tmp_path, "task=Point3D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
+    rows = _analyse_module().episode_table(out)
+    from tensordict import TensorDict
+
+    dump = sorted(out.glob("replay_buffer-*"))[-1]
+    td = TensorDict.load_memmap(dump / "storage")[100:250]  # cycle 1's three episodes
+    start_z = td["achieved_goal"].reshape(3, 50, -1)[:, 0, 2]
+    highest_z = td["next", "achieved_goal"].reshape(3, 50, -1)[:, :, 2].amax(dim=1)
+    assert rows[-1]["lifted_5cm"] == pytest.approx(float(((highest_z - start_z) > 0.05).float().mean()))
+
+
+def test_lifted_is_left_out_for_planar_goals(tmp_path):
+    _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
+    assert all("lifted_5cm" not in row for row in _analyse_module().episode_table(out))
