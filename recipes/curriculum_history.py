@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 #: The published form of a run's curriculum, in its ``benchmarks/learning`` folder.
 FILE = "curriculum.npz"
@@ -25,13 +26,15 @@ class CurriculumHistory:
 
     ``cycle``, ``track``, ``q`` (the critic's Q at the goal, Eq. 7; NaN on hand-over or without
     feedback), ``factor`` (Eq. 7's step factor) and ``handover`` (the track was done and the
-    env's own goal was used) are ``[E]``; ``goal`` is ``[E, D]``; ``starts`` and ``targets`` are
-    the tracks' ``[K, D]`` ends (Sect. 3.3).
+    env's own goal was used) are ``[E]``; ``goal`` and ``point`` (the track's point the goal
+    was made from; they differ under ``herdt.anchor=episode``) are ``[E, D]``; ``starts`` and
+    ``targets`` are the tracks' ``[K, D]`` ends (Sect. 3.3).
     """
 
     cycle: np.ndarray
     track: np.ndarray
     goal: np.ndarray
+    point: np.ndarray
     q: np.ndarray
     factor: np.ndarray
     handover: np.ndarray
@@ -55,18 +58,19 @@ class CurriculumHistory:
     def summary_table(self, *, rows: int = 8) -> str:
         """The Fig. 3 analogue's table: per block of cycles (about ``rows`` blocks), the share of
         episodes on curriculum goals, the tracks handed over by the block's end, the critic's Q
-        and Eq. 7's factor at the curriculum goals, and how far those goals were from their
-        track's target."""
+        and Eq. 7's factor at the curriculum goals, and how far along its track each goal was:
+        the distance from the track's point to the track's target (under ``anchor=episode``
+        the goal itself sits elsewhere, at the episode's start plus the track's progress)."""
         n = self.cycles
         if n == 0:
             raise ValueError("the run handed out no curriculum goals: there is nothing to tabulate.")
         block = max(1, math.ceil(n / rows))
         lines = [
             "| cycles | episodes | on curriculum goals | tracks handed over (by the block's end) | "
-            "critic Q at the goals (mean) | Eq. 7 factor (mean) | goal to its track's target (cm, mean) |",
+            "critic Q at the goals (mean) | Eq. 7 factor (mean) | track's point to its target (cm, mean) |",
             "|---|---|---|---|---|---|---|",
         ]
-        to_target = 100 * np.linalg.norm(self.goal - self.targets[self.track], axis=-1)
+        to_target = 100 * np.linalg.norm(self.point - self.targets[self.track], axis=-1)
         for first in range(1, n + 1, block):
             last = min(first + block - 1, n)
             here = (self.cycle >= first) & (self.cycle <= last)
@@ -84,12 +88,23 @@ def _mean_or_dash(values: np.ndarray, digits: int) -> str:
     return f"{values.mean():.{digits}f}" if values.size else "-"
 
 
+def _points_unrecorded(run_dir: Path, goal: np.ndarray) -> np.ndarray:
+    """The track points of a run recorded before the curriculum logged them (2026-12-18): the
+    goals themselves, which they were unless the run anchored its goals to the episodes (then
+    they are unknown: NaN, and the table says "-")."""
+    config = run_dir / "config.yaml"
+    anchored = config.is_file() and OmegaConf.load(config).get("herdt", {}).get("anchor") == "episode"
+    return np.full_like(goal, np.nan) if anchored else goal
+
+
 def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
     """The curriculum of a run folder or a published one; ``None`` for a run without one (HER)."""
     run_dir = Path(run_dir)
     if (run_dir / FILE).is_file():
         with np.load(run_dir / FILE) as saved:
-            return CurriculumHistory(**{f.name: saved[f.name] for f in fields(CurriculumHistory)})
+            column = {name: saved[name] for name in saved.files}
+        column.setdefault("point", _points_unrecorded(run_dir, column["goal"]))
+        return CurriculumHistory(**column)
     files = sorted(run_dir.glob("curriculum-*.pt"))
     if not files:
         return None
@@ -108,4 +123,8 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
         per_cycle[i] = {key: value[fresh] for key, value in rows.items()}
     cycle = [np.full(len(rows["track"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
     column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "q", "factor", "handover")}
+    if all("point" in rows for rows in per_cycle):
+        column["point"] = torch.cat([rows["point"] for rows in per_cycle]).numpy()
+    else:
+        column["point"] = _points_unrecorded(run_dir, column["goal"])
     return CurriculumHistory(cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy())

@@ -20,6 +20,7 @@ def _history(**columns):
         starts=np.zeros((2, 2)),
         targets=np.array([[1.0, 0.0], [1.0, 1.0]]),
     )
+    base["point"] = base["goal"]  # anchor=track: a goal is its track's point
     return CurriculumHistory(**{**base, **columns})
 
 
@@ -33,6 +34,34 @@ def test_the_table_reads_the_pace_of_the_tracks_per_block_of_cycles():
     assert first[4:6] == ["-2.50", "0.75"] and first[6] == "75.0 |"
     # cycle 3: track 0 is handed over (its episode is not a curriculum goal), track 1 reached its target
     assert last[1:4] == ["2", "0.50", "1 of 2"] and last[4:6] == ["-6.00", "0.40"] and last[6] == "0.0 |"
+
+
+def test_the_distance_to_target_is_the_track_points_not_the_goals():
+    # anchor=episode: goals sit at the episode's start plus the track's progress; the pace column
+    # must measure the track's own point, not that offset
+    goal = _history().goal
+    shifted = _history(goal=goal + np.array([0.3, -0.2]), point=goal)
+    assert shifted.summary_table() == _history().summary_table()
+
+
+def test_a_run_that_predates_the_logged_points_reads_them_as_its_goals_or_unknown(tmp_path):
+    import torch
+
+    rows = {"episode": torch.tensor([0, 1]), "track": torch.tensor([0, 1]), "goal": torch.tensor([[0.5, 0.0], [0.0, 0.5]]),
+            "q": torch.tensor([-1.0, -2.0]), "factor": torch.ones(2), "handover": torch.zeros(2, dtype=torch.bool)}
+    torch.save(rows, tmp_path / "curriculum-00001.pt")
+    torch.save({"starts": torch.zeros(2, 2), "targets": torch.ones(2, 2)}, tmp_path / "warmup.pt")
+    (tmp_path / "config.yaml").write_text("herdt:\n  anchor: track\n")
+    np.testing.assert_array_equal(read_curriculum(tmp_path).point, rows["goal"].numpy())
+    (tmp_path / "config.yaml").write_text("herdt:\n  anchor: episode\n")
+    history = read_curriculum(tmp_path)
+    assert np.isnan(history.point).all()
+    assert history.summary_table().splitlines()[2].endswith("| - |")
+    # the published form reads the same way
+    history.save(tmp_path / FILE)
+    with np.load(tmp_path / FILE) as saved:
+        np.savez(tmp_path / FILE, **{k: saved[k] for k in saved.files if k != "point"})
+    assert np.isnan(read_curriculum(tmp_path).point).all()
 
 
 def test_until_keeps_the_first_cycles_and_the_tracks():
@@ -53,7 +82,7 @@ def test_a_herdt_run_publishes_its_curriculum_and_it_reads_back_the_same(tmp_pat
     (published,) = sweep.publish([run], tmp_path / "learning")
     assert sorted(p.name for p in published.iterdir()) == ["config.yaml", FILE, "metrics.csv"]
     from_file = read_curriculum(published)
-    for name in ("cycle", "track", "goal", "q", "factor", "handover", "starts", "targets"):
+    for name in ("cycle", "track", "goal", "point", "q", "factor", "handover", "starts", "targets"):
         np.testing.assert_array_equal(getattr(from_file, name), getattr(from_run, name), err_msg=name)
     assert from_file.summary_table() == from_run.summary_table()
     # a run under way: the goals of a cycle whose metrics row is not written yet stay out

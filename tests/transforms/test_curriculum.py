@@ -585,15 +585,21 @@ def test_episode_anchor_applies_track_progress_from_the_episode_start():
     env = curriculum_env(t)
     for _ in range(6):
         td = env.reset()
-        track = int(t.pop_issued_goals()["track"][-1])
+        issued = t.pop_issued_goals()
+        track = int(issued["track"][-1])
         if bool(t.track_done[track]) and not torch.isfinite(t.last_q[track]):
             continue  # hand-over: the env's own goal
         progress = t.current[track] - t.starts[track]
         torch.testing.assert_close(td["desired_goal"], td["achieved_goal"] + progress)
+        # the log keeps the track's own point beside the goal it was moved to
+        torch.testing.assert_close(issued["point"][-1], t.current[track])
+        torch.testing.assert_close(issued["goal"][-1], td["desired_goal"].reshape(-1))
     track_anchor = make_transform(q=-25.0)
     env = curriculum_env(track_anchor)
     td = env.reset()
     torch.testing.assert_close(td["desired_goal"], track_anchor.current[0])
+    issued = track_anchor.pop_issued_goals()
+    torch.testing.assert_close(issued["point"], issued["goal"])
     with pytest.raises(ValueError, match="anchor"):
         make_transform(anchor="object")
 

@@ -240,14 +240,17 @@ class TreeCurriculum(nn.Module):
                 needed with ``feedback=True``.
 
         Returns:
-            a ``TensorDict`` ``[m]`` with ``track``, ``goal`` ``[m, D]``, ``q`` (NaN without
-            feedback or on hand-over), ``factor`` and ``handover`` (bool).
+            a ``TensorDict`` ``[m]`` with ``track``, ``goal`` ``[m, D]``, ``point`` ``[m, D]``
+            (the track's point the goal was made from: the goal itself unless
+            ``anchor="episode"`` moved it to the episode's start; the env's goal on hand-over),
+            ``q`` (NaN without feedback or on hand-over), ``factor`` and ``handover`` (bool).
         """
         m = tracks.shape[0]
         done = self.track_done[tracks]
         goals = env_goal.to(self.starts.dtype).clone()
         q_all = torch.full((m,), float("nan"), dtype=goals.dtype, device=goals.device)
         factor_all = torch.full_like(q_all, float("nan"))
+        points = goals.clone()
         active = (~done).nonzero().squeeze(-1)
         if active.numel():
             tr = tracks[active]
@@ -275,11 +278,14 @@ class TreeCurriculum(nn.Module):
             self.current[tr] = nu
             self.track_done[tr] = self.reached(nu, self.targets[tr])
             goals[active] = nu + shift
+            points[active] = nu
             factor_all[active] = factor
         self.last_goal[tracks] = goals
         self.last_q[tracks] = q_all
         self.track_episodes[tracks] += 1
-        return TensorDict(track=tracks, goal=goals, q=q_all, factor=factor_all, handover=done, batch_size=[m])
+        return TensorDict(
+            track=tracks, goal=goals, point=points, q=q_all, factor=factor_all, handover=done, batch_size=[m]
+        )
 
     def assign(
         self,

@@ -328,7 +328,8 @@ class CurriculumGoalTransform(Transform):
         Returns:
             a ``TensorDict`` of batch ``[N]`` (one row per episode, in reset order) with
             ``"episode"`` (global episode index, int64), ``"track"`` (int64), ``"goal"``
-            (``[N, D]``, the desired goal of the episode), ``"q"`` (the critic's Q at kappa,
+            (``[N, D]``, the desired goal of the episode), ``"point"`` (``[N, D]``, the track's
+            point it was made from: the goal itself unless ``anchor="episode"``), ``"q"`` (the critic's Q at kappa,
             NaN without feedback or on hand-over), ``"factor"`` (the step factor) and
             ``"handover"`` (bool: the track was done and the env's goal was used).
         """
@@ -340,6 +341,7 @@ class CurriculumGoalTransform(Transform):
                 episode=torch.zeros(0, dtype=torch.long, device=device),
                 track=torch.zeros(0, dtype=torch.long, device=device),
                 goal=torch.zeros(0, self.goal_dim, dtype=dtype, device=device),
+                point=torch.zeros(0, self.goal_dim, dtype=dtype, device=device),
                 q=torch.zeros(0, dtype=dtype, device=device),
                 factor=torch.zeros(0, dtype=dtype, device=device),
                 handover=torch.zeros(0, dtype=torch.bool, device=device),
