@@ -106,6 +106,11 @@ _SLIDE_REFERENCE = Figure(
     labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
 )
 
+_PNP_REFERENCE = Figure(
+    ("pnp-interval-reference",), "FetchPickAndPlace, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+)
+
 FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS_SEED0,
@@ -159,9 +164,14 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
         ("reach-interval-reference",), "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
         labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
     ),
+    "pnp_interval_reference_her_vs_herdt": _PNP_REFERENCE,
+    "pnp_interval_reference_towards": _PNP_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "curriculum_pnp_interval_reference_seed0": CurriculumFigure(
+        f"pnp-interval-reference/FetchPickAndPlace-interval-herdt-{_REFERENCE}-seed0",
+        "FetchPickAndPlace interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     # Fig. 6 analogue: every task run under the authors' settings, a panel per task
     "fig6_reference": Figure(
-        ("reach-interval-reference", "push-interval-reference", "slide-interval-reference"),
+        ("reach-interval-reference", "push-interval-reference", "slide-interval-reference", "pnp-interval-reference"),
         "Fig. 6 analogue: HER vs HERDT under the authors' settings, interval goals, a panel per task",
         labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
     ),

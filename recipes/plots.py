@@ -47,10 +47,26 @@ def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str =
 
 def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> None:
     """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; the tracks' targets
-    in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`)."""
+    in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`). The x-y
+    plane of the table, and beside it the height against y where the goals or targets leave
+    the table's plane by more than a centimetre (PickAndPlace's and Reach's targets lie in the air)."""
+    heights = np.concatenate([history.goal, history.targets])[:, 2:3] if history.goal.shape[1] == 3 else np.zeros((1, 1))
+    axes_pairs = [(0, 1)] + ([(1, 2)] if np.ptp(heights) > 0.01 else [])
+    fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
+    for ax, pair in zip(axes[0], axes_pairs):
+        sc = _curriculum_projection(ax, history, pair)
+    fig.colorbar(sc, ax=list(axes[0]), label="cycle")
+    axes[0][0].legend(loc="best", fontsize=8)
+    fig.suptitle(textwrap.fill(title, 48 * len(axes_pairs)), fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _curriculum_projection(ax, history, pair: tuple[int, int]):
+    """One projection of :func:`plot_curriculum`; returns the goals' scatter (for the colour bar)."""
     cycles, points, handover = history.cycle, history.goal, history.handover
-    targets, starts = history.targets, history.starts
-    fig, ax = plt.subplots(figsize=(5.5, 5))
+    targets, starts = history.targets[:, pair], history.starts[:, pair]
+    points = points[:, pair]
     ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
     ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
     cur = ~handover
@@ -59,15 +75,11 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> 
     if handover.any():
         ax.scatter(points[handover, 0], points[handover, 1], facecolors="none", edgecolors="0.4", s=14,
                    linewidths=0.6, label="env goals (after hand-over)")
-    fig.colorbar(sc, ax=ax, label="cycle")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+    names = "xyz"
+    ax.set_xlabel(f"{names[pair[0]]} (m)")
+    ax.set_ylabel(f"{names[pair[1]]} (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(textwrap.fill(title, 48), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return sc
 
 
 def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None = None) -> None:

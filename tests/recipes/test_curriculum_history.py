@@ -112,3 +112,20 @@ def test_a_stale_row_an_older_resume_logged_is_not_read(tmp_path):
     torch.save({"starts": torch.zeros(3, 2), "targets": torch.ones(3, 2)}, tmp_path / "warmup.pt")
     history = read_curriculum(tmp_path)
     assert history.cycle.tolist() == [1, 1, 2, 2] and history.track.tolist() == [0, 1, 1, 2]
+
+
+@pytest.mark.parametrize("heights, panels", [((0.42, 0.42), ["x (m)"]), ((0.42, 0.87), ["x (m)", "y (m)"])])
+def test_the_fig3_plot_adds_the_height_where_the_goals_leave_the_table(tmp_path, monkeypatch, heights, panels):
+    from recipes import plots
+
+    figures = []
+    monkeypatch.setattr(plots.plt, "close", figures.append)
+    flat = _history()
+    lift = lambda a, z: np.concatenate([a, np.full((len(a), 1), z)], axis=1)  # noqa: E731
+    start_z, target_z = heights
+    history = _history(goal=lift(flat.goal, start_z), point=lift(flat.point, start_z),
+                       starts=lift(flat.starts, start_z), targets=lift(flat.targets, target_z))
+    plots.plot_curriculum(history, tmp_path / "curriculum.png")
+    drawn = [ax for ax in figures[0].axes if ax.get_label() != "<colorbar>"]
+    assert [ax.get_xlabel() for ax in drawn] == panels
+    assert (tmp_path / "curriculum.png").stat().st_size > 0
