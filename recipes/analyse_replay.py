@@ -9,8 +9,8 @@ started to the episode's desired goal (the curriculum goal in a HERDT run; posit
 it, any task), how far that goal lay from where the object started, and how often it was
 reached at the last step; with 3-D goals also how often the object rose at least 5 cm above
 where it started at some step (``lifted_5cm``: FetchPickAndPlace's interval goals lie up to
-45 cm in the air, so HER relabels goals there only from episodes that lift it). The warm-up length and the episodes per cycle are read from the
-run's ``config.yaml``.
+45 cm in the air, so HER relabels goals there only from episodes that lift it). The warm-up
+length and the episodes per cycle are read from the run's ``config.yaml``.
 
 Usage::
 
