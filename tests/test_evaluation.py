@@ -61,12 +61,23 @@ def test_process_evaluator_plays_the_weights_of_the_submit_and_gives_the_inline_
         inline = success_rate(env, policy, 6, 50)
         evaluator.submit(5, seed=11)
         assert evaluator.results(wait=True) == {5: inline}
-        # saved weights (a checkpoint's pending test) are played as given
+        # saved weights (a checkpoint's pending test) are played as given, and the process
+        # loading them leaves the learner's live parameters alone (it holds a copy of its own,
+        # not the live tensors in shared memory: a test would otherwise play weights training
+        # keeps changing, and write its snapshot back into the learner)
         evaluator.submit(6, seed=11, weights={"module.gain": torch.tensor(20.0)})
         assert evaluator.results(wait=True) == {6: 1.0}
+        assert policy.module.gain.item() == pytest.approx(0.7)
+        with torch.no_grad():
+            policy.module.gain.fill_(0.0)  # after the submit, before the process plays it
+        evaluator.submit(7, seed=11, weights={"module.gain": torch.tensor(0.7)})
+        with torch.no_grad():
+            policy.module.gain.fill_(20.0)
+        assert evaluator.results(wait=True) == {7: inline}
+        assert policy.module.gain.item() == 20.0
         with pytest.raises(ValueError, match="already pending"):
-            evaluator.submit(7, seed=0)
-            evaluator.submit(7, seed=0)
+            evaluator.submit(8, seed=0)
+            evaluator.submit(8, seed=0)
     finally:
         evaluator.close()
     assert "alive=False" in repr(evaluator)

@@ -9,6 +9,7 @@ number for the same weights and seed.
 """
 from __future__ import annotations
 
+import copy
 import queue
 import signal
 import traceback
@@ -100,8 +101,9 @@ class ProcessEvaluator:
     Args:
         env_fn (callable): builds the test env; called once, in the process (a picklable
             function or ``functools.partial``).
-        policy (TensorDictModuleBase): the deterministic policy; pickled once when the process
-            starts (its structure; the weights come with each submit).
+        policy (TensorDictModuleBase): the deterministic policy; a copy of it goes to the
+            process when it starts (its structure; the weights come with each submit), so the
+            process never shares the live policy's memory.
 
     Keyword Args:
         num_rollouts (int): test episodes per submit.
@@ -144,11 +146,16 @@ class ProcessEvaluator:
         self.episode_length = episode_length
         self.pending: dict[int, dict] = {}
         ctx = torch.multiprocessing.get_context(start_method)
+        # the process gets a copy of its own: handing it ``policy`` itself would move the live
+        # parameters into memory shared with it (torch's multiprocessing pickler shares tensors),
+        # so each test would play the weights training keeps changing, and its load_state_dict
+        # would write the snapshot back into the learner's parameters
+        process_policy = copy.deepcopy(policy)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
         self._process = ctx.Process(
             target=_serve,
-            args=(env_fn, policy, num_rollouts, episode_length, num_threads, self._requests, self._replies),
+            args=(env_fn, process_policy, num_rollouts, episode_length, num_threads, self._requests, self._replies),
             daemon=True,  # never outlives the learner
             name="ProcessEvaluator",
         )
