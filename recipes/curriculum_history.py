@@ -16,6 +16,8 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from recipes.config import saved_config
+
 #: The published form of a run's curriculum, in its ``benchmarks/learning`` folder.
 FILE = "curriculum.npz"
 
@@ -88,13 +90,13 @@ def _mean_or_dash(values: np.ndarray, digits: int) -> str:
     return f"{values.mean():.{digits}f}" if values.size else "-"
 
 
-def _points_unrecorded(run_dir: Path, goal: np.ndarray) -> np.ndarray:
-    """The track points of a run recorded before the curriculum logged them (2026-12-18): the
-    goals themselves, which they were unless the run anchored its goals to the episodes (then
-    they are unknown: NaN, and the table says "-")."""
+def _unrecorded_points(run_dir: Path):
+    """How to read the track points of rows recorded before the curriculum logged them
+    (2026-12-18): as their goals, which they were unless the run anchored its goals to the
+    episodes (then they are unknown: NaN, and the table says "-")."""
     config = run_dir / "config.yaml"
-    anchored = config.is_file() and OmegaConf.load(config).get("herdt", {}).get("anchor") == "episode"
-    return np.full_like(goal, np.nan) if anchored else goal
+    anchored = config.is_file() and saved_config(OmegaConf.to_container(OmegaConf.load(config))).herdt.anchor == "episode"
+    return (lambda goal: np.full_like(goal, np.nan)) if anchored else (lambda goal: goal)
 
 
 def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
@@ -103,7 +105,8 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
     if (run_dir / FILE).is_file():
         with np.load(run_dir / FILE) as saved:
             column = {name: saved[name] for name in saved.files}
-        column.setdefault("point", _points_unrecorded(run_dir, column["goal"]))
+        if "point" not in column:
+            column["point"] = _unrecorded_points(run_dir)(column["goal"])
         return CurriculumHistory(**column)
     files = sorted(run_dir.glob("curriculum-*.pt"))
     if not files:
@@ -121,10 +124,10 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
         if rows["episode"].numel():
             last = max(last, int(rows["episode"].max()))
         per_cycle[i] = {key: value[fresh] for key, value in rows.items()}
+    if not all("point" in rows for rows in per_cycle):  # a run resumed across the change has both kinds
+        unrecorded = _unrecorded_points(run_dir)
+        for rows in per_cycle:
+            rows.setdefault("point", torch.from_numpy(unrecorded(rows["goal"].numpy())))
     cycle = [np.full(len(rows["track"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
-    column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "q", "factor", "handover")}
-    if all("point" in rows for rows in per_cycle):
-        column["point"] = torch.cat([rows["point"] for rows in per_cycle]).numpy()
-    else:
-        column["point"] = _points_unrecorded(run_dir, column["goal"])
+    column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "point", "q", "factor", "handover")}
     return CurriculumHistory(cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy())

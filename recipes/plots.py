@@ -50,8 +50,8 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> 
     in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`). The x-y
     plane of the table, and beside it the height against y where the goals or targets leave
     the table's plane by more than a centimetre (PickAndPlace's and Reach's targets lie in the air)."""
-    heights = np.concatenate([history.goal, history.targets])[:, 2:3] if history.goal.shape[1] == 3 else np.zeros((1, 1))
-    axes_pairs = [(0, 1)] + ([(1, 2)] if np.ptp(heights) > 0.01 else [])
+    in_air = history.goal.shape[1] == 3 and np.ptp(np.concatenate([history.goal[:, 2], history.targets[:, 2]])) > 0.01
+    axes_pairs = [(0, 1), (1, 2)] if in_air else [(0, 1)]
     fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
     for ax, pair in zip(axes[0], axes_pairs):
         sc = _curriculum_projection(ax, history, pair)
@@ -64,9 +64,8 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> 
 
 def _curriculum_projection(ax, history, pair: tuple[int, int]):
     """One projection of :func:`plot_curriculum`; returns the goals' scatter (for the colour bar)."""
-    cycles, points, handover = history.cycle, history.goal, history.handover
-    targets, starts = history.targets[:, pair], history.starts[:, pair]
-    points = points[:, pair]
+    cycles, handover = history.cycle, history.handover
+    points, targets, starts = history.goal[:, pair], history.targets[:, pair], history.starts[:, pair]
     ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
     ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
     cur = ~handover

@@ -129,3 +129,20 @@ def test_the_fig3_plot_adds_the_height_where_the_goals_leave_the_table(tmp_path,
     drawn = [ax for ax in figures[0].axes if ax.get_label() != "<colorbar>"]
     assert [ax.get_xlabel() for ax in drawn] == panels
     assert (tmp_path / "curriculum.png").stat().st_size > 0
+
+
+def test_a_run_resumed_across_the_logged_points_keeps_the_points_it_has(tmp_path):
+    import torch
+
+    def rows(episodes, point=None):
+        n = len(episodes)
+        out = {"episode": torch.tensor(episodes), "track": torch.arange(n), "goal": torch.full((n, 2), 0.5),
+               "q": torch.zeros(n), "factor": torch.ones(n), "handover": torch.zeros(n, dtype=torch.bool)}
+        return out if point is None else {**out, "point": torch.full((n, 2), point)}
+
+    torch.save(rows([0, 1]), tmp_path / "curriculum-00001.pt")  # recorded before the points were logged
+    torch.save(rows([2, 3], point=0.25), tmp_path / "curriculum-00002.pt")
+    torch.save({"starts": torch.zeros(2, 2), "targets": torch.ones(2, 2)}, tmp_path / "warmup.pt")
+    (tmp_path / "config.yaml").write_text("herdt:\n  anchor: episode\n")
+    point = read_curriculum(tmp_path).point
+    assert np.isnan(point[:2]).all() and (point[2:] == 0.25).all()
