@@ -101,6 +101,11 @@ _INTERVAL_REFERENCE = Figure(
     goals=("interval",), labels=("her-workers8-clip100", f"her-{_REFERENCE}"),
 )
 
+_PUSH_REFERENCE = Figure(
+    ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+)
+
 _SLIDE_REFERENCE = Figure(
     ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
@@ -135,9 +140,10 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
                            "her-single-bufferfeed"),
     ),
     # HER vs HERDT under the reference protocol (#12)
-    "push_interval_reference_her_vs_herdt": Figure(
-        ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    "push_interval_reference_her_vs_herdt": _PUSH_REFERENCE,
+    "push_interval_reference_her_vs_herdt_retest": replace(
+        _PUSH_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN, seeds=(0, 1),
+        what="seeds 0-1 (rerun with kept policies), the cycles that tested >= 0.7 on 20 episodes retested on 100 (recipes/retest.py)",
     ),
     "push_interval_reference_feedback": Figure(
         ("push-interval-reference", "push-interval-reference-feedback"),
