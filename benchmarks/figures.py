@@ -50,6 +50,8 @@ class Figure:
     metric: str = "success_rate"
     #: the table's test success: ``success_rate_retest`` where the runs were retested (recipes/retest.py)
     success: str = "success_rate"
+    #: the test-success rates the table gives cycles and env steps to
+    levels: tuple[float, ...] = sweep.LEVELS
 
     def showing(self, metric: str, what: str) -> "Figure":
         """The same runs through another ``metrics.csv`` column (e.g. a leading indicator)."""
@@ -59,7 +61,7 @@ class Figure:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         return sweep.aggregate(
             [learning / r for r in self.roots], out=out, name=name, metric=self.metric, success=self.success, labels=self.labels,
-            seeds=self.seeds, tasks=self.tasks, goals=self.goals,
+            seeds=self.seeds, tasks=self.tasks, goals=self.goals, levels=self.levels,
         )
 
 

@@ -219,8 +219,17 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     return written
 
 
-#: The test-success levels the table reports cycles and env steps to.
+#: The test-success levels the table reports cycles and env steps to, unless told others.
 LEVELS = (0.5, 0.9)
+
+
+def _check_levels(levels: Sequence[float]) -> tuple[float, ...]:
+    """``levels`` as a tuple, ascending; an empty list, a level outside (0, 1] or a repeated one
+    is an error (a table column per level, read as a share of test episodes)."""
+    levels = tuple(float(level) for level in levels)
+    if not levels or any(not 0.0 < level <= 1.0 for level in levels) or len(set(levels)) != len(levels):
+        raise ValueError(f"levels must be distinct test-success rates in (0, 1], at least one; got {list(levels)}.")
+    return tuple(sorted(levels))
 
 
 def first_cycle_at(rows: list[dict], level: float, success: str = "success_rate"):
@@ -254,6 +263,7 @@ def aggregate(
     seeds: Sequence[int] | None = None,
     tasks: Sequence[str] | None = None,
     goals: Sequence[str] | None = None,
+    levels: Sequence[float] = LEVELS,
 ) -> str:
     """Writes ``success.png`` (success bands per task) and ``table.md``; returns the table.
 
@@ -270,7 +280,10 @@ def aggregate(
     ``curriculum_done``); the table always reports test success, from the column ``success``:
     ``success_rate`` (the training's tests) or ``success_rate_retest`` (the retest's, where
     ``recipes/retest.py`` played a cycle again on more episodes; the table then says so).
+    ``levels`` are the test-success rates the table gives cycles, env steps and wall time to
+    (e.g. ``(0.5, 0.8, 0.9)`` where runs plateau near 0.9 and the first 0.9 is a touch of the line).
     """
+    levels = _check_levels(levels)
     roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
     if out is None:
         if len(roots) != 1:
@@ -323,22 +336,23 @@ def aggregate(
         rate = metric.endswith("success_rate")
         plots.plot_success_bands(curves, out / f"{name or 'success'}.png", steps=steps, ylabel=METRIC_LABELS.get(metric, metric),
                                  ylim=(-0.02, 1.02) if rate else None)
-    lines = [
-        "| task | variant | seeds | cycles run | final success (mean) | cycles to 0.5 (median [range]) | cycles to 0.9 (median [range]) | env steps to 0.5 (median [range]) | env steps to 0.9 (median [range]) | wall min to 0.5 / 0.9 (median) | HER / this, env steps to 0.5 / 0.9 | paper HERDT / HER |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    hits = {key: {level: [first_cycle_at(r, level, success) for r in seed_rows] for level in LEVELS}
+    to = " / ".join(f"{level:g}" for level in levels)
+    header = (["task", "variant", "seeds", "cycles run", "final success (mean)"]
+              + [f"{what} to {level:g} (median [range])" for what in ("cycles", "env steps") for level in levels]
+              + [f"wall min to {to} (median)", f"HER / this, env steps to {to}", "paper HERDT / HER"])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    hits = {key: {level: [first_cycle_at(r, level, success) for r in seed_rows] for level in levels}
             for key, seed_rows in results.items()}
     budgets = {key: float(min(rows[-1]["env_steps"] for rows in seed_rows)) for key, seed_rows in results.items()}
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([_last_tested(r[:n_cycles], success) for r in seed_rows])
         run_hits = hits[(task, label)]
-        # cycles to 0.5 / 0.9, then env steps to 0.5 / 0.9
+        # cycles to each level, then env steps to each level
         cells = [_median_or_miss(run_hits[level], index, n_cycles) + _spread(run_hits[level], index)
-                 for index in (0, 1) for level in LEVELS]
-        walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in LEVELS)
-        ratio = _her_ratio(task, label, arms, hits, budgets)
+                 for index in (0, 1) for level in levels]
+        walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in levels)
+        ratio = _her_ratio(task, label, arms, hits, budgets, levels)
         lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
     if success != "success_rate":
         lines += ["", f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."]
@@ -347,8 +361,8 @@ def aggregate(
     return table
 
 
-def _her_ratio(panel: str, label: str, arms: dict, hits: dict, budgets: dict) -> str:
-    """``HER / this`` in env steps to test success 0.5 and 0.9 (the paper's speed-up measure;
+def _her_ratio(panel: str, label: str, arms: dict, hits: dict, budgets: dict, levels: Sequence[float]) -> str:
+    """``HER / this`` in env steps to each test-success level (the paper's speed-up measure;
     medians over seeds), against the HER row of the same panel and protocol: ``> r`` where only
     this row got there (HER's budget, the fewest env steps any of its seeds ran, over this row's
     steps), ``< r`` where only HER did, ``-`` where neither did, for HER's own rows or where the
@@ -361,7 +375,7 @@ def _her_ratio(panel: str, label: str, arms: dict, hits: dict, budgets: dict) ->
         return "-"
     this = (panel, label)
     cells = []
-    for level in LEVELS:
+    for level in levels:
         her_steps, steps = _censored_median(hits[her[0]][level], 1), _censored_median(hits[this][level], 1)
         if np.isfinite(her_steps) and np.isfinite(steps):
             cells.append(f"{her_steps / steps:.2f}")
@@ -420,6 +434,8 @@ def main(argv=None) -> None:
                         help="the metrics.csv column to plot (the table stays on test success)")
     parser.add_argument("--success", default="success_rate", choices=("success_rate", RETEST_COLUMN),
                         help="the table's test success: the training's tests, or the retest's where recipes/retest.py ran")
+    parser.add_argument("--levels", nargs="+", type=float, default=list(LEVELS),
+                        help="the test-success rates the table gives cycles and env steps to (default 0.5 0.9)")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the figure and the table (default: the root; required for several roots)")
     parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
@@ -432,7 +448,8 @@ def main(argv=None) -> None:
     if len(args.root) > 1 and args.out is None:
         parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, success=args.success, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
+                    metric=args.metric, success=args.success, seeds=args.seeds, tasks=args.tasks, goals=args.goals,
+                    levels=args.levels))
 
 
 if __name__ == "__main__":

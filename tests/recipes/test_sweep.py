@@ -196,6 +196,25 @@ def test_the_table_gives_the_range_over_seeds_beside_the_median(tmp_path):
     assert [r.split(" | ") for r in one.splitlines() if r.startswith("| FetchPush")][0][5:7] == ["2", "3"]
 
 
+def test_the_table_reports_the_levels_it_is_asked_for(tmp_path):
+    # HER passes 0.5 at cycle 2, 0.8 at 3, 0.9 at 5; HERDT 0.5 at 1, 0.8 at 2, 0.9 never
+    _fake_runs(tmp_path, "FetchPush", {"her": [0.0, 0.5, 0.8, 0.85, 0.9], "herdt": [0.5, 0.8, 0.85, 0.85, 0.85]})
+    table = sweep.aggregate(tmp_path, levels=[0.9, 0.5, 0.8])  # any order: the columns ascend
+    header, _, *rows = table.splitlines()
+    columns = header.split(" | ")
+    assert columns[5:11] == [f"{what} to {level} (median [range])" for what in ("cycles", "env steps") for level in (0.5, 0.8, 0.9)]
+    assert columns[11:13] == ["wall min to 0.5 / 0.8 / 0.9 (median)", "HER / this, env steps to 0.5 / 0.8 / 0.9"]
+    cells = {r.split(" | ")[1]: r.split(" | ") for r in rows}
+    assert cells["her-single"][5:8] == ["2", "3", "5"]
+    assert cells["herdt-single"][5:11] == ["1", "2", "not reached in 5", "2500", "5000", "not reached in 5"]
+    assert cells["herdt-single"][12] == "2.00 / 1.50 / < 1.00"
+    # the default stays 0.5 and 0.9, and a level that is not a success rate is an error
+    assert "to 0.8" not in sweep.aggregate(tmp_path, name="default")
+    for bad in ([], [0.5, 1.5], [0.0], [0.5, 0.5]):
+        with pytest.raises(ValueError, match="levels must be distinct test-success rates"):
+            sweep.aggregate(tmp_path, levels=bad)
+
+
 def test_aggregate_keeps_only_the_requested_seeds(tmp_path):
     root = tmp_path / "abl"
     _fake_runs(root, "FetchPush", {"herdt": [0.1, 0.6]})
