@@ -5,16 +5,20 @@ time). At 20 a policy that succeeds 80% of the time still tests 0.9 (18 of 20) o
 cycles, so "the first cycle at 0.9" comes early by chance. A run started (or resumed) with
 ``keep_policies=true`` keeps each tested cycle's actor weights under ``policies/``; this
 script plays them again on ``--rollouts`` fresh deterministic episodes on the task's own
-goals (the training's batched test env; episodes of their own random stream, so the
-retest is independent of the training's test) and writes ``retest.csv`` beside
-``metrics.csv``: ``cycle, env_steps, rollouts, success_rate``.
+goals (the training's batched test env; episodes of their own random stream, none of them
+the training's test episodes, so the retest is independent of that test) and writes
+``retest.csv`` beside ``metrics.csv``: ``cycle, env_steps, rollouts, success_rate, seed``
+(the seed of the cycle's retest episodes).
 
 Only the cycles whose training test reached ``--from`` (default 0.7) are played: a policy
 whose success is 0.9 tests below 0.7 on 20 episodes with probability 0.0024, so the first
 cycle at 0.9 of the retest is (almost surely) the first among all cycles. Cycles already
-in ``retest.csv`` with as many rollouts are skipped: the script resumes, and can follow a
-run under way. ``recipes/sweep.py`` reads the file (column ``success_rate_retest``: the
-retest's success where a cycle was retested, the training's test elsewhere)::
+in ``retest.csv`` with as many rollouts on the same episodes are skipped: the script
+resumes, and can follow a run under way. Rows played on other episodes (a file written
+before the retest's stream moved clear of the test's has no ``seed``) are dropped, and
+played again where selected. ``recipes/sweep.py`` reads the file (column
+``success_rate_retest``: the retest's success where a cycle was retested, the training's
+test elsewhere)::
 
     python recipes/retest.py benchmarks/runs/push/FetchPush-her-seed0 --rollouts 100
     python recipes/sweep.py --root benchmarks/runs/push --success success_rate_retest
@@ -36,9 +40,7 @@ from recipes.config import saved_config
 #: the folder of a run's kept policies, and the retest's record, inside the run folder
 POLICIES_DIR = "policies"
 RETEST_FILE = "retest.csv"
-RETEST_COLUMNS = ("cycle", "env_steps", "rollouts", "success_rate")
-#: the random stream of the retest's episodes (``recipes.train.episode_seed``: 0 training, 1 test)
-RETEST_STREAM = 2
+RETEST_COLUMNS = ("cycle", "env_steps", "rollouts", "success_rate", "seed")
 
 
 def policy_path(out_dir: Path, cycle: int) -> Path:
@@ -52,13 +54,16 @@ def read_retest(out_dir: Path) -> dict[int, dict]:
     if not path.is_file():
         return {}
     with open(path) as f:
+        # files written before the seed column: their episodes are not known (None)
         return {int(row["cycle"]): {"cycle": int(row["cycle"]), "env_steps": int(row["env_steps"]),
-                                    "rollouts": int(row["rollouts"]), "success_rate": float(row["success_rate"])}
+                                    "rollouts": int(row["rollouts"]), "success_rate": float(row["success_rate"]),
+                                    "seed": int(row["seed"]) if row.get("seed") not in (None, "") else None}
                 for row in csv.DictReader(f)}
 
 
 def write_retest(out_dir: Path, rows: dict[int, dict]) -> None:
-    lines = [",".join(RETEST_COLUMNS)] + [",".join(str(rows[c][k]) for k in RETEST_COLUMNS) for c in sorted(rows)]
+    cell = lambda value: "" if value is None else str(value)
+    lines = [",".join(RETEST_COLUMNS)] + [",".join(cell(rows[c].get(k)) for k in RETEST_COLUMNS) for c in sorted(rows)]
     tmp = Path(out_dir) / (RETEST_FILE + ".tmp")
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(Path(out_dir) / RETEST_FILE)
@@ -92,7 +97,7 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
     from omegaconf import OmegaConf
 
     from recipes.sweep import read_metrics
-    from recipes.train import TEST_BATCH, episode_seed, make_networks
+    from recipes.train import RETEST_STREAM, TEST_BATCH, episode_seed, make_networks
     from torchrl_herdt.checkpoint import load_checkpoint
     from torchrl_herdt.envs.tasks import get_task
     from torchrl_herdt.evaluation import success_rate
@@ -113,11 +118,19 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
     env = task.make(cfg.goal_distribution, num_envs=min(rollouts, TEST_BATCH))
     actor, _, _ = make_networks(cfg, env)
     rows = read_retest(out_dir)
+    # rows played on other episodes than this retest's are stale: played again if selected, dropped otherwise
+    stale = [c for c, row in rows.items() if row["seed"] != episode_seed(cfg, c - 1, RETEST_STREAM)]
+    if stale:
+        print(f"{out_dir}: dropped {len(stale)} retested cycles played on other episodes (an older retest stream)")
+        rows = {c: row for c, row in rows.items() if c not in stale}
+        write_retest(out_dir, rows)
     for cycle in cycles_to_retest(read_metrics(out_dir), kept, rows, level=level, rollouts=rollouts):
         kept_policy = load_checkpoint(policy_path(out_dir, cycle))
         actor.load_state_dict(kept_policy["weights"])
-        rate = success_rate(env, actor, rollouts, task.episode_length, seed=episode_seed(cfg, cycle - 1, RETEST_STREAM))
-        rows[cycle] = {"cycle": cycle, "env_steps": kept_policy["env_steps"], "rollouts": rollouts, "success_rate": round(rate, 4)}
+        seed = episode_seed(cfg, cycle - 1, RETEST_STREAM)
+        rate = success_rate(env, actor, rollouts, task.episode_length, seed=seed)
+        rows[cycle] = {"cycle": cycle, "env_steps": kept_policy["env_steps"], "rollouts": rollouts,
+                       "success_rate": round(rate, 4), "seed": seed}
         write_retest(out_dir, rows)
         print(f"cycle {cycle}: {rate:.2f} on {rollouts} episodes")
     env.close()

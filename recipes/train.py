@@ -391,10 +391,20 @@ def saved_weights_success(test_env: EnvBase, actor, test: dict, cfg: Config, tas
     return success_rate(test_env, snapshot, cfg.test_rollouts, task.episode_length, seed=test["seed"])
 
 
+#: The random streams of a cycle's episodes (:func:`episode_seed`). A batched env seeds its
+#: copy ``i`` with ``seed + i``, so a stream's episodes start from the seeds ``[seed, seed +
+#: copies)``: the streams sit apart by more than any batch (the retest's 25 copies must not
+#: replay the test's 20 episodes, as a retest stream of 2 did for 19 of them).
+TRAIN_STREAM, TEST_STREAM, RETEST_STREAM = 0, 1, 3_000
+
+
 def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
     # Test episodes of a cycle, and the training episodes after a resume, are drawn from
     # (seed, cycle): a resumed run is reproducible. (It is not bit-identical to a run that
-    # never stopped: the simulator's state at the kill is not part of the checkpoint.)
+    # never stopped: the simulator's state at the kill is not part of the checkpoint.) Each
+    # cycle owns 7,919 consecutive seeds; with num_envs > 1 the training's copies (seed + 0 ..
+    # num_envs - 1) and the test's (seed + 1 ..) share num_envs - 1 first placements after a
+    # (re)start, kept so that the committed runs' tests replay as they were.
     return cfg.seed * 1_000_003 + cycle * 7_919 + stream
 
 
@@ -514,7 +524,7 @@ def train(cfg: Config) -> dict:
     # environments: the curriculum (HERDT) sits on the training env only. With num_envs > 1
     # the copies step in this process as one batched env (the workers-equivalent protocol:
     # num_envs episodes side by side per round, then the round's updates)
-    train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, 0)
+    train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, TRAIN_STREAM)
     train_env = None  # collector=multiprocess|distributed|ray, collection=async: the workers build their own
     if envs_in_learner(cfg):
         train_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
@@ -634,9 +644,9 @@ def train(cfg: Config) -> dict:
         success = float("nan")
         if (cycle + 1) % cfg.test_every == 0 or cycle + 1 == cfg.cycles:
             if evaluator is None:
-                success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length, seed=episode_seed(cfg, cycle, 1))
+                success = success_rate(test_env, actor, cfg.test_rollouts, task.episode_length, seed=episode_seed(cfg, cycle, TEST_STREAM))
             else:  # the row's success_rate is filled in when the evaluator reports it
-                evaluator.submit(cycle + 1, seed=episode_seed(cfg, cycle, 1))
+                evaluator.submit(cycle + 1, seed=episode_seed(cfg, cycle, TEST_STREAM))
             if cfg.keep_policies:  # the tested weights, for a retest on more episodes (recipes/retest.py)
                 save_checkpoint(policy_path(out_dir, cycle + 1), {"env_steps": env_steps, "weights": actor.state_dict()})
         row = {

@@ -8,7 +8,10 @@ import torch
 import yaml
 
 from recipes import retest, sweep
+from recipes.config import parse_config
+from recipes.train import RETEST_STREAM, TEST_BATCH, TEST_STREAM, TRAIN_STREAM, episode_seed
 from torchrl_herdt.checkpoint import load_checkpoint
+from torchrl_herdt.envs.tasks import get_task
 from tests.recipes.tiny_config import read_rows, register_wide_point, run_tiny
 
 
@@ -27,6 +30,7 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
 
     rows = retest.retest(run, rollouts=16, level=0.0)
     assert list(rows) == [3] and rows[3]["rollouts"] == 16 and 0.0 <= rows[3]["success_rate"] <= 1.0
+    assert rows[3]["seed"] == episode_seed(parse_config(["task=WidePoint", "seed=0"]), 2, RETEST_STREAM)
     assert retest.read_retest(run) == rows
     capsys.readouterr()
     # a second call has nothing left to play; more episodes play the cycle again
@@ -40,10 +44,37 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
     (copy / retest.POLICIES_DIR).mkdir()
     (copy / retest.POLICIES_DIR / "cycle-00003.pt").write_bytes(retest.policy_path(run, 3).read_bytes())
     assert retest.retest(copy, rollouts=16, level=0.0) == rows
+    # a row of a file that predates the seed column was played on other episodes: played again
+    retest.write_retest(copy, {3: {**rows[3], "success_rate": 2.0, "seed": None}})
+    assert retest.read_retest(copy)[3]["seed"] is None
+    assert retest.retest(copy, rollouts=16, level=0.0) == rows
     # the sweep reads it beside metrics.csv: the retest where run, the training's test elsewhere
     metrics = sweep.read_metrics(run)
     assert metrics[-1][sweep.RETEST_COLUMN] == rows[3]["success_rate"]
     assert metrics[0][sweep.RETEST_COLUMN] == metrics[0]["success_rate"]
+
+
+def test_the_retest_plays_none_of_the_training_test_episodes():
+    # a batched env seeds its copy i with seed + i: the retest's first TEST_BATCH episodes of a
+    # cycle must not be the training's test episodes (a retest stream of 2 shared 19 of 20)
+    cfg = parse_config(["task=FetchPush", "seed=2"])
+    task = get_task("FetchPush")
+    placements = {}
+    for stream, copies in ((TEST_STREAM, 20), (RETEST_STREAM, TEST_BATCH)):
+        env = task.make("interval", num_envs=copies)
+        env.set_seed(episode_seed(cfg, 71, stream))
+        td = env.reset()
+        env.close()
+        placements[stream] = {tuple(row) for row in torch.cat([td["achieved_goal"], td["desired_goal"]], -1).round(decimals=4).tolist()}
+        assert len(placements[stream]) == copies  # the copies' episodes differ from each other
+    assert not placements[TEST_STREAM] & placements[RETEST_STREAM]
+    # and no stream's seeds [seed, seed + copies) meet another's, over seeds and long runs
+    # (training with up to 8 copies, test and retest with TEST_BATCH)
+    blocks = sorted((episode_seed(parse_config(["task=FetchPush", f"seed={seed}"]), cycle, stream), copies, stream)
+                    for seed in range(3) for cycle in range(120)
+                    for stream, copies in ((TRAIN_STREAM, 1), (TEST_STREAM, TEST_BATCH), (RETEST_STREAM, TEST_BATCH)))
+    retest_meets = [(a, b) for a, b in zip(blocks, blocks[1:]) if a[0] + a[1] > b[0] and RETEST_STREAM in (a[2], b[2])]
+    assert retest_meets == []
 
 
 def test_a_run_that_kept_no_policies_is_named_with_the_setting_it_needs(tmp_path):
