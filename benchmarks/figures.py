@@ -106,6 +106,7 @@ _INTERVAL_REFERENCE = Figure(
 _PUSH_REFERENCE = Figure(
     ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    levels=(0.5, 0.8, 0.9),  # both plateau at ~0.75-0.9 on 100 episodes: the first 0.9 is a touch of the line
 )
 
 _SLIDE_REFERENCE = Figure(
@@ -144,8 +145,8 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     # HER vs HERDT under the reference protocol (#12)
     "push_interval_reference_her_vs_herdt": _PUSH_REFERENCE,
     "push_interval_reference_her_vs_herdt_retest": replace(
-        _PUSH_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN, seeds=(0, 1),
-        what="seeds 0-1 (rerun with kept policies), the cycles that tested >= 0.7 on 20 episodes retested on 100 (recipes/retest.py)",
+        _PUSH_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN,
+        what="the same, the cycles that tested >= 0.7 (HER seed 2: >= 0.5) on 20 episodes retested on 100 (recipes/retest.py)",
     ),
     "push_interval_reference_feedback": Figure(
         ("push-interval-reference", "push-interval-reference-feedback"),
