@@ -112,6 +112,7 @@ _PUSH_REFERENCE = Figure(
 _SLIDE_REFERENCE = Figure(
     ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    levels=(0.2, 0.3, 0.5),  # neither gets near 0.9 in the preset's 100 cycles
 )
 
 _PNP_REFERENCE = Figure(
