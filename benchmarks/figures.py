@@ -156,7 +156,7 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
     ),
     "push_interval_reference_n": Figure(
         ("push-interval-reference", "push-interval-reference-n"),
-        "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings", seeds=(0,),
+        "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings", seeds=(0, 1),
         labels=(f"her-{_REFERENCE}", *(f"herdt-{_REFERENCE},herdt.n_recursive={n}" for n in (1, 2, 3))),
     ),
     "curriculum_push_interval_reference_nofeedback_seed0": CurriculumFigure(
