@@ -43,6 +43,7 @@ wandb_project: torchrl_herdt
 out_dir: /work/main/benchmarks/runs/push-interval-reference/FetchPush-interval-herdt-nofeedback-reference-seed0
 resume: auto
 checkpoint_buffer: true
+keep_policies: true
 progress: false
 herdt:
   num_tracks: 50
