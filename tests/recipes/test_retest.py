@@ -68,13 +68,14 @@ def test_the_retest_plays_none_of_the_training_test_episodes():
         placements[stream] = {tuple(row) for row in torch.cat([td["achieved_goal"], td["desired_goal"]], -1).round(decimals=4).tolist()}
         assert len(placements[stream]) == copies  # the copies' episodes differ from each other
     assert not placements[TEST_STREAM] & placements[RETEST_STREAM]
-    # and no stream's seeds [seed, seed + copies) meet another's, over seeds and long runs
-    # (training with up to 8 copies, test and retest with TEST_BATCH)
-    blocks = sorted((episode_seed(parse_config(["task=FetchPush", f"seed={seed}"]), cycle, stream), copies, stream)
-                    for seed in range(3) for cycle in range(120)
-                    for stream, copies in ((TRAIN_STREAM, 1), (TEST_STREAM, TEST_BATCH), (RETEST_STREAM, TEST_BATCH)))
-    retest_meets = [(a, b) for a, b in zip(blocks, blocks[1:]) if a[0] + a[1] > b[0] and RETEST_STREAM in (a[2], b[2])]
-    assert retest_meets == []
+    # and no retest seed [seed, seed + copies) is a training or test seed, over seeds and long
+    # runs (training with up to 8 copies, test and retest with TEST_BATCH)
+    cfgs = [parse_config(["task=FetchPush", f"seed={seed}"]) for seed in range(3)]
+
+    def seeds(stream, copies):
+        return {episode_seed(cfg, cycle, stream) + i for cfg in cfgs for cycle in range(120) for i in range(copies)}
+
+    assert not seeds(RETEST_STREAM, TEST_BATCH) & (seeds(TRAIN_STREAM, 8) | seeds(TEST_STREAM, TEST_BATCH))
 
 
 def test_a_run_that_kept_no_policies_is_named_with_the_setting_it_needs(tmp_path):
