@@ -3,7 +3,8 @@
 Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
 (``<name>.md``): either the folders of ``benchmarks/learning`` whose runs it compares and the
 selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or one HERDT run's
-curriculum goals, the Fig. 3 analogue (:class:`CurriculumFigure`). RESULTS.md names the entry
+curriculum goals, the Fig. 3 analogue (:class:`CurriculumFigure`); or a table alone, the leading
+indicators of runs at equal env steps (:class:`IndicatorTable`). RESULTS.md names the entry
 under each figure; this file is the one place that says what a figure is drawn from.
 
 Usage::
@@ -52,6 +53,8 @@ class Figure:
     success: str = "success_rate"
     #: the test-success rates the table gives cycles and env steps to
     levels: tuple[float, ...] = sweep.LEVELS
+    #: what :meth:`draw` writes (RESULTS.md shows the first)
+    files: tuple[str, ...] = (".png", ".md")
 
     def showing(self, metric: str, what: str) -> "Figure":
         """The same runs through another ``metrics.csv`` column (e.g. a leading indicator)."""
@@ -72,6 +75,8 @@ class CurriculumFigure:
 
     run: str
     what: str
+    #: what :meth:`draw` writes (RESULTS.md shows the first)
+    files: tuple[str, ...] = (".png", ".md")
 
     @property
     def roots(self) -> tuple[str, ...]:
@@ -87,6 +92,28 @@ class CurriculumFigure:
         table = history.summary_table()
         (out / f"{name}.md").write_text(table)
         return table
+
+
+@dataclass(frozen=True)
+class IndicatorTable:
+    """A table, no figure: the leading indicators and test success of the runs of ``roots`` at the
+    env steps ``at`` (:func:`recipes.sweep.indicator_table`), so that protocols whose cycles differ
+    in length compare at equal env steps."""
+
+    roots: tuple[str, ...]
+    what: str
+    at: tuple[int, ...]
+    labels: Optional[tuple[str, ...]] = None
+    seeds: Optional[tuple[int, ...]] = None
+    goals: Optional[tuple[str, ...]] = None
+    window: int = 50_000
+    #: what :meth:`draw` writes (RESULTS.md links the first)
+    files: tuple[str, ...] = (".md",)
+
+    def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
+        """Writes ``out/<name>.md``; returns the table."""
+        return sweep.indicator_table([learning / r for r in self.roots], at=self.at, window=self.window, out=out, name=name,
+                                     labels=self.labels, seeds=self.seeds, goals=self.goals)
 
 
 _LEVERS_SEED0 = Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,))
@@ -120,7 +147,7 @@ _PNP_REFERENCE = Figure(
     labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
 )
 
-FIGURES: dict[str, Union[Figure, CurriculumFigure]] = {
+FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS_SEED0,
     "push_standard_levers_moved": _LEVERS_SEED0.showing(*_MOVED),
@@ -236,8 +263,9 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(f"{name}: {figure.what} ({', '.join(figure.roots)})")
         return
     for name in args.names or FIGURES:
-        FIGURES[name].draw(name, out=args.out)
-        print(args.out / f"{name}.png")
+        figure = FIGURES[name]
+        figure.draw(name, out=args.out)
+        print(args.out / f"{name}{figure.files[0]}")
 
 
 if __name__ == "__main__":

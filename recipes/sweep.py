@@ -17,6 +17,8 @@ committed ``benchmarks/learning``)::
     python recipes/sweep.py --root runs/push --name push-train --metric train_success_rate
     # the table's cycles to success on 100-episode retests of kept policies (recipes/retest.py)
     python recipes/sweep.py --root runs/push --success success_rate_retest
+    # the leading indicators and test success of every variant at equal env steps (a table)
+    python recipes/sweep.py --root runs/levers --indicators-at 100000 300000 500000 --name levers-indicators
     # one figure (a panel per task) and one table from several roots
     python recipes/sweep.py --root runs/push runs/reach --labels her-single herdt-single --out runs/all --name fig6
     # commit a run's data (metrics.csv, config.yaml) under benchmarks/learning, then figure it
@@ -251,6 +253,41 @@ def _keep(runs: list[dict], field: str, wanted: Sequence, missing: str) -> list[
     return [r for r in runs if r[field] in wanted]
 
 
+def _roots(root: Path | Sequence[Path]) -> list[Path]:
+    return [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
+
+
+def select_runs(
+    root: Path | Sequence[Path],
+    *,
+    labels: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    tasks: Sequence[str] | None = None,
+    goals: Sequence[str] | None = None,
+) -> list[dict]:
+    """The runs of ``root`` (:func:`discover_runs`) that :func:`aggregate`'s selection keeps,
+    ordered by task, then ``labels``' order (else alphabetically), then seed. A root without
+    runs, or a wanted label, task or goal distribution that no run has, is an error."""
+    roots = _roots(root)
+    runs = discover_runs(roots)
+    found_in = {Path(r["out_dir"]).parent for r in runs}
+    for r in roots:
+        if r not in found_in:
+            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
+    where = ", ".join(map(str, roots))
+    if labels is not None:
+        runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
+    if tasks is not None:
+        runs = _keep(runs, "task", tasks, f"{where} has no runs of")
+    if goals is not None:
+        runs = _keep(runs, "goals", goals, f"{where} has no runs on goal distributions")
+    if seeds is not None:
+        keep = set(seeds)
+        runs = [r for r in runs if r["seed"] in keep]
+    order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
+    return sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
+
+
 def aggregate(
     root: Path | Sequence[Path],
     *,
@@ -284,28 +321,12 @@ def aggregate(
     (e.g. ``(0.5, 0.8, 0.9)`` where runs plateau near 0.9 and the first 0.9 is a touch of the line).
     """
     levels = _check_levels(levels)
-    roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
+    roots = _roots(root)
     if out is None:
         if len(roots) != 1:
             raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for the figure and the table.")
         out = roots[0]
-    runs = discover_runs(roots)
-    found_in = {Path(r["out_dir"]).parent for r in runs}
-    for r in roots:
-        if r not in found_in:
-            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
-    where = ", ".join(map(str, roots))
-    if labels is not None:
-        runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
-    if tasks is not None:
-        runs = _keep(runs, "task", tasks, f"{where} has no runs of")
-    if goals is not None:
-        runs = _keep(runs, "goals", goals, f"{where} has no runs on goal distributions")
-    if seeds is not None:
-        keep = set(seeds)
-        runs = [r for r in runs if r["seed"] in keep]
-    order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
-    runs = sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
+    runs = select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals)
     curves: dict[str, dict[str, list]] = {}
     steps: dict[str, dict[str, list]] = {}
     results: dict[tuple[str, str], list[list[dict]]] = {}
@@ -419,6 +440,83 @@ def _spread(hits, index: int) -> str:
     return f" [{values[0]:g}-{last}]"
 
 
+#: the leading indicators of ``recipes/train.py``'s ``metrics.csv`` and test success, with the
+#: headers :func:`indicator_table` gives them
+INDICATORS = {
+    "moved_5cm": "moved >= 5 cm",
+    "towards_goal_cm": "towards goal (cm)",
+    "train_success_rate": "train success",
+    "success_rate": "test success",
+}
+
+
+def indicator_table(
+    root: Path | Sequence[Path],
+    *,
+    at: Sequence[int],
+    window: int = 50_000,
+    out: Path | None = None,
+    name: str | None = None,
+    labels: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    tasks: Sequence[str] | None = None,
+    goals: Sequence[str] | None = None,
+) -> str:
+    """Each variant's leading indicators and test success at equal env steps; writes
+    ``<name>.md`` (default ``indicators.md``) to ``out`` (default: the one root) and returns it.
+
+    For every step count of ``at``: the mean of each :data:`INDICATORS` column over a run's
+    cycles whose env steps lie in ``(step - window, step]`` (untested cycles skipped), averaged
+    over the seeds that ran that far (the ``seeds`` column; ``-`` where none did). Protocols
+    whose cycles differ in length (the single worker's 2,500 env steps, the workers protocol's
+    2,400) line up at equal env steps where their cycle numbers would not. The selection is
+    :func:`select_runs`'.
+    """
+    at = sorted(int(step) for step in at)
+    if not at or at[0] <= 0 or window <= 0 or len(set(at)) != len(at):
+        raise ValueError(f"indicator steps must be distinct positive env-step counts and window positive; got {at}, {window}.")
+    roots = _roots(root)
+    if out is None:
+        if len(roots) != 1:
+            raise ValueError(f"an indicator table of {len(roots)} roots needs `out`, the folder for it.")
+        out = roots[0]
+    arms: dict[tuple[str, str], list[list[dict]]] = {}
+    for run in select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals):
+        rows = read_metrics(Path(run["out_dir"]))
+        if rows:
+            arms.setdefault((panel_name(run["task"], run_settings(run)), run["label"]), []).append(rows)
+    header = ["task", "variant", "env steps", "seeds", *INDICATORS.values()]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for (panel, label), seed_rows in arms.items():
+        for step in at:
+            reached = [rows for rows in seed_rows if rows[-1]["env_steps"] >= step]
+            means = {}
+            for column in INDICATORS:
+                per_seed = [_window_mean(rows, column, step - window, step) for rows in reached]
+                per_seed = [m for m in per_seed if np.isfinite(m)]
+                means[column] = float(np.mean(per_seed)) if per_seed else float("nan")
+            cells = [_indicator_cell(column, value) for column, value in means.items()]
+            lines.append(f"| {panel} | {label} | {step:,} | {len(reached)} | {' | '.join(cells)} |")
+    table = "\n".join(lines) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name or 'indicators'}.md").write_text(table)
+    return table
+
+
+def _window_mean(rows: list[dict], column: str, low: float, high: float) -> float:
+    """Mean of ``column`` over the rows with ``low < env_steps <= high`` (nan rows skipped; nan
+    where none is left, or the run predates the column)."""
+    values = [r.get(column, float("nan")) for r in rows if low < r["env_steps"] <= high]
+    values = [v for v in values if not np.isnan(v)]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _indicator_cell(column: str, value: float) -> str:
+    if not np.isfinite(value):
+        return "-"
+    return f"{value:+.1f}" if column == "towards_goal_cm" else f"{value:.2f}"
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", type=Path, nargs="+", required=True,
@@ -436,6 +534,10 @@ def main(argv=None) -> None:
                         help="the table's test success: the training's tests, or the retest's where recipes/retest.py ran")
     parser.add_argument("--levels", nargs="+", type=float, default=list(LEVELS),
                         help="the test-success rates the table gives cycles and env steps to (default 0.5 0.9)")
+    parser.add_argument("--indicators-at", nargs="+", type=int, default=None, metavar="ENV_STEPS",
+                        help="instead of the figure: the leading indicators and test success at these env steps, "
+                             "averaged over the --window env steps before each")
+    parser.add_argument("--window", type=int, default=50_000, help="env steps the indicators average over (default 50000)")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for the figure and the table (default: the root; required for several roots)")
     parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
@@ -447,6 +549,10 @@ def main(argv=None) -> None:
         return
     if len(args.root) > 1 and args.out is None:
         parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
+    if args.indicators_at:
+        print(indicator_table(args.root, at=args.indicators_at, window=args.window, out=args.out, name=args.name,
+                              labels=args.labels, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
+        return
     print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
                     metric=args.metric, success=args.success, seeds=args.seeds, tasks=args.tasks, goals=args.goals,
                     levels=args.levels))

@@ -357,6 +357,46 @@ def test_published_runs_aggregate_from_the_committed_files_alone(tmp_path, capsy
         sweep.publish([tmp_path], learning)
 
 
+def _indicator_run(root, num_envs, seed, steps_per_cycle, rows):
+    """A run folder whose metrics.csv has the leading indicators: ``rows`` of
+    (moved_5cm, towards_goal_cm, train_success_rate, success_rate) per cycle."""
+    out = root / f"FetchPush-{num_envs}-seed{seed}"
+    out.mkdir(parents=True)
+    lines = ["cycle,env_steps,success_rate,train_success_rate,moved_5cm,towards_goal_cm"]
+    lines += [f"{c},{steps_per_cycle * c},{test},{train},{moved},{towards}"
+              for c, (moved, towards, train, test) in enumerate(rows, 1)]
+    (out / "metrics.csv").write_text("\n".join(lines) + "\n")
+    config = {"task": "FetchPush", "algo": "her", "seed": seed, "goal_distribution": "standard", "num_envs": num_envs}
+    (out / "config.yaml").write_text(yaml.safe_dump(config))
+
+
+def test_the_indicator_table_compares_protocols_at_equal_env_steps(tmp_path, capsys):
+    nan = float("nan")
+    # the single worker's cycles are 2,500 env steps, the workers protocol's 2,400
+    _indicator_run(tmp_path, 1, 0, 2500, [(0.1, -1.0, 0.0, 0.2), (0.3, 3.0, 0.2, nan), (0.5, 5.0, 0.4, 0.6)])
+    _indicator_run(tmp_path, 8, 0, 2400, [(0.2, 1.0, 0.1, 0.0), (0.4, 2.0, 0.3, 0.4), (0.9, 9.0, 0.9, 1.0)])
+    # a second workers seed that stopped after one cycle counts only where it ran that far
+    _indicator_run(tmp_path, 8, 1, 2400, [(0.6, 5.0, 0.5, 0.8)])
+    table = sweep.indicator_table(tmp_path, at=[7200, 2400], window=5000, name="ind")
+    assert (tmp_path / "ind.md").read_text() == table
+    rows = [r.split(" | ")[1:] for r in table.splitlines()[2:]]
+    assert rows == [
+        ["her-single", "2,400", "1", "-", "-", "-", "- |"],  # no cycle of it ended in (-2,600, 2,400]
+        ["her-single", "7,200", "1", "0.20", "+1.0", "0.10", "0.20 |"],  # cycles 1-2; the untested one skipped
+        ["her-workers8", "2,400", "2", "0.40", "+3.0", "0.30", "0.40 |"],  # both seeds' cycle 1
+        ["her-workers8", "7,200", "1", "0.50", "+4.0", "0.43", "0.47 |"],  # seed 0's cycles 1-3 (2,400 to 7,200)
+    ]
+    # beyond every run's end: no seed, no numbers
+    assert sweep.indicator_table(tmp_path, at=[10_000]).splitlines()[2].endswith("| 0 | - | - | - | - |")
+    for bad in ([], [0], [5000, 5000]):
+        with pytest.raises(ValueError, match="indicator steps must be distinct positive"):
+            sweep.indicator_table(tmp_path, at=bad)
+    # the command line writes and prints the same table
+    sweep.main(["--root", str(tmp_path), "--indicators-at", "7200", "2400", "--window", "5000", "--name", "cli"])
+    assert capsys.readouterr().out.strip() == table.strip()
+    assert (tmp_path / "cli.md").read_text() == table
+
+
 def test_aggregate_over_runs_that_test_every_kth_cycle(tmp_path, monkeypatch):
     nan = float("nan")
     root = tmp_path / "sparse"
@@ -432,9 +472,9 @@ def test_every_figure_of_the_results_redraws_from_the_committed_data(tmp_path, m
     for name, figure in figures.FIGURES.items():
         table = figure.draw(name, out=tmp_path)
         assert table == (committed / f"{name}.md").read_text(), f"{name}: rerun python benchmarks/figures.py {name}"
-        assert (committed / f"{name}.png").is_file()
+        assert all((committed / f"{name}{suffix}").is_file() for suffix in figure.files)
     results = (committed.parent / "RESULTS.md").read_text()
-    unshown = [name for name in figures.FIGURES if f"figures/{name}.png" not in results]
+    unshown = [name for name, figure in figures.FIGURES.items() if f"figures/{name}{figure.files[0]}" not in results]
     assert not unshown, f"RESULTS.md shows no {unshown}"
 
 
