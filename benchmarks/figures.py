@@ -116,7 +116,6 @@ class IndicatorTable:
                                      labels=self.labels, seeds=self.seeds, goals=self.goals)
 
 
-_LEVERS_SEED0 = Figure(("push-standard-levers",), "lever study, seed 0: workers protocol, + buffer feed", seeds=(0,))
 _INTERVAL_WORKERS = Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals")
 _INTERVAL_CLIP = Figure(
     ("push-interval-workers", "push-interval-levers", "push-paced"), "HER at clip 5 and 100, paced HERDT, interval goals",
@@ -124,6 +123,12 @@ _INTERVAL_CLIP = Figure(
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
 _REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # preset=<Task>-reference's protocol name
+_LEVERS = Figure(
+    ("push-standard-levers",),
+    "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings, the workers protocol (+ buffer feed)",
+    labels=("her-single", f"her-{_REFERENCE}", "her-workers8", "her-workers8-bufferfeed"),
+    levels=(0.5, 0.8, 0.9),
+)
 _INTERVAL_REFERENCE = Figure(
     ("push-interval-reference", "push-interval-levers"),
     "HER, interval goals: the single-worker protocol with the authors' settings against the workers protocol at clip 100",
@@ -149,9 +154,12 @@ _PNP_REFERENCE = Figure(
 
 FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
-    "push_standard_levers": _LEVERS_SEED0,
-    "push_standard_levers_moved": _LEVERS_SEED0.showing(*_MOVED),
-    "push_standard_levers_seed1_partial": replace(_LEVERS_SEED0, seeds=(1,), what="lever study, seed 1 (stopped at 187-188 cycles)"),
+    "push_standard_levers": _LEVERS,
+    "push_standard_levers_moved": _LEVERS.showing(*_MOVED),
+    "push_standard_levers_indicators": IndicatorTable(
+        _LEVERS.roots, "the lever study's leading indicators and test success at equal env steps",
+        at=(100_000, 150_000, 200_000, 300_000, 400_000, 500_000), labels=_LEVERS.labels,
+    ),
     "push_standard_target60": Figure(("wall-alone",), "the 60-minute target: 3 seeds, each alone on the 2 cores"),
     "push_standard_sb3_peer": Figure(("wall-alone", "sb3"), "the recipe's 3 seeds against SB3 DDPG + HerReplayBuffer"),
     # FetchPush, interval goals
