@@ -126,7 +126,7 @@ _REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # preset=<Task>-referen
 _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings, the workers protocol (+ buffer feed)",
-    labels=("her-single", f"her-{_REFERENCE}", "her-workers8", "her-workers8-bufferfeed"),
+    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-workers8", "her-workers8-bufferfeed"),
     levels=(0.5, 0.8, 0.9),
 )
 _INTERVAL_REFERENCE = Figure(
