@@ -22,7 +22,7 @@ import argparse
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Optional, Sequence, Union
+from typing import ClassVar, Optional, Sequence, Union
 
 BENCHMARKS = Path(__file__).resolve().parent
 sys.path.insert(0, str(BENCHMARKS.parent))  # run as a script from anywhere: recipes/ is a package there
@@ -54,7 +54,7 @@ class Figure:
     #: the test-success rates the table gives cycles and env steps to
     levels: tuple[float, ...] = sweep.LEVELS
     #: what :meth:`draw` writes (RESULTS.md shows the first)
-    files: tuple[str, ...] = (".png", ".md")
+    files: ClassVar[tuple[str, ...]] = (".png", ".md")
 
     def showing(self, metric: str, what: str) -> "Figure":
         """The same runs through another ``metrics.csv`` column (e.g. a leading indicator)."""
@@ -76,7 +76,7 @@ class CurriculumFigure:
     run: str
     what: str
     #: what :meth:`draw` writes (RESULTS.md shows the first)
-    files: tuple[str, ...] = (".png", ".md")
+    files: ClassVar[tuple[str, ...]] = (".png", ".md")
 
     @property
     def roots(self) -> tuple[str, ...]:
@@ -108,7 +108,7 @@ class IndicatorTable:
     goals: Optional[tuple[str, ...]] = None
     window: int = 50_000
     #: what :meth:`draw` writes (RESULTS.md links the first)
-    files: tuple[str, ...] = (".md",)
+    files: ClassVar[tuple[str, ...]] = (".md",)
 
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.md``; returns the table."""

@@ -257,6 +257,15 @@ def _roots(root: Path | Sequence[Path]) -> list[Path]:
     return [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
 
 
+def _out_folder(roots: list[Path], out: Path | None, what: str) -> Path:
+    """``out``, or the root where there is only one (several roots need ``out`` for ``what``)."""
+    if out is not None:
+        return out
+    if len(roots) != 1:
+        raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for {what}.")
+    return roots[0]
+
+
 def select_runs(
     root: Path | Sequence[Path],
     *,
@@ -322,10 +331,7 @@ def aggregate(
     """
     levels = _check_levels(levels)
     roots = _roots(root)
-    if out is None:
-        if len(roots) != 1:
-            raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for the figure and the table.")
-        out = roots[0]
+    out = _out_folder(roots, out, "the figure and the table")
     runs = select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals)
     curves: dict[str, dict[str, list]] = {}
     steps: dict[str, dict[str, list]] = {}
@@ -476,10 +482,7 @@ def indicator_table(
     if not at or at[0] <= 0 or window <= 0 or len(set(at)) != len(at):
         raise ValueError(f"indicator steps must be distinct positive env-step counts and window positive; got {at}, {window}.")
     roots = _roots(root)
-    if out is None:
-        if len(roots) != 1:
-            raise ValueError(f"an indicator table of {len(roots)} roots needs `out`, the folder for it.")
-        out = roots[0]
+    out = _out_folder(roots, out, "the table")
     arms: dict[tuple[str, str], list[list[dict]]] = {}
     for run in select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals):
         rows = read_metrics(Path(run["out_dir"]))
