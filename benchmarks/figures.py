@@ -125,8 +125,9 @@ _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
 _REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # preset=<Task>-reference's protocol name
 _LEVERS = Figure(
     ("push-standard-levers",),
-    "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings, the workers protocol (+ buffer feed)",
-    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-workers8", "her-workers8-bufferfeed"),
+    "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
+    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-energy", "her-workers8",
+            "her-workers8-bufferfeed"),
     levels=(0.5, 0.8, 0.9),
 )
 _INTERVAL_REFERENCE = Figure(
