@@ -105,6 +105,21 @@ def _thousands(value: float, _position) -> str:
     return f"{value / 1e6:g}M" if abs(value) >= 1e6 else f"{value / 1e3:g}k" if value else "0"
 
 
+def seed_band(x: np.ndarray, data: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The points to draw one label's seeds at, and their mean and inter-quartile range there.
+
+    ``data`` is (seeds, cycles), NaN where a seed has no value (runs testing every k-th cycle).
+    The points are the cycles every seed has a value at: a seed testing every cycle beside one
+    testing every 5th would otherwise make the line zigzag between the mean of one seed and of
+    both. Where the seeds share no such cycle, every cycle any seed has a value at is drawn,
+    averaged over the seeds that have one; cycles without any value are left out, not drawn as gaps.
+    """
+    shared = ~np.isnan(data).any(0)
+    keep = shared if shared.any() else ~np.isnan(data).all(0)
+    x, data = x[keep], data[:, keep]
+    return x, np.nanmean(data, 0), np.nanpercentile(data, 25, 0), np.nanpercentile(data, 75, 0)
+
+
 def plot_success_bands(
     curves: Mapping[str, Mapping[str, Sequence[np.ndarray]]],
     path: Path,
@@ -129,12 +144,10 @@ def plot_success_bands(
         for label, runs in curves[panel].items():
             n = min(len(r) for r in runs)
             data = np.stack([np.asarray(r[:n], dtype=float) for r in runs])
-            # cycles without a value (runs testing every k-th cycle) are left out, not drawn as gaps
-            keep = ~np.isnan(data).all(0)
             x = np.asarray(steps[panel][label][:n], dtype=float) if steps is not None else np.arange(1, n + 1)
-            x, data = x[keep], data[:, keep]
-            ax.plot(x, np.nanmean(data, 0), label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
-            ax.fill_between(x, np.nanpercentile(data, 25, 0), np.nanpercentile(data, 75, 0), alpha=0.25)
+            x, mean, low, high = seed_band(x, data)
+            ax.plot(x, mean, label=f"{label} ({len(runs)} seed{'s' * (len(runs) != 1)})")
+            ax.fill_between(x, low, high, alpha=0.25)
         ax.set_title(panel)
         ax.set_xlabel("env steps" if steps is not None else "cycle")
         if steps is not None:
