@@ -122,7 +122,7 @@ _INTERVAL_CLIP = Figure(
     goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
-_REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # preset=<Task>-reference's protocol name
+_REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # the protocol name of preset=<Task> (the authors' settings)
 _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",

@@ -156,7 +156,8 @@ class Config:
         "uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
         choices=("uniform", "energy"),
     )
-    # The reference-faithful switches (the authors' HGG-based code does the second of each)
+    # The reference-faithful switches: the authors' HGG-based code does the second of each, and the
+    # single-worker Fetch task presets set it (AUTHORS_SETTINGS)
     normalizer_feed: str = setting(
         "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
         choices=("episode", "buffer"),
@@ -239,13 +240,26 @@ def setting_names() -> list[str]:
     return top + [f"herdt.{f.name}" for f in dataclasses.fields(HERDTConfig)]
 
 
-# Per-task protocol presets: the paper's cycle counts, and the goal distribution its
-# experiments use. ``demo`` is the README's quick start: a short HERDT run on FetchReach.
+# The settings of the authors' HGG-based code where they differ from Config's defaults (DESIGN
+# 4.8-4.9): energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per
+# episode, Xavier-uniform weights, the clip on the bootstrapped value. Every single-worker Fetch
+# task preset carries them, because under the paper's protocol they are what learns the object tasks
+# (benchmarks/RESULTS.md, the lever study: standard Push 0.9 at 132.5k / 135k env steps, where
+# Config's defaults are still at the base rate at 370k-425k; interval Push 0.9 on 3 seeds, where
+# the defaults stay at 0.0 for 80 cycles). Config's own defaults stay the plain ones because the
+# energy score assumes a goal in metres with a height axis, which a goal env in general has not.
+AUTHORS_SETTINGS: dict[str, Any] = {
+    "replay_priority": "energy", "normalizer_feed": "buffer", "init": "xavier", "clip_placement": "bootstrap",
+}
+
+# Per-task presets: the paper's protocol (its cycle counts and the goal distribution its
+# experiments use) with the authors' settings. ``demo`` is the README's quick start: a short
+# HERDT run on FetchReach, where every setting learns (within 1-2 cycles).
 PRESETS: dict[str, dict[str, Any]] = {
-    "FetchReach": {"task": "FetchReach", "cycles": 15},
-    "FetchPush": {"task": "FetchPush", "goal_distribution": "interval", "cycles": 80},
-    "FetchSlide": {"task": "FetchSlide", "goal_distribution": "interval", "cycles": 100},
-    "FetchPickAndPlace": {"task": "FetchPickAndPlace", "goal_distribution": "interval", "cycles": 100},
+    "FetchReach": {"task": "FetchReach", "cycles": 15, **AUTHORS_SETTINGS},
+    "FetchPush": {"task": "FetchPush", "goal_distribution": "interval", "cycles": 80, **AUTHORS_SETTINGS},
+    "FetchSlide": {"task": "FetchSlide", "goal_distribution": "interval", "cycles": 100, **AUTHORS_SETTINGS},
+    "FetchPickAndPlace": {"task": "FetchPickAndPlace", "goal_distribution": "interval", "cycles": 100, **AUTHORS_SETTINGS},
     "demo": {
         "task": "FetchReach",
         "algo": "herdt",
@@ -264,21 +278,17 @@ PRESETS: dict[str, dict[str, Any]] = {
 # gradients of WORKERS HER workers amounts to), one target update per round. The samples
 # per env step equal the single-worker protocol's (20 x 256 per episode); published
 # DDPG+HER curves on the object tasks come from 8-19 such workers. ``preset=FetchPush-workers``
-# is the task's preset under it, over a budget of ~500k env steps for Push.
+# is the task's preset under it, over a budget of ~500k env steps for Push, with the plain
+# settings: they are what it was measured with (standard Push 0.9 in 43 minutes, the buffer
+# feed alone no gain); the authors' settings under it are still being measured (RESULTS.md).
 WORKERS = 8
 _WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
 _WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
+_PLAIN_SETTINGS = {key: Config.__dataclass_fields__[key].default for key in AUTHORS_SETTINGS}
 PRESETS.update(
-    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles} for task, cycles in _WORKERS_CYCLES.items()}
+    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, **_PLAIN_SETTINGS, "cycles": cycles}
+     for task, cycles in _WORKERS_CYCLES.items()}
 )
-
-
-# The authors' code's settings where they differ from this recipe's defaults (DESIGN 4.8-4.9):
-# energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per episode,
-# Xavier-uniform weights, the clip on the bootstrapped value. ``preset=FetchPush-reference`` is
-# the paper's single-worker protocol with them (benchmarks/RESULTS.md: it learns interval Push).
-_REFERENCE_SWITCHES = {"replay_priority": "energy", "normalizer_feed": "buffer", "init": "xavier", "clip_placement": "bootstrap"}
-PRESETS.update({f"{task}-reference": {**PRESETS[task], **_REFERENCE_SWITCHES} for task in _WORKERS_CYCLES})
 
 
 # One home for the default run folder: default_out_dir and hydra's run dir are both this.
@@ -367,7 +377,8 @@ def _check_keys(overrides: Sequence[str]) -> None:
         hints = [f"{k!r} (did you mean {' or '.join(map(repr, close))}?)" if (close := difflib.get_close_matches(k, valid, 2))
                  else repr(k) for k in unknown]
         raise ValueError(f"unknown setting {', '.join(hints)}; valid settings: {', '.join(valid)}.")
-    presets = [a.split("=", 1)[1] for a in overrides if a.startswith("preset=")]
+    # a --multirun sweeps presets as it sweeps values: preset=FetchReach,FetchPush
+    presets = [p for a in overrides if a.startswith("preset=") for p in a.split("=", 1)[1].split(",")]
     unknown_presets = [p for p in presets if p not in PRESETS]
     if unknown_presets:
         raise ValueError(f"unknown preset {unknown_presets[0]!r}; choose one of {sorted(PRESETS)}.")

@@ -71,18 +71,67 @@ def test_job_folder_names_fit_a_folder_and_stay_stable_and_distinct():
     assert names[0] == job_dir_name(f"{fixed},seed=0")  # a resubmission finds the same folder
 
 
-def test_reference_presets_are_the_single_worker_protocol_with_the_authors_settings():
+def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
     from omegaconf import OmegaConf
 
     from recipes import sweep
+    from recipes.config import AUTHORS_SETTINGS, Config
 
+    switches = ("replay_priority", "normalizer_feed", "init", "clip_placement")
+    assert sorted(AUTHORS_SETTINGS) == sorted(switches)
     for task in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace"):
-        plain, reference = parse_config([f"preset={task}"]), parse_config([f"preset={task}-reference"])
-        assert (reference.task, reference.goal_distribution, reference.cycles, reference.num_envs) == (
-            plain.task, plain.goal_distribution, plain.cycles, 1)
-        assert (reference.replay_priority, reference.normalizer_feed, reference.init, reference.clip_placement) == (
-            "energy", "buffer", "xavier", "bootstrap")
-    settings = OmegaConf.structured(parse_config(["preset=FetchPush-reference", "algo=her"]))
+        preset = parse_config([f"preset={task}"])
+        assert (preset.task, preset.num_envs) == (task, 1)
+        assert tuple(getattr(preset, k) for k in switches) == ("energy", "buffer", "xavier", "bootstrap")
+    assert (parse_config(["preset=FetchPush"]).goal_distribution, parse_config(["preset=FetchPush"]).cycles) == ("interval", 80)
+    # the workers presets keep the plain settings they were measured with
+    workers = parse_config(["preset=FetchPush-workers"])
+    assert workers.num_envs == 8 and all(getattr(workers, k) == getattr(Config, k) for k in switches)
+    # without a preset a goal env gets Config's plain defaults, each of them the other choice
+    plain = parse_config(["task=FetchPush"])
+    assert all(getattr(plain, k) == getattr(Config, k) != AUTHORS_SETTINGS[k] for k in switches)
+    settings = OmegaConf.structured(parse_config(["preset=FetchPush", "algo=her"]))
     assert sweep.run_name(settings) == "FetchPush-interval-her-single-bufferfeed-xavier-bootclip-energy-seed0"
-    # the command line still has the last word
-    assert parse_config(["preset=FetchPush-reference", "normalizer_feed=episode"]).normalizer_feed == "episode"
+    # the command line still has the last word: the plain settings under the paper's protocol
+    plain_protocol = parse_config(["preset=FetchPush", *(f"{k}={getattr(Config, k)}" for k in switches)])
+    assert sweep.run_name(OmegaConf.structured(plain_protocol)) == "FetchPush-interval-her-single-seed0"
+
+
+def _documented_train_commands():
+    """Every ``python recipes/train.py ...`` in the README and benchmarks/RESULTS.md (code
+    blocks and inline code, continuation lines joined), as its list of arguments."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for doc in ("README.md", "benchmarks/RESULTS.md"):
+        text = (root / doc).read_text().replace("\\\n", " ")
+        for line in text.splitlines():
+            for command in re.findall(r"python recipes/train\.py ([^`#|]*)", line):
+                yield doc, command.strip(), shlex.split(command)
+
+
+def test_every_documented_train_command_parses():
+    # a renamed setting or a removed preset must not leave the commands a reader pastes broken
+    import re
+
+    from recipes.config import _check_keys
+
+    commands = list(_documented_train_commands())
+    assert len(commands) > 40
+    broken = []
+    for doc, command, args in commands:
+        if args[0] in ("-h", "--help"):
+            continue
+        # $COMMON: settings a shell variable of the block holds; [...]: optional settings
+        shared = any(a.startswith("$") for a in args)
+        args = [a.strip("[]") for a in args if not a.startswith(("$", "hydra/", "hydra.", "-m", "--multirun"))]
+        # a sweep (seed=0,1), a placeholder (collector=$c, seed=S, out_dir=...), shared settings or an
+        # optional extra's logger (not installed here): the keys and presets are checked
+        partial = shared or "--multirun" in command or any(re.search(r"=(.*[,$<]|S$|\.\.\.$)|^logger=(?!csv)", a) for a in args)
+        try:
+            _check_keys(args) if partial else parse_config(args)
+        except Exception as error:  # noqa: BLE001 - reported with the command below
+            broken.append(f"{doc}: `python recipes/train.py {command}`: {error}")
+    assert not broken, "\n".join(broken)

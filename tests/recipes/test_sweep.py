@@ -13,8 +13,11 @@ import yaml
 from omegaconf import OmegaConf
 
 from recipes import sweep
-from recipes.config import MAX_JOB_DIR_BYTES
+from recipes.config import AUTHORS_SETTINGS, MAX_JOB_DIR_BYTES, Config
 from tests.recipes.tiny_config import TINY, read_rows
+
+# the plain settings (Config's defaults) over a preset's authors' settings: a run named by its protocol alone
+PLAIN = [f"{key}={getattr(Config, key)}" for key in AUTHORS_SETTINGS]
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 # a Point2D run of a few seconds per job (the task's override as a sweep job sees it)
@@ -309,22 +312,24 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     from recipes.config import parse_config
 
     settings = lambda *overrides: OmegaConf.structured(parse_config(list(overrides)))
-    assert sweep.protocol_name(settings("preset=FetchPush")) == "single"
-    assert sweep.protocol_name(settings("preset=FetchPush-workers")) == "workers8"
+    assert sweep.protocol_name(settings("task=FetchPush")) == "single"
+    assert sweep.protocol_name(settings("preset=FetchPush", *PLAIN)) == "single"
+    assert sweep.protocol_name(settings("preset=FetchPush")) == "single-bufferfeed-xavier-bootclip-energy"
+    assert sweep.protocol_name(settings("preset=FetchPush-workers", *PLAIN)) == "workers8"
     levers = settings("preset=FetchPush-workers", "normalizer_feed=buffer", "init=xavier", "clip_placement=bootstrap",
                       "replay_priority=energy", "seed=2", "goal_distribution=standard")
     assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
-    assert sweep.run_name(settings("preset=FetchPush-workers", "normalizer_clip=100")) == (
+    assert sweep.run_name(settings("preset=FetchPush-workers", *PLAIN, "normalizer_clip=100")) == (
         "FetchPush-interval-her-workers8-clip100-seed0"
     )
-    assert sweep.protocol_name(settings("preset=FetchPush-workers", "normalizer_clip=5")) == "workers8"
+    assert sweep.protocol_name(settings("preset=FetchPush-workers", *PLAIN, "normalizer_clip=5")) == "workers8"
 
 
 def test_herdt_variants_are_published_under_folders_of_their_own():
     from recipes.config import parse_config
 
     def name(*overrides):
-        cfg = OmegaConf.structured(parse_config(["preset=FetchPush-workers", "goal_distribution=interval", *overrides]))
+        cfg = OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=interval", *overrides]))
         return sweep.run_name(cfg)
 
     assert name("algo=herdt") == "FetchPush-interval-herdt-workers8-seed0"
@@ -441,7 +446,7 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
               "n_sampled_goal": 4, "action_noise": 0.2, "versions": {"torch": "2"}}
     for name, settings in {
         "sb3": bench.sweep_config(args, config),
-        "her": OmegaConf.to_container(OmegaConf.structured(parse_config(["preset=FetchPush-workers", "goal_distribution=standard"]))),
+        "her": OmegaConf.to_container(OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=standard"]))),
     }.items():
         (tmp_path / name).mkdir(exist_ok=True)
         (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(settings))

@@ -276,7 +276,7 @@ def test_workers_presets_scale_the_batch_with_the_episodes_per_round():
     cfg = parse_config(["preset=FetchPush-workers"])
     assert (cfg.task, cfg.goal_distribution) == ("FetchPush", "interval")
     assert cfg.batch_size == cfg.num_envs * 256 and cfg.episodes_per_cycle % cfg.num_envs == 0
-    # the paper's single-worker protocol stays the task's plain preset
+    # the paper's single-worker protocol stays the task's own preset
     assert parse_config(["preset=FetchPush"]).num_envs == 1
 
 
