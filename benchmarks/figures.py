@@ -126,8 +126,8 @@ _REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # the protocol name of 
 _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
-    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-energy", "her-workers8",
-            "her-workers8-bufferfeed"),
+    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
+            "her-workers8", "her-workers8-bufferfeed"),
     levels=(0.5, 0.8, 0.9),
 )
 _INTERVAL_REFERENCE = Figure(
