@@ -128,7 +128,7 @@ _LEVERS = Figure(
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
     labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
             "her-single-bufferfeed",
-            "her-workers8", "her-workers8-bufferfeed"),
+            "her-workers8", "her-workers8-bufferfeed", "her-workers8-bufferfeed-xavier-bootclip-energy"),
     levels=(0.5, 0.8, 0.9),
 )
 _INTERVAL_REFERENCE = Figure(

@@ -156,8 +156,8 @@ class Config:
         "uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
         choices=("uniform", "energy"),
     )
-    # The reference-faithful switches: the authors' HGG-based code does the second of each, and the
-    # single-worker Fetch task presets set it (AUTHORS_SETTINGS)
+    # The reference-faithful switches: the authors' HGG-based code does the second of each, and every
+    # Fetch task preset sets it (AUTHORS_SETTINGS)
     normalizer_feed: str = setting(
         "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
         choices=("episode", "buffer"),
@@ -242,8 +242,8 @@ def setting_names() -> list[str]:
 
 # The settings of the authors' HGG-based code where they differ from Config's defaults (DESIGN
 # 4.8-4.9): energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per
-# episode, Xavier-uniform weights, the clip on the bootstrapped value. Every single-worker Fetch
-# task preset carries them, because under the paper's protocol they are what learns the object tasks
+# episode, Xavier-uniform weights, the clip on the bootstrapped value. Every Fetch task preset
+# carries them, because under the paper's protocol they are what learns the object tasks
 # (benchmarks/RESULTS.md, the lever study: standard Push 0.9 at 132.5k / 135k env steps, where
 # Config's defaults are still at the base rate at 370k-425k; interval Push 0.9 on 3 seeds, where
 # the defaults stay at 0.0 for 80 cycles). Config's own defaults stay the plain ones because the
@@ -278,16 +278,14 @@ PRESETS: dict[str, dict[str, Any]] = {
 # gradients of WORKERS HER workers amounts to), one target update per round. The samples
 # per env step equal the single-worker protocol's (20 x 256 per episode); published
 # DDPG+HER curves on the object tasks come from 8-19 such workers. ``preset=FetchPush-workers``
-# is the task's preset under it, over a budget of ~500k env steps for Push, with the plain
-# settings: they are what it was measured with (standard Push 0.9 in 43 minutes, the buffer
-# feed alone no gain); the authors' settings under it are still being measured (RESULTS.md).
+# is the task's preset under it, over a budget of ~500k env steps for Push, with the authors'
+# settings as every task preset (under it too they learn standard Push sooner than the plain
+# settings: 0.9 at 322k env steps against 456k-464k, RESULTS.md, the lever study).
 WORKERS = 8
 _WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
 _WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
-_PLAIN_SETTINGS = {key: Config.__dataclass_fields__[key].default for key in AUTHORS_SETTINGS}
 PRESETS.update(
-    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, **_PLAIN_SETTINGS, "cycles": cycles}
-     for task, cycles in _WORKERS_CYCLES.items()}
+    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles} for task, cycles in _WORKERS_CYCLES.items()}
 )
 
 

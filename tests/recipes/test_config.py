@@ -84,9 +84,9 @@ def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
         assert (preset.task, preset.num_envs) == (task, 1)
         assert tuple(getattr(preset, k) for k in switches) == ("energy", "buffer", "xavier", "bootstrap")
     assert (parse_config(["preset=FetchPush"]).goal_distribution, parse_config(["preset=FetchPush"]).cycles) == ("interval", 80)
-    # the workers presets keep the plain settings they were measured with
+    # the workers protocol's presets carry them too
     workers = parse_config(["preset=FetchPush-workers"])
-    assert workers.num_envs == 8 and all(getattr(workers, k) == getattr(Config, k) for k in switches)
+    assert workers.num_envs == 8 and all(getattr(workers, k) == AUTHORS_SETTINGS[k] for k in switches)
     # without a preset a goal env gets Config's plain defaults, each of them the other choice
     plain = parse_config(["task=FetchPush"])
     assert all(getattr(plain, k) == getattr(Config, k) != AUTHORS_SETTINGS[k] for k in switches)
