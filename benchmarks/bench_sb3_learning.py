@@ -1,10 +1,10 @@
 """Learning curve of stable-baselines3 DDPG + ``HerReplayBuffer`` under the workers protocol.
 
 The peer of the workers protocol with the plain settings in the lever study
-(benchmarks/RESULTS.md): the same task and goals, the same number of envs played side by side (``--n-envs``, 8), the same
-samples per env step (after every round of one episode per env, ``--gradient-steps`` 20
-updates of batch ``--batch-size`` 2048 = 8 x 256, i.e. 102 samples per env step), 3 x 256
-ReLU actor and critic, Adam 1e-3, gamma 0.98, ``future`` relabelling with 80 % relabelled
+(benchmarks/RESULTS.md): the same task and goals, the same number of envs played side by side
+(``--n-envs``, 8), the same samples per env step (after every round of one episode per env,
+``--gradient-steps`` 20 updates of batch ``--batch-size`` 2048 = 8 x 256, i.e. 102 samples per
+env step), 3 x 256 ReLU actor and critic, Adam 1e-3, gamma 0.98, ``future`` relabelling with 80 % relabelled
 (``n_sampled_goal=4``), Gaussian action noise 0.2, 10k random warm-up steps, 1M replay.
 What is SB3's own, as a user runs it: its target update (``tau=0.05`` after every gradient
 step, where the recipe updates once per round with polyak 0.95), no observation

@@ -75,7 +75,7 @@ def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
     from omegaconf import OmegaConf
 
     from recipes import sweep
-    from recipes.config import AUTHORS_SETTINGS, Config
+    from recipes.config import AUTHORS_SETTINGS
 
     switches = ("replay_priority", "normalizer_feed", "init", "clip_placement")
     assert sorted(AUTHORS_SETTINGS) == sorted(switches)
@@ -93,7 +93,9 @@ def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
     settings = OmegaConf.structured(parse_config(["preset=FetchPush", "algo=her"]))
     assert sweep.run_name(settings) == "FetchPush-interval-her-single-bufferfeed-xavier-bootclip-energy-seed0"
     # the command line still has the last word: the plain settings under the paper's protocol
-    plain_protocol = parse_config(["preset=FetchPush", *(f"{k}={getattr(Config, k)}" for k in switches)])
+    from tests.recipes.tiny_config import PLAIN
+
+    plain_protocol = parse_config(["preset=FetchPush", *PLAIN])
     assert sweep.run_name(OmegaConf.structured(plain_protocol)) == "FetchPush-interval-her-single-seed0"
 
 
@@ -122,7 +124,7 @@ def test_every_documented_train_command_parses():
     assert len(commands) > 40
     broken = []
     for doc, command, args in commands:
-        if args[0] in ("-h", "--help"):
+        if args[:1] in (["-h"], ["--help"]):
             continue
         # $COMMON: settings a shell variable of the block holds; [...]: optional settings
         shared = any(a.startswith("$") for a in args)

@@ -13,11 +13,8 @@ import yaml
 from omegaconf import OmegaConf
 
 from recipes import sweep
-from recipes.config import AUTHORS_SETTINGS, MAX_JOB_DIR_BYTES, Config
-from tests.recipes.tiny_config import TINY, read_rows
-
-# the plain settings (Config's defaults) over a preset's authors' settings: a run named by its protocol alone
-PLAIN = [f"{key}={getattr(Config, key)}" for key in AUTHORS_SETTINGS]
+from recipes.config import MAX_JOB_DIR_BYTES
+from tests.recipes.tiny_config import PLAIN, TINY, read_rows
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 # a Point2D run of a few seconds per job (the task's override as a sweep job sees it)

@@ -1,8 +1,14 @@
 """Tiny recipe runs for the tests: the budget (seconds per run, every component exercised), a
-helper that trains one into a folder and one that reads its metrics back."""
+helper that trains one into a folder and one that reads its metrics back; and the overrides
+that put the plain settings back under a task preset."""
 from __future__ import annotations
 
 import csv
+
+from recipes.config import AUTHORS_SETTINGS, Config
+
+# the plain settings (Config's defaults) over a preset's authors' settings: a run named by its protocol alone
+PLAIN = [f"{key}={getattr(Config, key)}" for key in AUTHORS_SETTINGS]
 
 TINY = [
     "cycles=2",
