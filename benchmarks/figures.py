@@ -122,11 +122,11 @@ _INTERVAL_CLIP = Figure(
     goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
-_REFERENCE = "single-bufferfeed-xavier-bootclip-energy"  # the protocol name of preset=<Task> (the authors' settings)
+_AUTHORS = "single-bufferfeed-xavier-bootclip-energy"  # the protocol name of preset=<Task> (the authors' settings)
 _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
-    labels=("her-single", f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
+    labels=("her-single", f"her-{_AUTHORS}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
             "her-single-bufferfeed",
             "her-workers8", "her-workers8-bufferfeed", "her-workers8-bufferfeed-xavier-bootclip-energy"),
     levels=(0.5, 0.8, 0.9),
@@ -134,24 +134,24 @@ _LEVERS = Figure(
 _INTERVAL_REFERENCE = Figure(
     ("push-interval-reference", "push-interval-levers"),
     "HER, interval goals: the single-worker protocol with the authors' settings against the workers protocol at clip 100",
-    goals=("interval",), labels=("her-workers8-clip100", f"her-{_REFERENCE}"),
+    goals=("interval",), labels=("her-workers8-clip100", f"her-{_AUTHORS}"),
 )
 
 _PUSH_REFERENCE = Figure(
     ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     levels=(0.5, 0.8, 0.9),  # both plateau at ~0.75-0.9 on 100 episodes: the first 0.9 is a touch of the line
 )
 
 _SLIDE_REFERENCE = Figure(
     ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     levels=(0.2, 0.3, 0.5),  # neither gets near 0.9 in the preset's 100 cycles
 )
 
 _PNP_REFERENCE = Figure(
     ("pnp-interval-reference",), "FetchPickAndPlace, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-    labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+    labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
 )
 
 FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
@@ -177,7 +177,7 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
     "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     "push_interval_reference_switches": Figure(
         ("push-interval-reference",), "HER, interval goals, single worker, seed 0: the authors' four settings against some of them",
-        seeds=(0,), labels=(f"her-{_REFERENCE}", "her-single-bufferfeed-energy", "her-single-xavier-bootclip-energy",
+        seeds=(0,), labels=(f"her-{_AUTHORS}", "her-single-bufferfeed-energy", "her-single-xavier-bootclip-energy",
                            "her-single-bufferfeed"),
     ),
     # HER vs HERDT under the reference protocol (#12)
@@ -189,18 +189,18 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
     "push_interval_reference_feedback": Figure(
         ("push-interval-reference", "push-interval-reference-feedback"),
         "Fig. 8 analogue: HERDT with and without the feedback (Eq. 7), against HER, the authors' settings",
-        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE},herdt.feedback=True", f"herdt-{_REFERENCE},herdt.feedback=False"),
+        labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS},herdt.feedback=True", f"herdt-{_AUTHORS},herdt.feedback=False"),
     ),
     "push_interval_reference_n": Figure(
         ("push-interval-reference", "push-interval-reference-n"),
         "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings", seeds=(0, 1),
-        labels=(f"her-{_REFERENCE}", *(f"herdt-{_REFERENCE},herdt.n_recursive={n}" for n in (1, 2, 3))),
+        labels=(f"her-{_AUTHORS}", *(f"herdt-{_AUTHORS},herdt.n_recursive={n}" for n in (1, 2, 3))),
     ),
     "curriculum_push_interval_reference_nofeedback_seed0": CurriculumFigure(
-        f"push-interval-reference-feedback/FetchPush-interval-herdt,feedback=False-{_REFERENCE}-seed0",
+        f"push-interval-reference-feedback/FetchPush-interval-herdt,feedback=False-{_AUTHORS}-seed0",
         "FetchPush interval, HERDT without feedback (the authors' code's pace), the authors' settings, seed 0"),
     "curriculum_push_interval_reference_seed0": CurriculumFigure(
-        f"push-interval-reference/FetchPush-interval-herdt-{_REFERENCE}-seed0",
+        f"push-interval-reference/FetchPush-interval-herdt-{_AUTHORS}-seed0",
         "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     "slide_interval_reference_her_vs_herdt": _SLIDE_REFERENCE,
     "slide_interval_reference_her_vs_herdt_retest": replace(
@@ -209,21 +209,21 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
     ),
     "reach_interval_reference_her_vs_herdt": Figure(
         ("reach-interval-reference",), "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
-        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+        labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     ),
     "pnp_interval_reference_her_vs_herdt": _PNP_REFERENCE,
     "pnp_interval_reference_towards": _PNP_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
     "curriculum_pnp_interval_reference_seed0": CurriculumFigure(
-        f"pnp-interval-reference/FetchPickAndPlace-interval-herdt-{_REFERENCE}-seed0",
+        f"pnp-interval-reference/FetchPickAndPlace-interval-herdt-{_AUTHORS}-seed0",
         "FetchPickAndPlace interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     # Fig. 6 analogue: every task run under the authors' settings, a panel per task
     "fig6_reference": Figure(
         ("reach-interval-reference", "push-interval-reference", "slide-interval-reference", "pnp-interval-reference"),
         "Fig. 6 analogue: HER vs HERDT under the authors' settings, interval goals, a panel per task",
-        labels=(f"her-{_REFERENCE}", f"herdt-{_REFERENCE}"),
+        labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     ),
     "curriculum_slide_interval_reference_seed0": CurriculumFigure(
-        f"slide-interval-reference/FetchSlide-interval-herdt-{_REFERENCE}-seed0",
+        f"slide-interval-reference/FetchSlide-interval-herdt-{_AUTHORS}-seed0",
         "FetchSlide interval, HERDT (recipe defaults), the authors' settings, seed 0"),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
