@@ -127,7 +127,7 @@ _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
     labels=("her-single", f"her-{_AUTHORS}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
-            "her-single-bufferfeed",
+            "her-single-bufferfeed", "her-single-bootclip",
             "her-workers8", "her-workers8-bufferfeed", "her-workers8-bufferfeed-xavier-bootclip-energy"),
     levels=(0.5, 0.8, 0.9),
 )
