@@ -162,7 +162,11 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
         _LEVERS.roots, "the lever study's leading indicators and test success at equal env steps",
         at=(100_000, 150_000, 200_000, 300_000, 400_000, 500_000), labels=_LEVERS.labels,
     ),
-    "push_standard_target60": Figure(("wall-alone",), "the 60-minute target: 3 seeds, each alone on the 2 cores"),
+    "push_standard_target60": Figure(
+        ("wall-alone", "wall-alone-single"),
+        "the 60-minute target: 3 seeds per protocol, each alone on the 2 cores (the workers protocol, and the single worker "
+        "with the authors' settings collecting in its own process)",
+    ),
     "push_standard_sb3_peer": Figure(("wall-alone", "sb3"), "the recipe's 3 seeds against SB3 DDPG + HerReplayBuffer"),
     # FetchPush, interval goals
     "push_interval_workers": _INTERVAL_WORKERS,
