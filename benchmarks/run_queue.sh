@@ -11,8 +11,10 @@
 # `timeout -s TERM <timeout_s> python recipes/train.py <args> progress=false resume=auto`,
 # its output appended to <log name>.log in $RUN_QUEUE_LOGS (default benchmarks/runs/logs),
 # and its start and end (with the exit status: 124 when the limit stopped it) logged in
-# QUEUE_FILE.done. The runner stops when the queue holds no job. $PYTHON picks the
-# interpreter (default: the repository's .venv).
+# QUEUE_FILE.done. A line whose arguments start with a script of the repository
+# ("<timeout_s> <log name> recipes/retest.py RUN_DIR --rollouts 100") runs that script with
+# its own arguments instead, so a run's retest can follow it in the queue. The runner stops
+# when the queue holds no job. $PYTHON picks the interpreter (default: the repository's .venv).
 set -uo pipefail
 queue=$(realpath "$1")
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -31,8 +33,12 @@ while true; do
   [ -z "$job" ] && break
   read -r limit log args <<< "$job"
   echo "$(date -Is) start $job" >> "$queue.done"
-  (cd "$root" && timeout -s TERM "$limit" "$python" recipes/train.py $args progress=false resume=auto \
-    >> "$logs/$log.log" 2>&1)
+  if [[ "${args%% *}" == *.py ]]; then
+    command=($args)
+  else
+    command=(recipes/train.py $args progress=false resume=auto)
+  fi
+  (cd "$root" && timeout -s TERM "$limit" "$python" "${command[@]}" >> "$logs/$log.log" 2>&1)
   rc=$?
   echo "$(date -Is) end rc=$rc $log" >> "$queue.done"
 done
