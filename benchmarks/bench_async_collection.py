@@ -34,7 +34,8 @@ import torch
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.train import make_update, make_worker_env, store  # noqa: E402
+from recipes.collectors import make_worker_env  # noqa: E402
+from recipes.utils import make_update, store  # noqa: E402
 from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
 from torchrl_herdt.envs.tasks import get_task  # noqa: E402
 from torchrl_herdt.goals import SparseGoalReward  # noqa: E402

@@ -9,7 +9,7 @@ reports medians over blocks and the torchrl/plain ratio.
 
 Usage::
 
-    python benchmarks/bench_ddpg_update.py --threads 1 2 --out /tmp/ddpg.md   # then paste into RESULTS.md
+    python benchmarks/bench_ddpg_update.py --threads 1 2 --out /tmp/ddpg.md   # then paste into benchmarks/studies/performance.md
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Learning curve of stable-baselines3 DDPG + ``HerReplayBuffer`` under the workers protocol.
 
 The peer of the workers protocol with the plain settings in the lever study
-(benchmarks/RESULTS.md): the same task and goals, the same number of envs played side by side
+(benchmarks/studies/sixty-minute-target.md): the same task and goals, the same number of envs played side by side
 (``--n-envs``, 8), the same samples per env step (after every round of one episode per env,
 ``--gradient-steps`` 20 updates of batch ``--batch-size`` 2048 = 8 x 256, i.e. 102 samples per
 env step), 3 x 256 ReLU actor and critic, Adam 1e-3, gamma 0.98, ``future`` relabelling with 80 % relabelled

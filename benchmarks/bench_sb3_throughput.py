@@ -33,7 +33,7 @@ collection and updates.
 
 Usage::
 
-    python benchmarks/bench_sb3_throughput.py                 # 2 pairs of 25-episode cycles; prints the Markdown for RESULTS.md
+    python benchmarks/bench_sb3_throughput.py                 # 2 pairs of 25-episode cycles; prints the Markdown for benchmarks/studies/performance.md
     python benchmarks/bench_sb3_throughput.py --repeats 3 --no-write
     python benchmarks/bench_sb3_throughput.py --collection async          # collection beside the updates
     python benchmarks/bench_sb3_throughput.py --envs 8 --episodes 48      # the workers protocol, n_envs=8
@@ -202,7 +202,7 @@ def run_worker(python: str, side: str, args: argparse.Namespace) -> dict:
     proc = subprocess.run(worker_cmd(python, side, args), cwd=ROOT, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{side} worker failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")
-    lines = [l for l in proc.stdout.splitlines() if l.startswith(RESULT_TAG)]
+    lines = [line for line in proc.stdout.splitlines() if line.startswith(RESULT_TAG)]
     if not lines:
         raise RuntimeError(f"{side} worker printed no result:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
     result = json.loads(lines[-1][len(RESULT_TAG):])
@@ -326,7 +326,7 @@ def main() -> None:
                         help="ours only: async plays the next round in its own process while the learner updates; "
                              "several values run one 'ours' side each, interleaved with SB3")
     parser.add_argument("--sb3-python", default=sys.executable, help="interpreter for the SB3 side")
-    parser.add_argument("--out", default="/tmp/results_sb3.md", help="where the Markdown report goes (paste it into RESULTS.md)")
+    parser.add_argument("--out", default="/tmp/results_sb3.md", help="where the Markdown report goes (paste it into benchmarks/studies/performance.md)")
     parser.add_argument("--no-write", action="store_true", help="print the table only")
     parser.add_argument("--worker", choices=("ours", "sb3"), help=argparse.SUPPRESS)
     args = parser.parse_args()

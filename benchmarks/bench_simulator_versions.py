@@ -3,7 +3,7 @@
 The authors ran FetchPush-v1 on MuJoCo 2.1 (mujoco-py); this package runs ``FetchPush-v4`` on
 the ``mujoco`` bindings, and gymnasium-robotics 1.4.2 accepts both the 2.3 and the 3.x
 series. Run this script once per installed version (one virtual environment each, see
-``benchmarks/RESULTS.md``) and compare what it prints:
+``benchmarks/studies/object-task-levers.md``) and compare what it prints:
 
 - **scripted push**: a feedback controller (go behind the object on the line to the goal,
   lower to the object's height, push along the line, re-aimed every step) on ``--episodes``

@@ -22,7 +22,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.train import TEST_BATCH  # noqa: E402
+from recipes.utils import TEST_BATCH  # noqa: E402
 from torchrl_herdt.envs.tasks import get_task  # noqa: E402
 from torchrl_herdt.evaluation import success_rate  # noqa: E402
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic  # noqa: E402

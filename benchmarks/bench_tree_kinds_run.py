@@ -29,7 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from recipes.config import parse_config  # noqa: E402
-from recipes.sweep import read_metrics  # noqa: E402
+from recipes.run_folder import read_metrics  # noqa: E402
 from recipes.train import train  # noqa: E402
 
 KINDS = ("per_pair", "goal_conditioned")

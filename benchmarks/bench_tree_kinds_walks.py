@@ -24,7 +24,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from recipes.config import parse_config  # noqa: E402
-from recipes.train import run_warmup  # noqa: E402
+from recipes.utils import run_warmup  # noqa: E402
 from torchrl_herdt.modules.tree_policy import TreePolicy  # noqa: E402
 
 KINDS = ("per_pair", "goal_conditioned")

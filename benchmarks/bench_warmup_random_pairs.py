@@ -18,7 +18,7 @@ with no further evolution, on the held-out pairs of ``--pairs-seed``.
 Columns: share of trees whose deterministic walk reaches the target, mean walk length over the
 Manhattan distance (trees that reach), wall time for all pairs (one process; numba with
 ``NUMBA_NUM_THREADS`` threads, set it to 1 for the one-core figure), the most generations a
-pair ran. Prints the Markdown table for benchmarks/RESULTS.md.
+pair ran. Prints the Markdown table for benchmarks/studies/warm-up.md.
 
 Usage::
 

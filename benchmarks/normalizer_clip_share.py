@@ -6,7 +6,7 @@ held at the start of chosen cycles (a :class:`~torchrl_herdt.modules.normalizer.
 fed every observation stored so far, as the recipe's is, with its floor on the scale), and the
 share of the next cycle's transitions whose object position (observation entries 3-5 of a
 Fetch task) lies more than ``--clip`` such standard deviations from the mean, i.e. reads as the
-clip's bound. Benchmarks/RESULTS.md, "the normaliser's clip is the lever", uses it to show that
+clip's bound. benchmarks/studies/interval-push-levers.md uses it to show that
 the clip binds on interval goals (a fixed object start: the scale stays at its floor) and not
 on standard goals (a random start: the scale is ~0.10 m from the warm-up on).
 
@@ -24,7 +24,7 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere: recipes/ is a package there
 
-from recipes.analyse_replay import saved_transitions  # noqa: E402
+from recipes.run_folder import saved_transitions  # noqa: E402
 from torchrl_herdt.envs.tasks import get_task  # noqa: E402
 from torchrl_herdt.modules.normalizer import RunningNormalizer  # noqa: E402
 

@@ -20,27 +20,16 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
-from tensordict import TensorDict
 
-from torchrl_herdt.goals import MOVED_DISTANCE, episode_progress
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-
-def saved_transitions(run_dir: Path) -> TensorDict:
-    """Every transition of a run's last saved replay buffer, in the order they were stored
-    (memory-mapped); an error if there is none or if it wrapped (its first cycles are gone)."""
-    dumps = sorted(Path(run_dir).glob("replay_buffer-*"))
-    if not dumps:
-        raise FileNotFoundError(f"{run_dir} holds no replay_buffer-NNNNN folder (was checkpoint_buffer off?).")
-    written = json.loads((dumps[-1] / "writer" / "metadata.json").read_text())["write_count"]
-    td = TensorDict.load_memmap(dumps[-1] / "storage")
-    if written > td.shape[0]:
-        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone.")
-    return td[:written]
+from recipes.run_folder import CONFIG_FILE, read_config, saved_transitions  # noqa: E402
+from torchrl_herdt.goals import MOVED_DISTANCE, episode_progress  # noqa: E402
 
 
 def episode_table(
@@ -53,10 +42,9 @@ def episode_table(
     run_dir = Path(run_dir)
     td = saved_transitions(run_dir)
     if warmup_steps is None or episodes_per_cycle is None:
-        config_file = run_dir / "config.yaml"
-        if not config_file.is_file():
-            raise FileNotFoundError(f"{run_dir} has no config.yaml: pass warmup_steps and episodes_per_cycle.")
-        config = OmegaConf.load(config_file)
+        if not (run_dir / CONFIG_FILE).is_file():
+            raise FileNotFoundError(f"{run_dir} has no {CONFIG_FILE}: pass warmup_steps and episodes_per_cycle.")
+        config = read_config(run_dir)
         warmup_steps = config.warmup_steps if warmup_steps is None else warmup_steps
         episodes_per_cycle = config.episodes_per_cycle if episodes_per_cycle is None else episodes_per_cycle
     written = td.shape[0]

@@ -7,11 +7,12 @@ entry applied over the defaults), then the command line's overrides, so a mistyp
 value of the wrong type fails before anything runs. ``--multirun`` sweeps go through hydra's
 launchers (local, joblib, submitit for SLURM, Ray); each job's run folder is
 ``<hydra.sweep.dir>/<its overrides>``, stable across resubmissions, and ``resume=auto``
-continues the jobs that left a checkpoint (README, "Running at scale").
+continues the jobs that left a checkpoint (docs/running-at-scale.md).
 
 What is kept of our own, because hydra does not do it: one line naming the bad setting (with
-a "did you mean") before seconds of imports, ``--help`` listing every setting with its
-choices, and :func:`parse_config`, the same composition for programmatic callers (the tests).
+a "did you mean"; the command line's checks of its task and run folder are
+:mod:`recipes.command_line`'s), ``--help`` listing every setting with its choices, and
+:func:`parse_config`, the same composition for programmatic callers (the tests).
 """
 from __future__ import annotations
 
@@ -19,8 +20,9 @@ import dataclasses
 import difflib
 import hashlib
 import importlib.util
-import sys
 import json
+import sys
+import typing
 from dataclasses import dataclass, field
 from typing import Any, NoReturn, Optional, Sequence
 
@@ -57,7 +59,7 @@ class HERDTConfig:
     grid_cells: int = setting(20, "cells per axis of a fit grid")
     grid_padding: float = setting(0.1, "a fit grid's margin, as a share of the start/target box")
     # -||s - g|| is what the authors' code uses without obstacles; it evolves trees that
-    # reach far more targets than Eq. 5 (benchmarks/RESULTS.md, warm-up quality)
+    # reach far more targets than Eq. 5 (benchmarks/studies/warm-up.md)
     grid_reward: str = setting(
         "negative_distance", "grid reward during evolution: -||s - g|| or Eq. 5",
         choices=("negative_distance", "inverse_distance"),
@@ -76,7 +78,7 @@ class HERDTConfig:
         choices=("per_pair", "goal_conditioned"),
     )
     population: int = setting(50, "grammatical-evolution population per track")
-    # beyond the paper (all random, stop at the maximum return): measured in benchmarks/RESULTS.md
+    # beyond the paper (all random, stop at the maximum return): measured in benchmarks/studies/warm-up.md
     bracket_share: float = setting(0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)")
     early_stop: str = setting(
         "shortest", "a track's evolution stops once a tree walks a shortest path (shortest) or attains the maximum return (greedy)",
@@ -169,7 +171,7 @@ class Config:
         "target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)", choices=("target", "bootstrap")
     )
     # 5 hides every push beyond ~5 cm while the object's scale is at its floor: interval FetchPush
-    # learns only at 100 (benchmarks/RESULTS.md, "the normaliser's clip is the lever")
+    # learns only at 100 (benchmarks/studies/interval-push-levers.md)
     normalizer_clip: float = setting(
         5.0, "clip range of the normalised observations and goals, in running standard deviations (the HER paper's 5)"
     )
@@ -187,8 +189,9 @@ class Config:
         choices=("inductor", "aot_eager"),
     )
     logger: str = setting(
-        "csv", "where the metrics rows go besides metrics.csv: nowhere else (csv), tensorboard or wandb (pip install "
-        "'torchrl_herdt[tensorboard]' / '[wandb]'; WANDB_MODE=offline needs no account)", choices=("csv", "tensorboard", "wandb"),
+        "none", "TorchRL's logger the metrics rows also go to (metrics.csv is always written): none, csv (TorchRL's "
+        "CSVLogger, a file per metric under logs/), tensorboard or wandb (pip install 'torchrl_herdt[tensorboard]' / "
+        "'[wandb]'; WANDB_MODE=offline needs no account)", choices=("none", "csv", "tensorboard", "wandb"),
     )
     wandb_project: str = setting("torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)")
     out_dir: Optional[str] = setting(
@@ -244,7 +247,7 @@ def setting_names() -> list[str]:
 # 4.8-4.9): energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per
 # episode, Xavier-uniform weights, the clip on the bootstrapped value. Every Fetch task preset
 # carries them, because under the paper's protocol they are what learns the object tasks
-# (benchmarks/RESULTS.md, the lever study: standard Push 0.9 at 132.5k / 135k env steps, where
+# (benchmarks/studies/object-task-levers.md: standard Push 0.9 at 132.5k / 135k env steps, where
 # Config's defaults are still at the base rate at 370k-425k; interval Push 0.9 on 3 seeds, where
 # the defaults stay at 0.0 for 80 cycles). Config's own defaults stay the plain ones because the
 # energy score assumes a goal in metres with a height axis, which a goal env in general has not.
@@ -280,7 +283,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 # DDPG+HER curves on the object tasks come from 8-19 such workers. ``preset=FetchPush-workers``
 # is the task's preset under it, over a budget of ~500k env steps for Push, with the authors'
 # settings as every task preset (under it too they learn standard Push sooner than the plain
-# settings: 0.9 at 322k env steps against 456k-464k, RESULTS.md, the lever study).
+# settings: 0.9 at 322k env steps against 456k-464k, benchmarks/studies/object-task-levers.md).
 WORKERS = 8
 _WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
 _WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
@@ -296,9 +299,6 @@ SWEEP_DIR = "runs/multirun"
 #: the name of the composed config in hydra's config store (``@hydra.main(config_name=...)``)
 HYDRA_CONFIG_NAME = "train"
 # hydra's command-line flags that take a value (``--cfg job``), and those that do not
-_HYDRA_FLAGS_WITH_VALUE = ("--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn",
-                           "--config-dir", "-cd", "--experimental-rerun")
-_HYDRA_FLAGS = ("-m", "--multirun", "--hydra-help", "--info", "-i", "--resolve", "--shell-completion", "-sc", "--version")
 
 
 #: A folder name's limit on the common filesystems is 255 bytes; a job's name longer than this
@@ -363,6 +363,47 @@ def register_hydra_configs() -> None:
     )
 
 
+def _setting_helps() -> dict[str, str]:
+    """Every setting's one-line description, by its dotted name."""
+    helps = {f.name: f.metadata.get("help", "") for f in dataclasses.fields(Config) if f.name != "herdt"}
+    helps.update({f"herdt.{f.name}": f.metadata.get("help", "") for f in dataclasses.fields(HERDTConfig)})
+    return helps
+
+
+def closest_settings(key: str, *, limit: int = 4) -> list[str]:
+    """The settings a mistyped ``key`` most likely means, best first: names that contain it or
+    that it contains (``population`` -> ``herdt.population``, ``max_cycles`` -> ``cycles``),
+    similar names (``cycels`` -> ``cycles``), then settings whose description says it
+    (``learning_rate`` -> ``lr_actor``, ``lr_critic``: "actor Adam learning rate").
+
+    Examples:
+        >>> closest_settings("learning_rate")
+        ['lr_actor', 'lr_critic']
+        >>> closest_settings("cycels")
+        ['cycles']
+    """
+    import re
+
+    helps = _setting_helps()
+    leaf = key.rpartition(".")[2]
+    leaves = {name: name.rpartition(".")[2] for name in helps}
+    names = []
+    if len(leaf) >= 2:  # one letter is in too many names to say anything
+        names += [n for n, short in leaves.items() if leaf in short or len(short) >= 3 and short in leaf]
+    # compared without the herdt. prefix, which would make every curriculum setting look alike
+    similar = difflib.get_close_matches(leaf, list(leaves.values()), n=limit, cutoff=0.7)
+    names += [n for short in similar for n, s in leaves.items() if s == short]
+    if len(leaf) >= 3:
+        phrase = re.compile(rf"\b{re.escape(leaf.replace('_', ' '))}\b", re.IGNORECASE)
+        names += [n for n, text in helps.items() if phrase.search(text)]
+    return list(dict.fromkeys(names))[:limit]
+
+
+def _either(names: Sequence[str]) -> str:
+    quoted = [repr(n) for n in names]
+    return quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+
+
 def _check_keys(overrides: Sequence[str]) -> None:
     """Unknown keys name the closest valid ones (hydra's own message lists none)."""
     bad = [a for a in overrides if "=" not in a]
@@ -372,14 +413,42 @@ def _check_keys(overrides: Sequence[str]) -> None:
     valid = setting_names()
     unknown = [k for k in keys if k not in valid and k != "herdt"]
     if unknown:
-        hints = [f"{k!r} (did you mean {' or '.join(map(repr, close))}?)" if (close := difflib.get_close_matches(k, valid, 2))
-                 else repr(k) for k in unknown]
-        raise ValueError(f"unknown setting {', '.join(hints)}; valid settings: {', '.join(valid)}.")
+        hints = [f"{k!r} (did you mean {_either(close)}?)" if (close := closest_settings(k)) else repr(k) for k in unknown]
+        raise ValueError(f"unknown setting {', '.join(hints)}; python recipes/train.py --help lists every setting.")
     # a --multirun sweeps presets as it sweeps values: preset=FetchReach,FetchPush
     presets = [p for a in overrides if a.startswith("preset=") for p in a.split("=", 1)[1].split(",")]
     unknown_presets = [p for p in presets if p not in PRESETS]
     if unknown_presets:
         raise ValueError(f"unknown preset {unknown_presets[0]!r}; choose one of {sorted(PRESETS)}.")
+
+
+def _accepted_values(name: str) -> str:
+    """What a setting's values are, in words (``seed`` -> ``"an integer"``)."""
+    owner, _, key = name.rpartition(".")
+    hints = typing.get_type_hints(HERDTConfig if owner == "herdt" else Config)
+    kind = hints.get(key)
+    if kind is HERDTConfig:
+        return "no value of its own: set its fields one by one (herdt.population=20)"
+    args = typing.get_args(kind)
+    optional = type(None) in args
+    if optional:
+        kind = next(a for a in args if a is not type(None))
+    words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(kind, "another value")
+    return f"{words} or null" if optional else words
+
+
+def _bad_value(err: BaseException, overrides: Sequence[str]) -> str | None:
+    """Hydra's "could not be converted" error, said in the recipe's words: the override, what
+    its setting takes, what it got; ``None`` for any other error."""
+    from omegaconf.errors import ValidationError
+
+    cause = err.__cause__
+    key = getattr(cause, "full_key", None)
+    if not isinstance(cause, ValidationError) or key not in [*setting_names(), "herdt"]:
+        return None
+    given = [a for a in overrides if a.split("=", 1)[0] == key]
+    override = given[-1] if given else f"{key}={cause.value}"
+    return f"{override}: {key} takes {_accepted_values(key)} (got {cause.value!r}); see python recipes/train.py --help"
 
 
 def saved_config(saved: dict[str, Any]) -> Config:
@@ -421,7 +490,7 @@ def parse_config(argv: Sequence[str] = ()) -> Config:
             composed = compose(config_name=HYDRA_CONFIG_NAME, overrides=argv)
     except HydraException as err:  # hydra names the override; its cause says what is wrong with it
         cause = f": {err.__cause__}" if err.__cause__ else ""
-        raise ValueError(f"bad override: {err}{cause}") from err
+        raise ValueError(_bad_value(err, argv) or f"bad override: {err}{cause}") from err
     return config_from_hydra(composed)
 
 
@@ -429,46 +498,6 @@ def exit_with_error(err: BaseException) -> NoReturn:
     """Prints ``error: <message>`` on one line to stderr and exits with status 2 (bad usage)."""
     print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
     raise SystemExit(2)
-
-
-def _recipe_overrides(argv: Sequence[str]) -> list[str]:
-    """The ``key=value`` overrides of a command line, without hydra's own flags and settings."""
-    out, skip = [], False
-    for a in argv:
-        if skip:
-            skip = False
-        elif a in _HYDRA_FLAGS_WITH_VALUE:
-            skip = True
-        elif a in _HYDRA_FLAGS or a.startswith(tuple(f + "=" for f in _HYDRA_FLAGS_WITH_VALUE)):
-            continue
-        elif a.startswith(("hydra.", "hydra/", "+hydra", "++hydra")):
-            continue
-        else:
-            out.append(a)
-    return out
-
-
-def cli_config(argv: Sequence[str]) -> Config | None:
-    """Checks the command line before the recipe's heavy imports: ``--help`` prints the
-    settings and exits 0; a bad setting prints one line naming it and exits 2. Returns the
-    run's config, or ``None`` for a ``--multirun`` (each job's values are checked when it starts)."""
-    if any(a in ("-h", "--help") for a in argv):
-        print(help_text())
-        raise SystemExit(0)
-    overrides = _recipe_overrides(argv)
-    # on the command line a repeated key is a slip; programmatic callers (the tests) may
-    # override an earlier value with a later one
-    keys = [a.split("=", 1)[0] for a in overrides if "=" in a]
-    repeated = sorted({k for k in keys if keys.count(k) > 1})
-    try:
-        if repeated:
-            raise ValueError(f"{', '.join(repeated)} given more than once; give each setting once.")
-        if any(a in ("-m", "--multirun") for a in argv):
-            _check_keys(overrides)  # values may be sweeps (seed=0,1,2)
-            return None
-        return parse_config(overrides)
-    except ValueError as err:
-        exit_with_error(err)
 
 
 def _option_fields(cfg: Config):
@@ -580,26 +609,46 @@ def config_hash(cfg: Config) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def _setting_differences(stored: dict[str, Any], cfg: Config) -> list[tuple[str, str, Any, Any]]:
+    """``(key, kind, stored value, cfg's value)`` of each run-defining setting in which ``cfg``
+    differs from a stored config; ``kind`` is ``"changed"``, ``"added"`` (``stored`` predates
+    the setting and ``cfg`` leaves its default) or ``"removed"`` (no longer a setting).
+
+    The curriculum settings of a side whose ``algo`` is ``her`` are not compared: they do not
+    touch a HER run, and ``algo`` itself is the difference there.
+    """
+    old = run_defining_settings(stored)
+    new = run_defining_settings(dataclasses.asdict(cfg))
+    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
+    valid = set(setting_names())
+    diffs = []
+    for key in sorted(set(old) | set(new)):
+        if key not in new:
+            if key not in valid and not (key.startswith("herdt.") and cfg.algo == "her"):
+                diffs.append((key, "removed", old[key], None))
+        elif key not in old:
+            dropped_for_her = key.startswith("herdt.") and stored.get("algo") == "her"
+            if not dropped_for_her and new[key] != default.get(key):
+                diffs.append((key, "added", default.get(key), new[key]))
+        elif old[key] != new[key]:
+            diffs.append((key, "changed", old[key], new[key]))
+    return diffs
+
+
 def config_differences(stored: dict[str, Any], cfg: Config) -> list[str]:
     """The run-defining settings in which ``cfg`` differs from a checkpoint's stored config.
 
     A setting missing from ``stored`` was added to :class:`Config` after the checkpoint was
     written; it counts as equal when ``cfg`` keeps its default, because a new setting's
     default reproduces what the recipe did before it existed (the rule for adding one).
+    The curriculum settings are compared only when both sides run ``algo=herdt``.
     """
-    old = run_defining_settings(stored)
-    new = run_defining_settings(dataclasses.asdict(cfg))
-    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
-    diffs = []
-    for key in sorted(set(old) | set(new)):
-        if key not in new:
-            diffs.append(f"{key} (no longer a setting; checkpoint has {old[key]!r})")
-        elif key not in old:
-            if new[key] != default.get(key):
-                diffs.append(f"{key}: checkpoint predates it (default {default.get(key)!r}), this run has {new[key]!r}")
-        elif old[key] != new[key]:
-            diffs.append(f"{key}: checkpoint has {old[key]!r}, this run has {new[key]!r}")
-    return diffs
+    words = {
+        "removed": "{key} (no longer a setting; checkpoint has {old!r})",
+        "added": "{key}: checkpoint predates it (default {old!r}), this run has {new!r}",
+        "changed": "{key}: checkpoint has {old!r}, this run has {new!r}",
+    }
+    return [words[kind].format(key=key, old=old, new=new) for key, kind, old, new in _setting_differences(stored, cfg)]
 
 
 def default_out_dir(cfg: Config) -> str:

@@ -11,6 +11,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -49,17 +50,26 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> 
     """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; the tracks' targets
     in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`). The x-y
     plane of the table, and beside it the height against y where the goals or targets leave
-    the table's plane by more than a centimetre (PickAndPlace's and Reach's targets lie in the air)."""
+    the table's plane by more than a centimetre (PickAndPlace's and Reach's targets lie in the air).
+    The figure is :func:`curriculum_figure`'s."""
+    fig = curriculum_figure(history, title=title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def curriculum_figure(history, *, title: str = "curriculum goals") -> Figure:
+    """The figure :func:`plot_curriculum` saves, left open for the caller (who closes it)."""
     in_air = history.goal.shape[1] == 3 and np.ptp(np.concatenate([history.goal[:, 2], history.targets[:, 2]])) > 0.01
     axes_pairs = [(0, 1), (1, 2)] if in_air else [(0, 1)]
     fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
     for ax, pair in zip(axes[0], axes_pairs):
         sc = _curriculum_projection(ax, history, pair)
-    fig.colorbar(sc, ax=list(axes[0]), label="cycle")
+    colorbar = fig.colorbar(sc, ax=list(axes[0]), label="cycle")
+    colorbar.locator = MaxNLocator(integer=True)  # cycles are whole numbers: no tick at cycle 1.5
+    colorbar.update_ticks()
     axes[0][0].legend(loc="best", fontsize=8)
     fig.suptitle(textwrap.fill(title, 48 * len(axes_pairs)), fontsize=9)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _curriculum_projection(ax, history, pair: tuple[int, int]):
@@ -82,23 +92,124 @@ def _curriculum_projection(ax, history, pair: tuple[int, int]):
 
 
 def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None = None) -> None:
-    """Fig. 4 (right) analogue: best fitness per generation, one line per track (or one track)."""
+    """Fig. 4 (right) analogue from a run's ``warmup.pt``: :func:`warmup_convergence_figure` of
+    its ``history`` and ``reached`` (and ``stopped_at``, where the run saved it)."""
     saved = torch.load(warmup_file, weights_only=True)
-    history = saved["history"].float().numpy()
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    if track is None:
-        for row in history:
-            ax.plot(row, color="tab:blue", alpha=0.15)
-        ax.plot(np.nanmean(history, 0), color="tab:blue", lw=2, label="mean over tracks")
-        ax.legend()
-    else:
-        ax.plot(history[track], marker="o")
-    ax.set_xlabel("generation")
-    ax.set_ylabel("best fitness")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
+    fig = warmup_convergence_figure(
+        saved["history"], reached=saved.get("reached"), stopped_at=saved.get("stopped_at"), track=track
+    )
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def warmup_convergence_figure(history, *, reached=None, stopped_at=None, track: int | None = None) -> Figure:
+    """The warm-up's convergence: each track's best fitness per generation, and where it stopped.
+
+    Every generation is a marker, so that an evolution that stopped at generation 0 (every
+    tree reached its target in the initial population, as in the quick start) still shows
+    its points; where all values are equal the y-axis is centred on them. The title says how
+    many tracks stopped at which generation and how many trees reach their targets.
+
+    Args:
+        history (Tensor or array): ``[K, G + 1]`` best fitness so far of each track, column 0
+            the initial population (``WarmupResult.history``).
+
+    Keyword Args:
+        reached (Tensor or array, optional): bool ``[K]`` (or ``[M]`` pairs of a goal-conditioned
+            tree): the trees' walks reach their targets.
+        stopped_at (Tensor or array, optional): ``[K]`` the generation each track stopped at, -1
+            for a track that ran every generation (``WarmupResult.stopped_at``); each stop is drawn
+            as a star.
+        track (int, optional): draw this track only. Defaults to every track and their mean.
+
+    Returns:
+        the matplotlib ``Figure`` (the caller saves and closes it).
+
+    Examples:
+        >>> import torch
+        >>> fig = warmup_convergence_figure(torch.zeros(25, 1), reached=torch.ones(25, dtype=torch.bool),
+        ...                                 stopped_at=torch.zeros(25, dtype=torch.long))
+        >>> " ".join(fig.axes[0].get_title().split())  # the title is wrapped
+        'Warm-up: best fitness per track; 25 tracks stopped at generation 0 (all reached their targets)'
+    """
+    history = _as_array(history, float)
+    if history.ndim != 2 or history.shape[1] == 0:
+        raise ValueError(f"history must have shape [tracks, generations + 1], got {history.shape}.")
+    history = np.where(np.isfinite(history), history, np.nan)  # an invalid tree's -inf draws nothing
+    stopped_at = None if stopped_at is None else _as_array(stopped_at, int)
+    reached = None if reached is None else _as_array(reached, bool)
+    generations = history.shape[1] - 1
+    rows = list(range(len(history))) if track is None else [track]
+    x = np.arange(generations + 1)
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    many = len(rows) > 1
+    for i, k in enumerate(rows):
+        ax.plot(x, history[k], color="tab:blue", marker="o", markersize=4 if many else 5,
+                alpha=0.3 if many else 1.0, label="a track" if i == 0 and many else None)
+    if many:
+        ax.plot(x, np.nanmean(history, 0), color="tab:blue", lw=2, marker="o", markersize=5, label="mean over tracks")
+    if stopped_at is not None:
+        stops = [(int(stopped_at[k]), history[k, int(stopped_at[k])]) for k in rows if 0 <= stopped_at[k] <= generations]
+        if stops:
+            ax.scatter(*zip(*stops), marker="*", s=110, color="tab:red", zorder=3, label="track stopped (early stop)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="best")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best fitness")
+    # generations are whole numbers; a single generation would otherwise span -0.04..0.04
+    ax.set_xlim(-0.5, generations + 0.5)
+    if generations < 12:
+        ax.set_xticks(x)
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    finite = history[rows][np.isfinite(history[rows])]
+    if finite.size and np.ptp(finite) == 0:
+        pad = max(abs(float(finite[0])) * 0.1, 0.5)
+        ax.set_ylim(float(finite[0]) - pad, float(finite[0]) + pad)
+    ax.grid(alpha=0.3)
+    what = "best fitness per track" if track is None else f"best fitness of track {track}"
+    ax.set_title(textwrap.fill(f"Warm-up: {what}; {_warmup_outcome(history, rows, reached, stopped_at)}", 64), fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _as_array(values, dtype) -> np.ndarray:
+    if isinstance(values, torch.Tensor):
+        values = values.detach().cpu().numpy()
+    return np.asarray(values, dtype=dtype)
+
+
+def _warmup_outcome(history: np.ndarray, rows: list[int], reached, stopped_at) -> str:
+    """The title's account of the warm-up: which generation the tracks stopped at (or how many
+    generations ran), and how many trees reach their targets."""
+    generations = history.shape[1] - 1
+    n = len(rows)
+    tracks = f"{n} track{'s' * (n != 1)}"
+    if stopped_at is None:  # a run that did not save when its tracks stopped
+        stops = f"{tracks}, {generations} generation{'s' * (generations != 1)} after the initial population"
+    else:
+        at = stopped_at[rows]
+        stopped = at[at >= 0]
+        span = f"generation {stopped.min()}" if stopped.size and stopped.min() == stopped.max() else (
+            f"generations {stopped.min()}-{stopped.max()}" if stopped.size else "")
+        if stopped.size == n:
+            stops = f"{tracks} stopped at {span}" if n > 1 else f"stopped at {span}"
+        elif stopped.size:
+            stops = f"{stopped.size} of {tracks} stopped at {span}, {n - stopped.size} ran all {generations} generations"
+        else:
+            stops = f"no track stopped early, all ran {generations} generations" if n > 1 else f"ran all {generations} generations"
+    if reached is None:
+        return stops
+    if len(reached) != len(history):  # a goal-conditioned tree: one row, scored on every pair
+        return f"{stops} (its walks reach {int(reached.sum())} of {len(reached)} targets)"
+    done = reached[rows]
+    if done.all():
+        verdict = "all reached their targets" if n > 1 else "reached its target"
+    elif not done.any():
+        verdict = "none reached its target" if n > 1 else "did not reach its target"
+    else:
+        verdict = f"{int(done.sum())} of {n} reached their targets"
+    return f"{stops} ({verdict})"
 
 
 def _thousands(value: float, _position) -> str:

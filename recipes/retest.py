@@ -26,7 +26,6 @@ test elsewhere)::
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -35,38 +34,11 @@ import torch
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.config import saved_config
-
-#: the folder of a run's kept policies, and the retest's record, inside the run folder
-POLICIES_DIR = "policies"
-RETEST_FILE = "retest.csv"
-RETEST_COLUMNS = ("cycle", "env_steps", "rollouts", "success_rate", "seed")
-
-
-def policy_path(out_dir: Path, cycle: int) -> Path:
-    """Where a run keeps the policy it tested after ``cycle`` (1-based, as ``metrics.csv``)."""
-    return Path(out_dir) / POLICIES_DIR / f"cycle-{cycle:05d}.pt"
-
-
-def read_retest(out_dir: Path) -> dict[int, dict]:
-    """``retest.csv`` of a run folder by cycle (empty when it has none)."""
-    path = Path(out_dir) / RETEST_FILE
-    if not path.is_file():
-        return {}
-    with open(path) as f:
-        # files written before the seed column: their episodes are not known (None)
-        return {int(row["cycle"]): {"cycle": int(row["cycle"]), "env_steps": int(row["env_steps"]),
-                                    "rollouts": int(row["rollouts"]), "success_rate": float(row["success_rate"]),
-                                    "seed": int(row["seed"]) if row.get("seed") not in (None, "") else None}
-                for row in csv.DictReader(f)}
-
-
-def write_retest(out_dir: Path, rows: dict[int, dict]) -> None:
-    cell = lambda value: "" if value is None else str(value)
-    lines = [",".join(RETEST_COLUMNS)] + [",".join(cell(rows[c].get(k)) for k in RETEST_COLUMNS) for c in sorted(rows)]
-    tmp = Path(out_dir) / (RETEST_FILE + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(Path(out_dir) / RETEST_FILE)
+from recipes.run_folder import kept_cycles, policy_path, read_config, read_metrics, read_retest, write_retest  # noqa: E402
+from recipes.utils import RETEST_STREAM, TEST_BATCH, episode_seed, make_networks  # noqa: E402
+from torchrl_herdt.checkpoint import load_checkpoint  # noqa: E402
+from torchrl_herdt.envs.tasks import get_task  # noqa: E402
+from torchrl_herdt.evaluation import success_rate  # noqa: E402
 
 
 def cycles_to_retest(metrics: list[dict], kept: set[int], done: dict[int, dict], *, level: float, rollouts: int) -> list[int]:
@@ -92,27 +64,16 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
     Returns:
         the rows of ``retest.csv`` by cycle (``cycle``, ``env_steps``, ``rollouts``, ``success_rate``).
     """
-    # imported here: recipes.train imports this module (policy_path), and recipes.sweep reads
-    # retest.csv without needing torchrl or a simulator
-    from omegaconf import OmegaConf
-
-    from recipes.sweep import read_metrics
-    from recipes.train import RETEST_STREAM, TEST_BATCH, episode_seed, make_networks
-    from torchrl_herdt.checkpoint import load_checkpoint
-    from torchrl_herdt.envs.tasks import get_task
-    from torchrl_herdt.evaluation import success_rate
-
     out_dir = Path(out_dir)
     if rollouts <= 0:
         raise ValueError(f"rollouts must be positive, got {rollouts}.")
-    if not (out_dir / "config.yaml").is_file():
-        raise FileNotFoundError(f"{out_dir} has no config.yaml: it is not a training run.")
-    kept = {int(p.stem.split("-")[1]) for p in (out_dir / POLICIES_DIR).glob("cycle-*.pt")}
+    cfg = read_config(out_dir)
+    kept = kept_cycles(out_dir)
     if not kept:
         raise FileNotFoundError(
-            f"{out_dir} keeps no policies ({out_dir / POLICIES_DIR} is empty or missing): run or resume it with keep_policies=true."
+            f"{out_dir} keeps no policies ({policy_path(out_dir, 1).parent} is empty or missing): "
+            "run or resume it with keep_policies=true."
         )
-    cfg = saved_config(OmegaConf.to_container(OmegaConf.load(out_dir / "config.yaml")))
     torch.set_num_threads(threads)
     task = get_task(cfg.task)
     env = task.make(cfg.goal_distribution, num_envs=min(rollouts, TEST_BATCH))

@@ -70,16 +70,27 @@ def test_imports_and_runs_without_mujoco():
     assert out.stdout.strip().endswith("ok")
 
 
-@pytest.mark.fetch  # the README's examples make Fetch envs
-def test_readme_examples_run(tmp_path, monkeypatch):
-    # the README's python blocks are what a new user pastes first: run them, in order, as printed
+# each README example takes ~10 s alone; the bound leaves room for a 2-core machine shared with training runs
+README_EXAMPLE_TIMEOUT_S = 300
+
+
+def test_readme_examples_run_alone(tmp_path):
+    # a user pastes one README example at a time: each python block runs as printed in a fresh
+    # interpreter, so a block that needs an earlier block's names (or a hung one) fails here
     import re
     from pathlib import Path
 
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
     assert blocks, "the README has no python examples"
-    monkeypatch.chdir(tmp_path)
-    namespace: dict = {}
-    for block in blocks:
-        exec(compile(block, "README.md", "exec"), namespace)
+    failed = []
+    for i, block in enumerate(blocks, start=1):
+        try:
+            out = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True,
+                                 timeout=README_EXAMPLE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            failed.append(f"block {i} ({block.splitlines()[0]!r}...) ran past {README_EXAMPLE_TIMEOUT_S} s")
+            continue
+        if out.returncode != 0:
+            failed.append(f"block {i} ({block.splitlines()[0]!r}...) exited {out.returncode}:\n{out.stderr[-2000:]}")
+    assert not failed, "\n\n".join(failed)

@@ -71,6 +71,9 @@ def test_any_gymnasium_goal_env_becomes_a_task():
     assert get_task("torchrl_herdt_test/PlainGoal-v0").threshold == 0.05
     with pytest.raises(TypeError, match="not a goal env"):
         gym_goal_task("CartPole-v1")
+    # through the registry, the error a recipe reports in one line: the task cannot be used
+    with pytest.raises(UnknownTaskError, match="'CartPole-v1' cannot be used as it is: .*not a goal env"):
+        get_task("CartPole-v1")
 
 
 def test_maze_entries():
@@ -78,3 +81,70 @@ def test_maze_entries():
     task = get_task("PointMaze_UMaze-v3")
     assert (task.threshold, task.success_key, task.episode_length) == (0.45, "success", 300)
     assert get_task("PointMaze_Open-v3").threshold == 0.45  # the maze family's facts
+
+
+class _RewardingGoalEnv(_PlainGoalEnv):
+    """A goal env that pays -1 / 0 within ``reach`` of its goal (``compute_reward``, as
+    gymnasium-robotics' envs do) and, where ``stated``, says so as ``distance_threshold``."""
+
+    def __init__(self, reach=0.05, stated=False):
+        super().__init__()
+        self.reach = reach
+        if stated:
+            self.distance_threshold = reach
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        return -(np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1) > self.reach).astype(np.float32)
+
+
+def _register(env_id, **kwargs):
+    gym.register(env_id, entry_point=_RewardingGoalEnv, max_episode_steps=7, kwargs=kwargs)
+    return env_id
+
+
+def test_the_threshold_an_env_states_is_its_tasks():
+    task = gym_goal_task(_register("torchrl_herdt_test/StatedGoal-v0", reach=0.01, stated=True))
+    assert task.threshold == 0.01 and task.curriculum_step == pytest.approx(0.002)
+    # what the env's rewards follow is what the task's success computes from the goals
+    env = task.make()
+    td = env.rollout(7, lambda td: td.set("action", torch.full((3,), 2.0 / 3)))  # on the goal at step 3
+    assert td["next", "is_success"].tolist() == [0, 0, 1, 0, 0, 0, 0]
+    # another threshold would train and test against another task
+    with pytest.raises(ValueError, match=r"distance_threshold=0\.01.*threshold=0\.05"):
+        gym_goal_task("torchrl_herdt_test/StatedGoal-v0", threshold=0.05)
+    assert gym_goal_task("torchrl_herdt_test/StatedGoal-v0", threshold=0.01).threshold == 0.01
+
+
+def test_an_assumed_threshold_the_envs_reward_contradicts_stops_with_the_setting_to_pass():
+    env_id = _register("torchrl_herdt_test/TightGoal-v0", reach=0.01)
+    with pytest.raises(ValueError, match=r"states no success threshold.*0\.05 would be assumed") as err:
+        get_task(env_id)
+    message = str(err.value)
+    assert "success ends at a goal distance of about 0.01" in message
+    assert f"register_task(gym_goal_task('{env_id}', threshold=...))" in message
+    assert env_id not in GOAL_TASKS  # nothing half-registered
+    # the setting it names: with the env's own threshold the task builds
+    assert register_task(gym_goal_task(env_id, threshold=0.01)).threshold == 0.01
+    # a reward that agrees with the assumed threshold passes the check
+    assert get_task(_register("torchrl_herdt_test/FiveCmGoal-v0", reach=0.05)).threshold == 0.05
+
+
+def test_a_hand_env_trains_against_its_own_1_cm_threshold():
+    pytest.importorskip("gymnasium_robotics")
+    task = get_task("HandReach-v3")  # not registered: read off the env
+    assert task.threshold == pytest.approx(0.01) and task.success_key == "is_success" and not task.has_object
+
+
+def test_tasks_say_whether_their_goal_is_an_object():
+    assert [get_task(name).has_object for name in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")] == [
+        False, True, True, True
+    ]
+    assert not get_task("Point2D").has_object and not get_task("PointMaze_UMaze-v3").has_object
+    assert not gym_goal_task(_register("torchrl_herdt_test/NoObjectGoal-v0"), threshold=0.1).has_object
+
+
+def test_an_unregistered_fetch_id_reads_whether_its_goal_is_an_object():
+    pytest.importorskip("gymnasium_robotics")
+    push, reach = gym_goal_task("FetchPushDense-v4"), gym_goal_task("FetchReachDense-v4")
+    assert (push.has_object, reach.has_object) == (True, False)
+    assert push.threshold == reach.threshold == 0.05  # their distance_threshold

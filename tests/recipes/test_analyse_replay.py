@@ -17,6 +17,7 @@ def _analyse_module():
     return module
 
 
+@pytest.mark.slow
 def test_episode_table_matches_the_run(tmp_path):
     _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=2", "episodes_per_cycle=3")
     rows = _analyse_module().episode_table(out, warmup_steps=100, episodes_per_cycle=3)
@@ -35,6 +36,7 @@ def test_episode_table_needs_a_saved_buffer(tmp_path):
         _analyse_module().episode_table(tmp_path)
 
 
+@pytest.mark.slow
 def test_towards_goal_is_the_displacement_along_the_goal_direction(tmp_path):
     _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
     module = _analyse_module()
@@ -52,6 +54,7 @@ def test_towards_goal_is_the_displacement_along_the_goal_direction(tmp_path):
     assert rows[-1]["towards_goal_cm"] == pytest.approx(float(expected), rel=1e-5)
 
 
+@pytest.mark.slow
 def test_lifted_counts_episodes_whose_third_coordinate_rose(tmp_path):
     _, out = run_tiny(tmp_path, "task=Point3D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
     rows = _analyse_module().episode_table(out)
@@ -64,6 +67,7 @@ def test_lifted_counts_episodes_whose_third_coordinate_rose(tmp_path):
     assert rows[-1]["lifted_5cm"] == pytest.approx(float(((highest_z - start_z) > 0.05).float().mean()))
 
 
+@pytest.mark.slow
 def test_lifted_is_left_out_for_planar_goals(tmp_path):
     _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "cycles=1", "episodes_per_cycle=3")
     assert all("lifted_5cm" not in row for row in _analyse_module().episode_table(out))

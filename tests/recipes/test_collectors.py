@@ -11,7 +11,9 @@ import pytest
 import torch
 
 from recipes.config import parse_config
-from recipes.train import episode_seed, make_base_env, make_collector, next_round, train
+from recipes.collectors import make_collector, next_round
+from recipes.train import train
+from recipes.utils import episode_seed, make_base_env
 from tests.recipes.tiny_config import TINY, read_rows, register_wide_point
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.modules.exploration import HERExploration

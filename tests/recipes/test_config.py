@@ -117,10 +117,19 @@ def _documented_train_commands():
 def test_every_documented_train_command_parses():
     # a renamed setting or a removed preset must not leave the commands a reader pastes broken
     import re
+    import shlex
+    from pathlib import Path
 
     from recipes.config import _check_keys
 
     commands = list(_documented_train_commands())
+    # the study pages of benchmarks/RESULTS.md and the docs/ pages hold commands a reader pastes too
+    root = Path(__file__).resolve().parents[2]
+    for page in sorted([*(root / "benchmarks" / "studies").glob("*.md"), *(root / "docs").glob("*.md")]):
+        text = page.read_text().replace("\\\n", " ")
+        for line in text.splitlines():
+            for command in re.findall(r"python recipes/train\.py ([^`#|]*)", line):
+                commands.append((str(page.relative_to(root)), command.strip(), shlex.split(command)))
     assert len(commands) > 40
     broken = []
     for doc, command, args in commands:
@@ -131,7 +140,7 @@ def test_every_documented_train_command_parses():
         args = [a.strip("[]") for a in args if not a.startswith(("$", "hydra/", "hydra.", "-m", "--multirun"))]
         # a sweep (seed=0,1), a placeholder (collector=$c, seed=S, out_dir=...), shared settings or an
         # optional extra's logger (not installed here): the keys and presets are checked
-        partial = shared or "--multirun" in command or any(re.search(r"=(.*[,$<]|S$|\.\.\.$)|^logger=(?!csv)", a) for a in args)
+        partial = shared or "--multirun" in command or any(re.search(r"=(.*[,$<]|S$|\.\.\.$)|^logger=(?!csv|none)", a) for a in args)
         try:
             _check_keys(args) if partial else parse_config(args)
         except Exception as error:  # noqa: BLE001 - reported with the command below

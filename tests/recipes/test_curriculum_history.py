@@ -79,6 +79,7 @@ def test_a_herdt_run_publishes_its_curriculum_and_it_reads_back_the_same(tmp_pat
     _, run = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "cycles=3")
     from_run = read_curriculum(run)
     assert from_run.cycles == 3 and from_run.goal.shape[1] == 2 and len(from_run.starts) == 4
+    (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
     (published,) = sweep.publish([run], tmp_path / "learning")
     assert sorted(p.name for p in published.iterdir()) == ["config.yaml", FILE, "metrics.csv"]
     from_file = read_curriculum(published)

@@ -7,21 +7,22 @@ import pytest
 import torch
 import yaml
 
-from recipes import retest, sweep
+from recipes import retest, run_folder, sweep
 from recipes.config import parse_config
-from recipes.train import RETEST_STREAM, TEST_BATCH, TEST_STREAM, TRAIN_STREAM, episode_seed
+from recipes.utils import RETEST_STREAM, TEST_BATCH, TEST_STREAM, TRAIN_STREAM, episode_seed
 from torchrl_herdt.checkpoint import load_checkpoint
 from torchrl_herdt.envs.tasks import get_task
 from tests.recipes.tiny_config import read_rows, register_wide_point, run_tiny
 
 
+@pytest.mark.slow
 def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_path, capsys):
     register_wide_point()
     # two cycles without kept policies, then resumed with them: the setting does not define the run
     run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4")
     result, run = run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4", "cycles=3", "resume=true", "keep_policies=true")
-    assert sorted(p.name for p in (run / retest.POLICIES_DIR).iterdir()) == ["cycle-00003.pt"]
-    kept = load_checkpoint(retest.policy_path(run, 3))
+    assert sorted(p.name for p in (run / run_folder.POLICIES_DIR).iterdir()) == ["cycle-00003.pt"]
+    kept = load_checkpoint(run_folder.policy_path(run, 3))
     assert kept["env_steps"] == int(read_rows(run)[-1]["env_steps"])
     # the kept weights are the ones the cycle's test played: the run's final actor
     final = result["actor"].state_dict()
@@ -31,7 +32,7 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
     rows = retest.retest(run, rollouts=16, level=0.0)
     assert list(rows) == [3] and rows[3]["rollouts"] == 16 and 0.0 <= rows[3]["success_rate"] <= 1.0
     assert rows[3]["seed"] == episode_seed(parse_config(["task=WidePoint", "seed=0"]), 2, RETEST_STREAM)
-    assert retest.read_retest(run) == rows
+    assert run_folder.read_retest(run) == rows
     capsys.readouterr()
     # a second call has nothing left to play; more episodes play the cycle again
     assert retest.retest(run, rollouts=16, level=0.0) == rows
@@ -41,17 +42,17 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
     copy.mkdir()
     for name in ("config.yaml", "metrics.csv"):
         (copy / name).write_text((run / name).read_text())
-    (copy / retest.POLICIES_DIR).mkdir()
-    (copy / retest.POLICIES_DIR / "cycle-00003.pt").write_bytes(retest.policy_path(run, 3).read_bytes())
+    (copy / run_folder.POLICIES_DIR).mkdir()
+    (copy / run_folder.POLICIES_DIR / "cycle-00003.pt").write_bytes(run_folder.policy_path(run, 3).read_bytes())
     assert retest.retest(copy, rollouts=16, level=0.0) == rows
     # a row of a file that predates the seed column was played on other episodes: played again
-    retest.write_retest(copy, {3: {**rows[3], "success_rate": 2.0, "seed": None}})
-    assert retest.read_retest(copy)[3]["seed"] is None
+    run_folder.write_retest(copy, {3: {**rows[3], "success_rate": 2.0, "seed": None}})
+    assert run_folder.read_retest(copy)[3]["seed"] is None
     assert retest.retest(copy, rollouts=16, level=0.0) == rows
     # the sweep reads it beside metrics.csv: the retest where run, the training's test elsewhere
-    metrics = sweep.read_metrics(run)
-    assert metrics[-1][sweep.RETEST_COLUMN] == rows[3]["success_rate"]
-    assert metrics[0][sweep.RETEST_COLUMN] == metrics[0]["success_rate"]
+    metrics = run_folder.read_metrics(run)
+    assert metrics[-1][run_folder.RETEST_COLUMN] == rows[3]["success_rate"]
+    assert metrics[0][run_folder.RETEST_COLUMN] == metrics[0]["success_rate"]
 
 
 def test_the_retest_plays_none_of_the_training_test_episodes():
@@ -104,7 +105,7 @@ def _run_with_retest(root, name, curve, retested):
     config = {"task": "FetchPush", "algo": "her", "seed": int(name[-1]), "goal_distribution": "interval", "num_envs": 1}
     (out / "config.yaml").write_text(yaml.safe_dump(config))
     if retested is not None:
-        retest.write_retest(out, {c: {"cycle": c, "env_steps": 2500 * c, "rollouts": 100, "success_rate": s}
+        run_folder.write_retest(out, {c: {"cycle": c, "env_steps": 2500 * c, "rollouts": 100, "success_rate": s}
                                   for c, s in retested.items()})
     return out
 
@@ -121,13 +122,14 @@ def test_the_table_counts_cycles_to_success_on_the_retest_when_asked(tmp_path, m
         return row[6], table
 
     assert cycles_to("success_rate")[0] == "2"
-    hit, table = cycles_to(sweep.RETEST_COLUMN)
-    assert hit == "3" and f"`{sweep.RETEST_COLUMN}`" in table
+    hit, table = cycles_to(run_folder.RETEST_COLUMN)
+    assert hit == "3" and f"`{run_folder.RETEST_COLUMN}`" in table
     # publishing keeps the retest beside the metrics
+    (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
     learning = tmp_path / "learning"
     (published,) = sweep.publish([run], learning)
-    assert retest.read_retest(published) == retest.read_retest(run)
+    assert run_folder.read_retest(published) == run_folder.read_retest(run)
     # a run without a retest is named, with what to run
     _run_with_retest(root, "seed1", [0.1, 0.9, 0.95, 0.9], None)
     with pytest.raises(ValueError, match="retest.py"):
-        sweep.aggregate(root, success=sweep.RETEST_COLUMN)
+        sweep.aggregate(root, success=run_folder.RETEST_COLUMN)

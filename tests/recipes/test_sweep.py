@@ -346,10 +346,19 @@ def test_published_runs_aggregate_from_the_committed_files_alone(tmp_path, capsy
     train(parse_config([*TINY, "task=Point2D", "goal_distribution=interval", "num_envs=2", "episodes_per_cycle=2",
                         f"out_dir={run}"]))
     learning = tmp_path / "learning"
+    # a run outside any repository would commit a machine's path: refused, nothing written
+    with pytest.raises(ValueError, match="lies in no git repository"):
+        sweep.publish([run], learning)
+    assert not learning.exists()
+    (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
     sweep.main(["--root", str(learning), "--publish", str(run)])
     published = learning / "Point2D-interval-her-workers2-seed0"
     assert sorted(p.name for p in published.iterdir()) == ["config.yaml", "metrics.csv"]
     assert published.joinpath("metrics.csv").read_text() == (run / "metrics.csv").read_text()
+    # the copy names its run folder relative to the repository, and says the rest as the run did
+    assert OmegaConf.load(published / "config.yaml").out_dir == "runs/Point2D-her-seed0"
+    assert published.joinpath("config.yaml").read_text().replace("out_dir: runs/", f"out_dir: {tmp_path}/runs/") == (
+        run / "config.yaml").read_text()
     capsys.readouterr()
     table = sweep.aggregate(learning, out=tmp_path / "figures", name="point")
     rows = [r.split(" | ")[:3] for r in table.splitlines() if r.startswith("| Point2D")]
@@ -450,6 +459,7 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
         (tmp_path / name / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,12400,0.1\n")
     runs = sorted((r["label"], r["seed"]) for r in sweep.discover_runs(tmp_path))
     assert runs == [("her-workers8", 0), ("sb3-ddpg-her-workers8", 1)]
+    (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
     (published,) = sweep.publish([tmp_path / "sb3"], tmp_path / "learning")
     assert published.name == "FetchPush-standard-sb3-ddpg-her-workers8-seed1"
 
@@ -475,12 +485,21 @@ def test_every_figure_of_the_results_redraws_from_the_committed_data(tmp_path, m
         table = figure.draw(name, out=tmp_path)
         assert table == (committed / f"{name}.md").read_text(), f"{name}: rerun python benchmarks/figures.py {name}"
         assert all((committed / f"{name}{suffix}").is_file() for suffix in figure.files)
-    results = (committed.parent / "RESULTS.md").read_text()
+    # the report and its study pages (benchmarks/studies/*.md, which link ../figures/...) together
+    pages = [committed.parent / "RESULTS.md", *sorted((committed.parent / "studies").glob("*.md"))]
+    results = "\n".join(page.read_text() for page in pages)
     unshown = [name for name, figure in figures.FIGURES.items() if f"figures/{name}{figure.files[0]}" not in results]
-    assert not unshown, f"RESULTS.md shows no {unshown}"
+    assert not unshown, f"neither RESULTS.md nor a study page shows {unshown}"
 
 
 def test_benchmark_figures_rejects_an_unknown_name(capsys):
     with pytest.raises(SystemExit):
         _benchmark_figures().main(["push_nowhere"])
     assert "unknown figure 'push_nowhere'" in capsys.readouterr().err
+
+
+def test_committed_runs_name_their_folders_relative_to_the_repository():
+    learning = Path(__file__).resolve().parents[2] / "benchmarks" / "learning"
+    configs = sorted(learning.glob("*/*/config.yaml"))
+    absolute = [str(c.relative_to(learning)) for c in configs if Path(str(OmegaConf.load(c).get("out_dir") or "")).is_absolute()]
+    assert configs and not absolute, f"machine paths in {absolute}"

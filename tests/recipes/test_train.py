@@ -1,6 +1,7 @@
 """End-to-end runs of the training recipe: tiny budgets, real components."""
 from __future__ import annotations
 
+import math
 import shutil
 
 import pytest
@@ -10,11 +11,10 @@ from recipes.config import parse_config
 from tests.recipes.tiny_config import TINY, read_rows, register_wide_point, run_tiny
 from torchrl_herdt.checkpoint import CheckpointError
 
-# end-to-end training runs (seconds each): `pytest -m "not slow"` skips them
-pytestmark = pytest.mark.slow
 
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_point_run_writes_outputs(tmp_path, algo):
     result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", f"algo={algo}")
@@ -34,7 +34,7 @@ def test_point_run_writes_outputs(tmp_path, algo):
         assert summary["trees"] == 4 and 0.0 <= summary["reach_rate"] <= 1.0 and summary["seconds"] >= 0
         text = (out / "tree.txt").read_text()
         # the tree, what its thresholds mean (grid cells, with the cell size), and a final newline
-        assert "if " in text and "thresholds are grid cells: cell c of axis d covers" in text and text.endswith("\n")
+        assert "if " in text and "thresholds count grid cells of" in text and text.endswith("\n")
         assert len(list(out.glob("curriculum-*.pt"))) == 2
 
 
@@ -42,6 +42,7 @@ def _state_equal(a, b):
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_resume_restores_everything(tmp_path, algo):
     common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
@@ -64,6 +65,7 @@ def test_resume_restores_everything(tmp_path, algo):
     assert again["history"] == first["history"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}")
@@ -78,6 +80,7 @@ def test_resumed_run_continues_and_is_reproducible(tmp_path, algo):
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
+@pytest.mark.slow
 def test_a_resumed_herdt_run_hands_out_goals_from_its_restored_curriculum_only(tmp_path):
     # the resumed run's collector resets its env while it is built, before the checkpoint
     # restores the curriculum: no goal may come from the curriculum's state before the restore
@@ -88,6 +91,7 @@ def test_a_resumed_herdt_run_hands_out_goals_from_its_restored_curriculum_only(t
     assert second["episode"].tolist() == list(range(first["episode"].max().item() + 1, first["episode"].max().item() + 3))
 
 
+@pytest.mark.slow
 def test_compiled_update_trains_as_the_eager_one(tmp_path):
     # compile=true runs the update through torch.compile: the same batches, so the same
     # losses up to float reassociation. aot_eager traces forward and backward as inductor
@@ -103,6 +107,7 @@ def test_compiled_update_trains_as_the_eager_one(tmp_path):
         )
 
 
+@pytest.mark.slow
 def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval", "replay_priority=energy")
     first, _ = run_tiny(tmp_path, *common, "cycles=1", name="a")
@@ -119,6 +124,7 @@ def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
     assert [[r[k] for k in keys] for r in rows_a] == [[r[k] for k in keys] for r in rows_b]
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
     run_tiny(tmp_path, "task=Point2D", "cycles=1")
     with pytest.raises(CheckpointError, match="another configuration"):
@@ -128,6 +134,7 @@ def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
         run_tiny(tmp_path, "task=Point2D", "resume=true")
 
 
+@pytest.mark.slow
 def test_fresh_run_refuses_existing_folder(tmp_path):
     run_tiny(tmp_path, "task=Point2D", "cycles=1")
     with pytest.raises(FileExistsError, match="resume=true"):
@@ -151,6 +158,7 @@ def test_bad_config_is_rejected(override, message):
         parse_config([override, "num_envs=2"] if "multiple" in message else [override])
 
 
+@pytest.mark.slow
 @pytest.mark.fetch
 def test_fetch_reach_her_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
@@ -158,6 +166,7 @@ def test_fetch_reach_her_run(tmp_path):
     assert int(read_rows(out)[0]["env_steps"]) == 200
 
 
+@pytest.mark.slow
 @pytest.mark.fetch
 def test_fetch_push_herdt_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
@@ -184,6 +193,7 @@ def _assert_goals_in_track_boxes(out, goals):
         assert bool(((goal >= low - 1e-6) & (goal <= high + 1e-6)).all())
 
 
+@pytest.mark.slow
 def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_path):
     # 2 episodes side by side per round, 4 tracks: every episode takes the next track, so a
     # cycle of 4 episodes serves each track once (the single-worker order), and the rounds
@@ -200,6 +210,7 @@ def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_pa
         _assert_goals_in_track_boxes(out, goals)
 
 
+@pytest.mark.slow
 @pytest.mark.fetch
 def test_fetch_push_herdt_workers_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
@@ -232,29 +243,63 @@ def test_config_differences_accepts_settings_added_later_at_their_default():
 
 
 def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
-    from recipes.train import write_metrics
+    from recipes.run_folder import write_metrics
 
     write_metrics(tmp_path, [{"cycle": 1, "success_rate": 0.5}, {"cycle": 2, "success_rate": 0.7, "train_success_rate": 0.2}])
     rows = read_rows(tmp_path)
     assert [r["train_success_rate"] for r in rows] == ["", "0.2"] and [r["success_rate"] for r in rows] == ["0.5", "0.7"]
-    from recipes.sweep import read_metrics
+    from recipes.run_folder import read_metrics
 
     assert [r["success_rate"] for r in read_metrics(tmp_path)] == [0.5, 0.7]  # the sweep reads such a file
 
 
+@pytest.mark.slow
 def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval")
     run_tiny(tmp_path, *common, "cycles=1")
     run_tiny(tmp_path, *common, "cycles=2", "resume=true")
     rows = read_rows(tmp_path / "run")
-    for row in rows:
-        assert 0.0 <= float(row["moved_5cm"]) <= 1.0
-        assert abs(float(row["towards_goal_cm"])) < 100 * 4  # within the point env's box
+    for row in rows:  # the point env has no object: the object's indicators stay empty
+        assert row["moved_5cm"] == row["towards_goal_cm"] == "nan"
+        assert 0.0 <= float(row["train_success_rate"]) <= 1.0
     # wall time is the run's, carried over the resume: it grows by at least the cycle's time
     walls = [float(r["wall_s"]) for r in rows]
     assert walls[0] > 0 and walls[1] >= walls[0] + float(rows[1]["cycle_time_s"]) - 0.1
 
 
+def test_cycle_metrics_read_the_objects_progress_off_the_achieved_goals():
+    import torch
+    from tensordict import TensorDict
+
+    from recipes.utils import CycleMetrics
+
+    class Normalizer:
+        def clipped_share(self, observation, goal):
+            return torch.tensor(0.25)
+
+    # two episodes of 3 steps: the first moves the object 10 cm straight at its goal, the second not at all
+    start = torch.zeros(2, 3, 3)
+    end = start.clone()
+    end[0, -1, 0] = 0.1
+    goal = torch.zeros(2, 3, 3)
+    goal[..., 0] = 0.2
+    batch = TensorDict({"achieved_goal": start, "desired_goal": goal, "observation": torch.zeros(2, 3, 4),
+                        "next": {"achieved_goal": end, "is_success": torch.tensor([[0, 0, 1], [0, 1, 0]]).bool()}}, [2, 3])
+    metrics = CycleMetrics(has_object=True)
+    metrics.add_round(batch, Normalizer())
+    metrics.add_update(TensorDict({"loss_actor": torch.tensor(1.0), "loss_value": torch.tensor(3.0)}))
+    metrics.add_update(TensorDict({"loss_actor": torch.tensor(2.0), "loss_value": torch.tensor(5.0)}))
+    row = metrics.row()
+    assert row["moved_5cm"] == 0.5 and row["towards_goal_cm"] == pytest.approx(5.0)
+    assert row["train_success_rate"] == 0.5  # success at the last step only
+    assert row["clipped_share"] == 0.25 and row["loss_actor"] == 1.5 and row["loss_value"] == 4.0
+    without = CycleMetrics(has_object=False)
+    without.add_round(batch, Normalizer())
+    assert math.isnan(without.row()["moved_5cm"]) and math.isnan(without.row()["towards_goal_cm"])
+    assert math.isnan(without.row()["loss_actor"])  # no update yet (the warm-up's rounds)
+
+
+@pytest.mark.slow
 def test_the_clipped_share_follows_the_normalisers_clip(tmp_path):
     # the indicator of inputs the clip flattens: nearly every transition at a clip of a hundredth
     # of a scale, none at a clip no input reaches
@@ -265,6 +310,7 @@ def test_the_clipped_share_follows_the_normalisers_clip(tmp_path):
     assert float(read_rows(tmp_path / "wide")[0]["clipped_share"]) == 0.0
 
 
+@pytest.mark.slow
 def test_workers_protocol_plays_episodes_side_by_side_in_one_batched_env(tmp_path):
     # 2 episodes per round, one target update and `updates_per_episode` updates per round
     result, out = run_tiny(tmp_path, "task=Point2D", "num_envs=2", "episodes_per_cycle=4")
@@ -280,6 +326,7 @@ def test_workers_presets_scale_the_batch_with_the_episodes_per_round():
     assert parse_config(["preset=FetchPush"]).num_envs == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("feed", ["episode", "buffer"])
 def test_normalizer_feed(tmp_path, feed):
     result, _ = run_tiny(tmp_path, "task=Point2D", "cycles=1", f"normalizer_feed={feed}")
@@ -294,6 +341,7 @@ def test_normalizer_feed(tmp_path, feed):
         assert int(normalizer.observation.count) == int(normalizer.goal.count) == 4 * 2 * 32
 
 
+@pytest.mark.slow
 def test_normalizer_clip_reaches_the_networks_inputs(tmp_path):
     result, _ = run_tiny(tmp_path, "task=Point2D", "cycles=1", "normalizer_clip=50")
     normalizer = result["actor"].module.normalizer
@@ -351,12 +399,14 @@ def test_cli_bad_setting_is_one_line_and_exit_status_2(args, message):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
     run_tiny(tmp_path, "task=Point2D", "cycles=1")
     proc = _cli("task=Point2D", f"out_dir={tmp_path / 'run'}", "progress=false")
     assert proc.returncode == 2 and "resume=true" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.fetch
 @pytest.mark.parametrize("algo", ["her", "herdt"])
 def test_point_maze_run_end_to_end(tmp_path, algo):
@@ -376,6 +426,7 @@ def test_point_maze_run_end_to_end(tmp_path, algo):
         assert torch.load(out / "warmup.pt", weights_only=True)["starts"].shape == (4, 2)
 
 
+@pytest.mark.slow
 def test_unknown_task_is_named_when_the_run_starts(tmp_path):
     from torchrl_herdt.envs.tasks import UnknownTaskError
 
@@ -386,6 +437,7 @@ def test_unknown_task_is_named_when_the_run_starts(tmp_path):
 
 
 
+@pytest.mark.slow
 def test_damaged_run_folders_name_the_file_and_what_to_do(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval")
     run_tiny(tmp_path, *common, "algo=herdt", "cycles=1")
@@ -400,6 +452,7 @@ def test_damaged_run_folders_name_the_file_and_what_to_do(tmp_path):
         run_tiny(tmp_path, *common, "cycles=2", "resume=true", name="her")
 
 
+@pytest.mark.slow
 def test_a_finished_run_says_so_instead_of_redrawing(tmp_path, capsys):
     run_tiny(tmp_path, "task=Point2D", "cycles=1")
     curves = tmp_path / "run" / "curves.png"
@@ -430,6 +483,7 @@ def _interrupt_when(tmp_path, ready, *args):
     return proc.returncode, err
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     out = tmp_path / "run"
     args = ["task=Point2D", "cycles=10000", *[a for a in TINY if not a.startswith("cycles=")], f"out_dir={out}"]
@@ -460,6 +514,7 @@ def test_training_curves_tick_whole_cycles(tmp_path, monkeypatch, n):
         assert ticks and all(float(t).is_integer() for t in ticks)
 
 
+@pytest.mark.slow
 def test_test_every_tests_every_kth_cycle_and_the_last(tmp_path):
     from recipes import sweep
 
@@ -472,10 +527,24 @@ def test_test_every_tests_every_kth_cycle_and_the_last(tmp_path):
     assert sweep._last_tested(rows[:3]) == rows[1]["success_rate"]
 
 
+@pytest.mark.slow
+def test_csv_logger_is_torchrls_and_gets_every_row_across_a_resume(tmp_path):
+    run_tiny(tmp_path, "task=Point2D", "logger=csv", "cycles=1")
+    run_tiny(tmp_path, "task=Point2D", "logger=csv", "cycles=2", "resume=true")
+    scalars = tmp_path / "run" / "logs" / "scalars"
+    steps = [line.split(",")[0] for line in (scalars / "loss_value.csv").read_text().splitlines()]
+    assert steps == ["1", "2"]  # one row per cycle, the resumed run's appended
+    assert {p.stem for p in scalars.iterdir()} >= {"success_rate", "train_success_rate", "wall_s"}
+    # logger=none: metrics.csv alone
+    run_tiny(tmp_path, "task=Point2D", "logger=none", "cycles=1", name="plain")
+    assert not (tmp_path / "plain" / "logs").exists()
+
+
+@pytest.mark.slow
 def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_run(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     from recipes.config import config_hash
-    from recipes.train import make_logger
+    from recipes.utils import make_logger
 
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
@@ -496,6 +565,7 @@ def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_ru
         logger.experiment.finish()
 
 
+@pytest.mark.slow
 def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
     result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned")
     from torchrl_herdt.trees.tree import DecisionTree
@@ -507,6 +577,7 @@ def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
     assert "goal-conditioned" in (out / "tree.txt").read_text()
 
 
+@pytest.mark.slow
 def test_async_evaluation_reports_the_success_rates_of_sync_evaluation(tmp_path):
     # same weights, same seeds: only when each test's number is known differs
     register_wide_point()
@@ -523,11 +594,12 @@ def test_async_evaluation_reports_the_success_rates_of_sync_evaluation(tmp_path)
     assert torch.load(out / "checkpoint.pt", weights_only=False)["pending_tests"] == {}  # the last cycle waited
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("evaluation", ["sync", "async"])
 def test_a_test_pending_at_the_checkpoint_is_played_on_resume(tmp_path, evaluation):
     # an evaluation=async run stopped while its last test was still being played: the checkpoint
     # keeps that test's weights and seed, and the resumed run fills in the row
-    from recipes.train import episode_seed
+    from recipes.utils import episode_seed
     from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
 
     common = ("task=Point2D", "goal_distribution=standard", "test_rollouts=8")
@@ -543,6 +615,7 @@ def test_a_test_pending_at_the_checkpoint_is_played_on_resume(tmp_path, evaluati
     assert [int(r["cycle"]) for r in read_rows(out)] == [1, 2, 3]
 
 
+@pytest.mark.slow
 def test_async_evaluation_logs_each_success_rate_once_at_its_cycle(tmp_path, monkeypatch):
     # the logger gets a test's rate when it arrives, at the cycle it belongs to, never a
     # placeholder for a test still being played

@@ -74,15 +74,15 @@ def _plain_q_learning(tree_genotype, start, target, q_init, cfg):
     for _ in range(cfg.episodes):
         pos = list(start)
         for _ in range(cfg.episode_length):
-            l = leaf(pos)
-            a = max(range(4), key=lambda i: (q[l][i], -i))
+            lf = leaf(pos)
+            a = max(range(4), key=lambda i: (q[lf][i], -i))
             pos = [min(max(pos[0] + moves[a][0], 0), 19), min(max(pos[1] + moves[a][1], 0), 19)]
             d = ((pos[0] - target[0]) ** 2 + (pos[1] - target[1]) ** 2) ** 0.5
             reached = d == 0
             r = 1.0 if reached else -1.0 / (10 * d)
             boot = 0.0 if reached else cfg.gamma * max(q[leaf(pos)])
-            visits[l][a] += 1
-            q[l][a] += (r + boot - q[l][a]) / visits[l][a]
+            visits[lf][a] += 1
+            q[lf][a] += (r + boot - q[lf][a]) / visits[lf][a]
             total += r
             if reached:
                 break

@@ -48,3 +48,14 @@ def test_buffers_and_repr():
     grid = GoalGrid([0.0, 0.0, 0.0], 0.1)
     assert set(dict(grid.named_buffers())) == {"low", "cell_size"}
     assert "cells=20" in repr(grid) and grid.dim == 3 and grid.cells == 20
+
+
+def test_the_cells_are_described_in_words_with_their_size_and_origin():
+    # what tree.png's title says a threshold counts: the cell size per axis in cm, the origin in m
+    fitted = GoalGrid.from_bounds([1.05, 0.40, 0.42], [1.55, 0.90, 0.92], cells=20)
+    assert fitted.describe_cells() == "grid cells of 2.5 cm x 2.5 cm x 2.5 cm from (1.05, 0.40, 0.42) m"
+    # per-axis sizes, and an origin finer than a centimetre keeps its millimetres
+    assert GoalGrid([1.0523, 0.4], [0.03, 0.04]).describe_cells() == "grid cells of 3 cm x 4 cm from (1.052, 0.400) m"
+    # the authors' ceil mapping: the first cell past the origin is cell 1, not 0
+    assert GoalGrid.authors_preset(2).describe_cells() == "grid cells of 10 cm x 10 cm from (0.00, 0.00) m, the first numbered 1"
+    assert GoalGrid([-1.0, -1.0], 0.1).describe_cells(unit="units") == "grid cells of 0.1 units x 0.1 units from (-1.00, -1.00) units"

@@ -13,16 +13,18 @@ Importing this module imports neither gymnasium nor MuJoCo: the factories do, wh
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
 import torch
 from torchrl.envs import EnvBase
 
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS
 from torchrl_herdt.envs.robotics import robotics_gym
 
-__all__ = ["GOAL_TASKS", "GRID_KINDS", "GoalTask", "UnknownTaskError", "get_task", "gym_goal_task", "register_task"]
+__all__ = ["ASSUMED_THRESHOLD", "GOAL_TASKS", "GRID_KINDS", "GoalTask", "UnknownTaskError", "get_task", "gym_goal_task", "register_task"]
 
 #: The warm-up's goal grids: ``"authors"`` (10 cm cells in world coordinates, the authors'
 #: mapping for Fetch) and ``"fit"`` (cells over the box of the tracks' starts and targets).
@@ -57,6 +59,10 @@ class GoalTask:
         goal_distributions (tuple of str): the goal distributions ``make`` accepts.
             Defaults to ``("standard",)``.
         gym_id (str, optional): the gymnasium id, also accepted by :func:`get_task`.
+        has_object (bool): the achieved goal is an object's position the agent moves (Push,
+            Slide, PickAndPlace), not the agent's own (Reach, the point mass, the mazes):
+            statistics about the object (did it move, towards the goal?) mean something only
+            then. Defaults to ``False``.
 
     Examples:
         >>> task = get_task("Point2D")
@@ -77,6 +83,7 @@ class GoalTask:
     grid: str = "fit"
     goal_distributions: tuple[str, ...] = ("standard",)
     gym_id: str | None = None
+    has_object: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid_dims <= self.goal_dim:
@@ -129,7 +136,8 @@ def get_task(name: str) -> GoalTask:
     goal env id, :func:`gym_goal_task` with its defaults (registered on first use).
 
     Raises:
-        UnknownTaskError: for a name that is neither.
+        UnknownTaskError: for a name that is neither, or a gymnasium id that cannot be used as
+            a goal task as it is (not a goal env; a success threshold its rewards contradict).
     """
     if name in GOAL_TASKS:
         return GOAL_TASKS[name]
@@ -138,7 +146,11 @@ def get_task(name: str) -> GoalTask:
             return task
     if _is_gym_id(name):
         family = next((facts for prefix, facts in _GYM_FAMILIES.items() if name.startswith(prefix)), {})
-        return register_task(gym_goal_task(name, **family))
+        try:
+            task = gym_goal_task(name, **family)
+        except (TypeError, ValueError) as err:  # the env says why it cannot be a goal task here
+            raise UnknownTaskError(f"task {name!r} cannot be used as it is: {err}") from err
+        return register_task(task)
     raise UnknownTaskError(
         f"unknown task {name!r}: neither registered ({', '.join(GOAL_TASKS)}) nor a gymnasium env id; "
         "register your own with torchrl_herdt.envs.register_task(gym_goal_task(...))."
@@ -175,38 +187,53 @@ def _make_gym_goal_env(env_id: str, success_key, threshold: float, goal_distribu
     return one() if num_envs == 1 else SerialEnv(num_envs, one)
 
 
+#: The success threshold :func:`gym_goal_task` assumes for an env that states none (Fetch's 5 cm).
+ASSUMED_THRESHOLD = 0.05
+
+
 def gym_goal_task(
     env_id: str,
     *,
     name: str | None = None,
-    threshold: float = 0.05,
+    threshold: float | None = None,
     success_key: str | None = None,
     grid_dims: int | None = None,
     curriculum_step: float | None = None,
     episode_length: int | None = None,
+    has_object: bool | None = None,
 ) -> GoalTask:
     """A :class:`GoalTask` for any gymnasium goal env (a ``Dict`` observation with the goal keys).
 
-    Read off the env: the goal size and, unless given, the episode length (its
-    ``max_episode_steps``) and the success entry (``"is_success"`` or ``"success"``, whichever
-    its first step's info has; with neither, success is computed from the goals and
-    ``threshold``). Success is then also computed from the goals on any step whose info
-    lacks the entry. The curriculum moves in every goal dimension by default, in steps of a
-    fifth of ``threshold``; the warm-up fits its grid to the tracks. Several copies
-    (``num_envs > 1``) step in a :class:`~torchrl.envs.SerialEnv`.
+    Read off the env: the goal size, the success threshold (gymnasium-robotics' Fetch and
+    Hand envs state theirs as ``distance_threshold``) and, unless given, the episode length
+    (its ``max_episode_steps``), the success entry (``"is_success"`` or ``"success"``,
+    whichever its first step's info has; with neither, success is computed from the goals and
+    the threshold) and whether the goal is an object's (``has_object``, as Fetch states it).
+    Success is then also computed from the goals on any step whose info lacks the entry. An
+    env that states no threshold gets :data:`ASSUMED_THRESHOLD`, checked against the env's own
+    ``compute_reward`` on the goals of its first episodes: the replay buffer rewrites every
+    reward with the threshold, so a wrong one would train, and test, against another task. The
+    curriculum moves in every goal dimension by default, in steps of a fifth of the threshold;
+    the warm-up fits its grid to the tracks. Several copies (``num_envs > 1``) step in a
+    :class:`~torchrl.envs.SerialEnv`.
 
     Keyword Args:
         name (str, optional): the registry name. Defaults to ``env_id``.
-        threshold (float, optional): the goal distance of success. Defaults to ``0.05``.
+        threshold (float, optional): the goal distance of success. Defaults to the env's
+            ``distance_threshold``, else :data:`ASSUMED_THRESHOLD`.
         success_key (str, optional): the info entry that reports success. Defaults to
             ``None`` (read off the env).
         grid_dims (int, optional): goal dims the curriculum moves in. Defaults to all.
         curriculum_step (float, optional): the curriculum's step. Defaults to ``threshold / 5``.
         episode_length (int, optional): defaults to the env's ``max_episode_steps``.
+        has_object (bool, optional): see :class:`GoalTask`. Defaults to the env's
+            ``has_object`` where it states one, else ``False``.
 
     Raises:
         TypeError: if the env is not a goal env.
-        ValueError: if it sets no episode length and none is given.
+        ValueError: if it sets no episode length and none is given; if ``threshold`` differs
+            from the env's own ``distance_threshold``; if the env states no threshold, none is
+            given, and its ``compute_reward`` does not pay success within the assumed one.
     """
     gym = _gym()
     env = gym.make(env_id)
@@ -219,10 +246,13 @@ def gym_goal_task(
             episode_length = env.spec.max_episode_steps if env.spec is not None else None
             if episode_length is None:
                 raise ValueError(f"{env_id} sets no max_episode_steps: pass episode_length=.")
+        threshold = _success_threshold(env, env_id, threshold)
         if success_key is None:
             env.reset(seed=0)
             info = env.step(env.action_space.sample())[-1]
             success_key = next((k for k in ("is_success", "success") if k in info), None)
+        if has_object is None:
+            has_object = bool(getattr(env.unwrapped, "has_object", False))
     finally:
         env.close()
     return _gym_task(
@@ -234,7 +264,75 @@ def gym_goal_task(
         grid_dims=grid_dims or goal_dim,
         curriculum_step=curriculum_step or threshold / 5,
         episode_length=int(episode_length),
+        has_object=bool(has_object),
     )
+
+
+def _success_threshold(env, env_id: str, given: float | None) -> float:
+    """The task's threshold: the one ``given``, else the env's own, else the assumed one once
+    the env's reward agrees with it (see :func:`gym_goal_task`)."""
+    stated = getattr(env.unwrapped, "distance_threshold", None)
+    if stated is not None:
+        stated = float(stated)
+        if given is not None and not math.isclose(given, stated, rel_tol=1e-6):
+            raise ValueError(
+                f"{env_id} states its own success threshold, distance_threshold={stated:g}, and its info and "
+                f"rewards follow it; threshold={given:g} would train and test against another one. Leave "
+                f"threshold= out (or pass {stated:g}), or make the env with gym.make({env_id!r}, "
+                f"distance_threshold={given:g}) under an id of its own."
+            )
+        return stated
+    if given is not None:
+        return float(given)
+    disagreement = _reward_disagreement(env, ASSUMED_THRESHOLD)
+    if disagreement is not None:
+        raise ValueError(
+            f"{env_id} states no success threshold (no distance_threshold) and no registered task gives one, "
+            f"so {ASSUMED_THRESHOLD:g} would be assumed; but the env's own compute_reward disagrees: {disagreement}. "
+            f"Register the task with its threshold before training on it: "
+            f"register_task(gym_goal_task({env_id!r}, threshold=...))."
+        )
+    return ASSUMED_THRESHOLD
+
+
+# goal distances, in thresholds, at which the env's reward is probed: within, just within, just
+# beyond, beyond, far beyond (away from the threshold itself, where envs differ on < and <=)
+_PROBES = (0.0, 0.5, 0.9, 1.1, 2.0, 10.0)
+
+
+def _reward_disagreement(env, threshold: float, *, episodes: int = 3) -> str | None:
+    """Where the env's ``compute_reward`` does not pay one reward within ``threshold`` of the
+    goal and a lower one beyond it, on the desired goals of its first ``episodes``: what it pays
+    (and where its success seems to end); ``None`` when it agrees or has no ``compute_reward``."""
+    compute_reward = getattr(env.unwrapped, "compute_reward", None)
+    if compute_reward is None:
+        return None
+
+    def reward(achieved, desired, info) -> float:
+        # + 0.0: Fetch's -(d > threshold) pays -0.0 on the goal, which would print as "-0"
+        return float(np.asarray(compute_reward(achieved, desired, info), dtype=np.float64).reshape(-1)[0]) + 0.0
+
+    for episode in range(episodes):
+        obs, info = env.reset(seed=episode)
+        desired = np.asarray(obs["desired_goal"], dtype=np.float64)
+        direction = np.ones_like(desired) / math.sqrt(desired.size)
+        try:
+            at = [reward(desired + d * threshold * direction, desired, info) for d in _PROBES]
+        except NotImplementedError:  # gymnasium-robotics' GoalEnv base: no reward to compare with
+            return None
+        within, beyond = at[:3], at[3:]
+        if len(set(within)) == 1 and len(set(beyond)) == 1 and within[0] > beyond[0]:
+            continue
+        distances = ", ".join(f"{d * threshold:g}" for d in _PROBES)
+        where = ""
+        if len(set(at)) == 2 and at[0] == max(at):  # a sparse reward that steps elsewhere: find where
+            near, far = 0.0, _PROBES[next(i for i, r in enumerate(at) if r != at[0])] * threshold
+            for _ in range(40):
+                mid = (near + far) / 2
+                near, far = (mid, far) if reward(desired + mid * direction, desired, info) == at[0] else (near, mid)
+            where = f"; its success ends at a goal distance of about {far:.3g}"
+        return f"around episode {episode}'s goal, at goal distances {distances} it pays {', '.join(f'{r:g}' for r in at)}{where}"
+    return None
 
 
 def _gym_task(env_id: str, *, name: str | None = None, threshold: float, success_key: str | None, **facts) -> GoalTask:
@@ -297,6 +395,7 @@ for _name, _info in FETCH_TASKS.items():
             grid="authors",
             goal_distributions=GOAL_DISTRIBUTIONS,
             gym_id=_info.env_id,
+            has_object=_name != "FetchReach",  # Reach's achieved goal is the gripper's own position
         )
     )
 for _dim in (2, 3):

@@ -109,7 +109,7 @@ class CurriculumGoalTransform(Transform):
             target, or in the target's grid cell, where the tree's walk ends) or
             ``"distance"`` (only within ``threshold``, DESIGN 4.7 literally; with the authors'
             10 cm cells 35 of 50 FetchPush tracks then circle their targets forever,
-            benchmarks/RESULTS.md). Defaults to ``"cell"``.
+            benchmarks/studies/warm-up.md). Defaults to ``"cell"``.
         anchor (str): where a track's goal is handed out: ``"track"`` (the point ``p`` itself,
             DESIGN 4.7) or ``"episode"`` (``p - start`` added to the episode's own achieved goal
             at reset, so the curriculum's progress starts from where this episode's object

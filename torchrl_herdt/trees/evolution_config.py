@@ -20,7 +20,7 @@ class EvolutionConfig:
     """Settings of the warm-up evolution (DESIGN 4.4-4.5).
 
     The defaults are the authors' budget and operators with two measured changes (50 random
-    start/target pairs per grid, benchmarks/RESULTS.md, warm-up quality): half of each
+    start/target pairs per grid, benchmarks/studies/warm-up.md): half of each
     initial population is seeded with a bracket tree around the pair's target, and a pair
     stops once a tree walks a shortest path to its target; in 3-D that takes the share of
     trees reaching their targets from 0.40 to 1.00 at a seventh of the time.

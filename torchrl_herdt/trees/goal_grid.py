@@ -159,18 +159,36 @@ class GoalGrid(nn.Module):
         dtype = cell.dtype if cell.is_floating_point() else torch.get_default_dtype()
         return position.to(dtype)
 
-    def describe_cells(self, unit: str = "m") -> str:
-        """One line saying which goal-space interval a cell number stands for (tree thresholds
-        are cell numbers).
+    def describe_cells(self, *, unit: str = "m") -> str:
+        """In words, what a tree's threshold (a cell number) stands for in goal space: the cells'
+        size along each axis and the grid's origin.
+
+        Cells are numbered from the origin ``low`` upwards: cell ``c`` of an axis starts
+        ``c`` cell sizes past the origin, or ends there with ``rounding="ceil"`` (the authors'
+        mapping, whose first cell past the origin is cell 1). Sizes in metres read in cm.
+
+        Keyword Args:
+            unit (str, optional): the goal space's unit. Defaults to ``"m"``.
 
         Examples:
+            >>> GoalGrid([1.05, 0.4, 0.42], 0.025).describe_cells()
+            'grid cells of 2.5 cm x 2.5 cm x 2.5 cm from (1.05, 0.40, 0.42) m'
             >>> GoalGrid.authors_preset(2).describe_cells()
-            'cell c of axis d covers (low_d + (c-1) s_d, low_d + c s_d] m, low = [0.0, 0.0], s = [0.1, 0.1] m'
+            'grid cells of 10 cm x 10 cm from (0.00, 0.00) m, the first numbered 1'
+            >>> GoalGrid([-1.0, -1.0], [0.1, 0.05]).describe_cells(unit="units")
+            'grid cells of 0.1 units x 0.05 units from (-1.00, -1.00) units'
         """
-        low = [round(v, 4) for v in self.low.tolist()]
-        size = [round(v, 4) for v in self.cell_size.tolist()]
-        interval = "(low_d + (c-1) s_d, low_d + c s_d]" if self.rounding == "ceil" else "[low_d + c s_d, low_d + (c+1) s_d)"
-        return f"cell c of axis d covers {interval} {unit}, low = {low}, s = {size} {unit}"
+        sizes = self.cell_size.tolist()
+        if unit == "m":  # cells are centimetres; a round number of them reads best in cm
+            size = " x ".join(f"{100 * v:.3g} cm" for v in sizes)
+        else:
+            size = " x ".join(f"{v:.3g} {unit}" for v in sizes)
+        low = self.low.tolist()
+        # two decimals (cm in metres) unless the origin has more
+        decimals = 2 if all(abs(100 * v - round(100 * v)) < 1e-6 for v in low) else 3
+        origin = ", ".join(f"{v:.{decimals}f}" for v in low)
+        first = ", the first numbered 1" if self.rounding == "ceil" else ""
+        return f"grid cells of {size} from ({origin}) {unit}{first}"
 
     def extra_repr(self) -> str:
         return (

@@ -21,7 +21,7 @@ ACTION_DIRECTIONS = torch.tensor(
 GRID_REWARDS = ("inverse_distance", "negative_distance")
 #: The default grid reward: ``-||s - g||``, what the authors' code uses without obstacles; it
 #: evolves trees that reach far more targets than Eq. 5 (88% vs 100% of FetchPush's tracks,
-#: 10% vs 80-92% of FetchPickAndPlace's: benchmarks/RESULTS.md, warm-up quality).
+#: 10% vs 80-92% of FetchPickAndPlace's: benchmarks/studies/warm-up.md).
 DEFAULT_GRID_REWARD = "negative_distance"
 
 

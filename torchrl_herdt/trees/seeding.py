@@ -2,7 +2,7 @@
 
 The authors draw the initial population at random. In 3-D a random genotype rarely encodes
 conditions at the target's coordinates, which a tree needs to stop at the target, so at their
-budget most 3-D trees never arrive (benchmarks/RESULTS.md, warm-up quality). A *bracket*
+budget most 3-D trees never arrive (benchmarks/studies/warm-up.md). A *bracket*
 genotype encodes the chain
 
     if x_0 < t_0: leaf  elif x_0 > t_0: leaf  elif x_1 < t_1: leaf  elif ...  elif x_{D-1} < t_{D-1}: leaf  else: leaf

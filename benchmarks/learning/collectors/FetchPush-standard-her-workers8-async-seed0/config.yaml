@@ -39,7 +39,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/collectors/FetchPush-standard-her-workers8-async-seed0
+out_dir: benchmarks/runs/collectors/FetchPush-standard-her-workers8-async-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

@@ -34,7 +34,7 @@ device: cpu
 threads: 1
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/collectors/FetchReach-distributed-seed0
+out_dir: benchmarks/runs/collectors/FetchReach-distributed-seed0
 resume: false
 checkpoint_buffer: true
 progress: false

@@ -38,7 +38,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/collectors/FetchReach-sync-seed2
+out_dir: benchmarks/runs/collectors/FetchReach-sync-seed2
 resume: false
 checkpoint_buffer: true
 progress: false

@@ -40,7 +40,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/pnp-interval-reference/FetchPickAndPlace-interval-herdt-reference-seed0
+out_dir: benchmarks/runs/pnp-interval-reference/FetchPickAndPlace-interval-herdt-reference-seed0
 resume: auto
 checkpoint_buffer: true
 keep_policies: true

@@ -40,7 +40,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-interval-clip100/FetchPush-interval-herdt-workers8-qscale10-episode-clip100-seed0
+out_dir: benchmarks/runs/push-interval-clip100/FetchPush-interval-herdt-workers8-qscale10-episode-clip100-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

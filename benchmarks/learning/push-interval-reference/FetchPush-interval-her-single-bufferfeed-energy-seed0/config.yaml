@@ -40,7 +40,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-interval-reference/FetchPush-interval-her-energy-bufferfeed-seed0
+out_dir: benchmarks/runs/push-interval-reference/FetchPush-interval-her-energy-bufferfeed-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

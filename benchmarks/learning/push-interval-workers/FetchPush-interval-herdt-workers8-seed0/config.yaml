@@ -29,7 +29,7 @@ device: cpu
 threads: 1
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-interval-workers/FetchPush-interval-herdt-workers8-seed0
+out_dir: benchmarks/runs/push-interval-workers/FetchPush-interval-herdt-workers8-seed0
 resume: false
 checkpoint_buffer: true
 progress: false

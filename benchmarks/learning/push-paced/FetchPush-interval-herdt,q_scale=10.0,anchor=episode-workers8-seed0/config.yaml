@@ -36,7 +36,7 @@ device: cpu
 threads: 2
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-paced/FetchPush-interval-herdt-workers8-qscale10-episode-seed0
+out_dir: benchmarks/runs/push-paced/FetchPush-interval-herdt-workers8-qscale10-episode-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

@@ -38,7 +38,7 @@ compile: false
 compile_backend: inductor
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-paced/FetchPush-standard-herdt-workers8-qscale10-goalcond-seed0
+out_dir: benchmarks/runs/push-paced/FetchPush-standard-herdt-workers8-qscale10-goalcond-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

@@ -35,7 +35,7 @@ device: cpu
 threads: 1
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-paced/FetchPush-standard-herdt-workers8-qscale10-seed0
+out_dir: benchmarks/runs/push-paced/FetchPush-standard-herdt-workers8-qscale10-seed0
 resume: auto
 checkpoint_buffer: true
 progress: false

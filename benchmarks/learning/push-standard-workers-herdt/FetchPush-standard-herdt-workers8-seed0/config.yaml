@@ -35,7 +35,7 @@ device: cpu
 threads: 2
 logger: csv
 wandb_project: torchrl_herdt
-out_dir: /work/main/benchmarks/runs/push-standard-herdt/FetchPush-standard-herdt-workers8-seed0
+out_dir: benchmarks/runs/push-standard-herdt/FetchPush-standard-herdt-workers8-seed0
 resume: true
 checkpoint_buffer: true
 progress: false

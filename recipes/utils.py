@@ -1,0 +1,325 @@
+"""The training recipe's builders (``make_*``, as in TorchRL's sota-implementations) and the
+pieces of one cycle that ``recipes/train.py`` calls by name: the random streams of a run's
+episodes, storing a round in the buffer, a cycle's metrics, the warm-up."""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import get_logger
+
+from recipes.config import Config
+from torchrl_herdt.envs.tasks import GoalTask, get_task
+from torchrl_herdt.evaluation import success_rate
+from torchrl_herdt.goals import MOVED_DISTANCE, SparseGoalReward, episode_progress
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
+
+TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
+
+
+# --------------------------------------------------------------------------- random streams
+#: The random streams of a cycle's episodes (:func:`episode_seed`). A batched env seeds its
+#: copy ``i`` with ``seed + i``, so a stream's episodes start from the seeds ``[seed, seed +
+#: copies)``: the streams sit apart by more than any batch (the retest's 25 copies must not
+#: replay the test's 20 episodes, as a retest stream of 2 did for 19 of them).
+TRAIN_STREAM, TEST_STREAM, RETEST_STREAM = 0, 1, 3_000
+
+
+def episode_seed(cfg: Config, cycle: int, stream: int) -> int:
+    # Test episodes of a cycle, and the training episodes after a resume, are drawn from
+    # (seed, cycle): a resumed run is reproducible. (It is not bit-identical to a run that
+    # never stopped: the simulator's state at the kill is not part of the checkpoint.) Each
+    # cycle owns 7,919 consecutive seeds; with num_envs > 1 the training's copies (seed + 0 ..
+    # num_envs - 1) and the test's (seed + 1 ..) share num_envs - 1 first placements after a
+    # (re)start, kept so that the committed runs' tests replay as they were.
+    return cfg.seed * 1_000_003 + cycle * 7_919 + stream
+
+
+def seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    random.seed(seed)
+
+
+def rng_state() -> dict:
+    np_state = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy_keys": torch.from_numpy(np_state[1].astype(np.int64)),
+        "numpy_pos": int(np_state[2]),
+        "python": list(random.getstate()[1]),
+    }
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(("MT19937", state["numpy_keys"].numpy().astype(np.uint32), state["numpy_pos"], 0, 0.0))
+    random.setstate((3, tuple(state["python"]), None))
+
+
+# --------------------------------------------------------------------------- environments
+def make_base_env(task: str, goal_distribution: str, num_envs: int = 1) -> EnvBase:
+    """The task's environment from the task registry; with ``num_envs > 1`` one batched env
+    of that many copies."""
+    return get_task(task).make(goal_distribution, num_envs=num_envs)
+
+
+def make_train_env(cfg: Config, seed: int) -> EnvBase:
+    """The training env the learner's process steps (``num_envs`` copies batched in one env:
+    the workers-equivalent protocol plays them side by side per round)."""
+    env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
+    env.set_seed(seed)
+    return env
+
+
+# --------------------------------------------------------------------------- networks, loss, optimisers
+def make_networks(cfg: Config, env: EnvBase, device=None):
+    """The run's actor, critic and their shared normaliser, sized by ``env``'s specs: what a
+    checkpoint's or a kept policy's weights load into."""
+    return make_ddpg_actor_critic(
+        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
+        env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
+        device=device,
+    )
+
+
+def make_loss(cfg: Config, actor, critic) -> tuple[HERDDPGLoss, ForeachSoftUpdate]:
+    """DDPG+HER's loss (target clipping, action L2) and its target networks' soft update."""
+    loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
+    loss_module.make_value_estimator(gamma=cfg.gamma)
+    return loss_module, ForeachSoftUpdate(loss_module, eps=cfg.polyak)  # TorchRL's eps is the polyak coefficient
+
+
+def make_optimizers(cfg: Config, loss_module: HERDDPGLoss) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+    """Adam for the actor and for the critic, over the parameters the loss trains (TorchRL's
+    losses hold them as ``<network>_params``; for DDPG they are the networks' own tensors, in
+    the networks' order, so checkpoints of either construction load into the other).
+
+    The fused kernel does the same Adam step as the default per-tensor loop on CPU, at a third
+    of its cost (0.85 vs 2.78 ms for both nets: benchmarks/studies/performance.md, the DDPG update)."""
+    actor_opt = torch.optim.Adam(loss_module.actor_network_params.parameters(), lr=cfg.lr_actor, fused=True)
+    critic_opt = torch.optim.Adam(loss_module.value_network_params.parameters(), lr=cfg.lr_critic, fused=True)
+    return actor_opt, critic_opt
+
+
+def make_update(loss_module, actor_opt, critic_opt, *, compile: bool, backend: str = "inductor"):
+    """One DDPG update on a sampled batch (both losses, one backward, both Adam steps); returns
+    the detached losses. ``compile``: the loss (its forward and, through AOT autograd, its
+    backward) goes through ``torch.compile`` after one eager call (TorchRL's
+    ``compile_with_warmup``); ``HERDDPGLoss`` traces as one graph, its NaN checks then read by
+    ``raise_if_nonfinite``. Compiling the optimiser steps too was slower here
+    (benchmarks/studies/performance.md, "torch.compile and bf16"). ``backend`` is ``torch.compile``'s."""
+    loss_fn = loss_module
+    if compile:
+        from torchrl._utils import compile_with_warmup
+
+        loss_fn = compile_with_warmup(loss_module, warmup=1, backend=backend)
+
+    def update(sample: TensorDictBase) -> TensorDictBase:
+        loss = loss_fn(sample)
+        actor_opt.zero_grad(set_to_none=True)
+        critic_opt.zero_grad(set_to_none=True)
+        (loss["loss_actor"] + loss["loss_value"]).backward()
+        actor_opt.step()
+        critic_opt.step()
+        return loss.select("loss_actor", "loss_value").detach()
+
+    return update
+
+
+# --------------------------------------------------------------------------- replay buffer
+def make_replay_buffer(cfg: Config, task: GoalTask, goal_dim: int, device):
+    """The replay buffer with HER relabelling on sampling; with ``replay_priority=energy``
+    episodes drawn in proportion to their energy (goals with a height, Fetch's, count
+    potential energy too)."""
+    from torchrl_herdt.data import make_her_replay_buffer
+    from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
+    from torchrl_herdt.transforms.her import HERRelabelTransform
+
+    her = HERRelabelTransform(SparseGoalReward(task.threshold), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
+    energy = EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
+    return make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy)
+
+
+def store(batch: TensorDictBase, rb, normalizer, feed: str) -> None:
+    """Adds a collector batch of whole episodes to the buffer, then feeds the normaliser.
+
+    ``feed="episode"``: every transition of the new episodes (observation, desired and
+    achieved goal). ``feed="buffer"``: one HER-relabelled sample from the buffer, as the
+    authors' code does after each episode: the observations and next observations, each
+    with its relabelled goal, so the goal statistics see the goals the networks train on.
+    """
+    batch = batch.reshape(-1)
+    rb.extend(batch)
+    if feed == "episode":
+        normalizer.update(batch)
+        return
+    sample = rb.sample()
+    goal = sample["desired_goal"]
+    normalizer.update_tensors(
+        torch.cat([sample["observation"], sample["next", "observation"]]), torch.cat([goal, goal])
+    )
+
+
+# --------------------------------------------------------------------------- a cycle's metrics
+class CycleMetrics:
+    """What one cycle's rounds and updates say, gathered round by round into a metrics row.
+
+    Success at an episode's last step is on the goal it was trained for (the curriculum goal
+    under HERDT); ``moved_5cm`` and ``towards_goal_cm`` are the leading indicators of a run that
+    does not succeed yet (did the episode move the object, which way; NaN on a task without
+    one, ``has_object=False``); ``clipped_share``
+    is how much of what the actor saw the normaliser's clip flattened.
+    """
+
+    def __init__(self, *, has_object: bool) -> None:
+        # a task without an object (Reach, a point) has no object to move: those columns stay NaN
+        self.has_object = has_object
+        self.losses, self.train_success, self.moved, self.towards, self.clipped = [], [], [], [], []
+
+    def add_round(self, batch: TensorDictBase, normalizer) -> None:
+        self.train_success.append(batch["next", "is_success"][..., -1].float().reshape(-1))
+        moved, towards = episode_progress(
+            batch["achieved_goal"][..., 0, :], batch["next", "achieved_goal"][..., -1, :], batch["desired_goal"][..., 0, :]
+        )
+        self.moved.append(moved.reshape(-1))
+        self.towards.append(towards.reshape(-1))
+        self.clipped.append(normalizer.clipped_share(batch["observation"], batch["desired_goal"]))
+
+    def add_update(self, losses: TensorDictBase) -> None:
+        self.losses.append(losses)
+
+    def row(self) -> dict:
+        nan = float("nan")
+
+        def mean_loss(key: str) -> float:
+            return float(torch.stack([loss[key] for loss in self.losses]).mean()) if self.losses else float("nan")
+
+        return {
+            "train_success_rate": round(float(torch.cat(self.train_success).mean()), 4),
+            "moved_5cm": round(float((torch.cat(self.moved) > MOVED_DISTANCE).float().mean()), 4) if self.has_object else nan,
+            "towards_goal_cm": round(100 * float(torch.cat(self.towards).mean()), 3) if self.has_object else nan,
+            "clipped_share": round(float(torch.stack(self.clipped).mean()), 4),
+            "loss_actor": mean_loss("loss_actor"),
+            "loss_value": mean_loss("loss_value"),
+        }
+
+
+# --------------------------------------------------------------------------- tests of a cycle's policy
+def record_tests(history: list[dict], rates: dict[int, float], logger) -> None:
+    """Writes test success rates that arrived after their cycle (evaluation=async, or saved
+    tests replayed on resume) into those cycles' rows, and logs them at those cycles."""
+    rows = {row["cycle"]: row for row in history}
+    for cycle, rate in rates.items():
+        rows[cycle]["success_rate"] = round(rate, 4)
+        if logger is not None:
+            logger.log_scalar("success_rate", rate, step=cycle)
+
+
+def saved_weights_success(test_env: EnvBase, actor, test: dict, cfg: Config, task) -> float:
+    """The test a checkpoint saved unplayed (``{"seed", "weights"}``), played here on a copy
+    of the actor with those weights."""
+    snapshot = copy.deepcopy(actor)
+    snapshot.load_state_dict(test["weights"])
+    return success_rate(test_env, snapshot, cfg.test_rollouts, task.episode_length, seed=test["seed"])
+
+
+# --------------------------------------------------------------------------- logging
+def make_logger(cfg: Config, out_dir: Path, run_hash: str):
+    """TorchRL's logger for ``cfg.logger`` (``None`` for none: metrics.csv is always written)."""
+    if cfg.logger in ("csv", "tensorboard"):
+        return get_logger(cfg.logger, logger_name=str(out_dir), experiment_name="logs")
+    if cfg.logger == "wandb":
+        from torchrl.record.loggers.wandb import WandbLogger
+
+        # one W&B run per run folder and configuration: a resume appends to it
+        logger = WandbLogger(exp_name=out_dir.name, save_dir=str(out_dir), project=cfg.wandb_project,
+                             id=f"{out_dir.name}-{run_hash}", resume="allow", log_env_packages=False)
+        logger.log_hparams(dataclasses.asdict(cfg))
+        return logger
+    return None
+
+
+# --------------------------------------------------------------------------- warm-up and curriculum (HERDT)
+def run_warmup(cfg: Config, out_dir: Path):
+    """Samples the tracks' start/target pairs from the task and evolves one tree per track;
+    writes the products into the run folder (:func:`recipes.run_folder.save_warmup`)."""
+    from recipes.run_folder import save_warmup
+    from torchrl_herdt.trees import EvolutionConfig
+    from torchrl_herdt.trees.goal_grid import GoalGrid
+    from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
+
+    h = cfg.herdt
+    task = get_task(cfg.task)
+    env = task.make(cfg.goal_distribution)
+    env.set_seed(cfg.seed + 50_000)
+    starts, targets = sample_start_target_pairs(env, h.num_tracks)  # full goal space [K, G]
+    env.close()
+    dims = task.grid_dims
+    grid_kind = h.grid or task.grid
+    if grid_kind == "authors":
+        grid = GoalGrid.authors_preset(dims, cells=h.grid_cells)
+    else:
+        grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
+    evo_cfg = EvolutionConfig(
+        population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
+        episodes=h.episodes_per_evaluation, reward=h.grid_reward, bracket_share=h.bracket_share, early_stop=h.early_stop,
+        cells=grid.cells,  # both kinds of tree walk the grid the curriculum maps goals with
+    )
+    t0 = time.perf_counter()
+    if h.tree == "goal_conditioned":
+        # one tree over cells relative to the target, evolved on all tracks' pairs at once
+        from torchrl_herdt.trees.goal_conditioned import evolve_goal_conditioned_tree
+
+        result = evolve_goal_conditioned_tree(grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]),
+                                              config=evo_cfg, seed=cfg.seed)
+        trees = result.tree
+    else:
+        result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+        trees = result.trees
+    # the curriculum is only as good as its trees: say how many reach their targets, how directly
+    reached = result.reached
+    manhattan = (grid.to_cell(targets[:, :dims]) - grid.to_cell(starts[:, :dims])).abs().sum(-1).clamp_min(1)
+    summary = {
+        "trees": int(reached.numel()),
+        "reach_rate": round(float(reached.float().mean()), 4),
+        "path_over_manhattan": round(float((result.path_length[reached] / manhattan[reached]).mean()), 3) if reached.any() else None,
+        "seconds": round(time.perf_counter() - t0, 2),
+    }
+    print(f"warm-up: {summary['trees']} trees, {summary['reach_rate']:.0%} reach their targets, {summary['seconds']} s")
+    save_warmup(out_dir, summary, grid, trees, starts, targets, result)
+    return grid, trees, starts, targets, result
+
+
+def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
+    """HERDT's :class:`~torchrl_herdt.transforms.curriculum.CurriculumGoalTransform` over the
+    evolved trees, its Q-value feedback read from the run's actor and critic."""
+    from torchrl_herdt.modules.tree_policy import TreePolicy
+    from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
+
+    h = cfg.herdt
+    task = get_task(cfg.task)
+    return CurriculumGoalTransform(
+        TreePolicy(trees, grid, target_key="target" if h.tree == "goal_conditioned" else None),
+        starts,
+        targets,
+        actor=actor,
+        critic=critic,
+        step=h.step if h.step is not None else task.curriculum_step,
+        c=h.c,
+        q_scale=h.q_scale,
+        gamma=cfg.gamma,
+        n_recursive=h.n_recursive,
+        feedback=h.feedback,
+        threshold=task.threshold,
+        handover=h.handover,
+        anchor=h.anchor,
+    )
