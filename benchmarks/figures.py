@@ -1,11 +1,13 @@
-"""Every learning figure of ``benchmarks/RESULTS.md``, regenerated from the committed run data.
+"""Every learning figure of ``benchmarks/RESULTS.md`` and its study pages, regenerated from the committed run data.
 
 Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
 (``<name>.md``): either the folders of ``benchmarks/learning`` whose runs it compares and the
 selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or one HERDT run's
 curriculum goals, the Fig. 3 analogue (:class:`CurriculumFigure`); or a table alone, the leading
-indicators of runs at equal env steps (:class:`IndicatorTable`). RESULTS.md names the entry
-under each figure; this file is the one place that says what a figure is drawn from.
+indicators of runs at equal env steps (:class:`IndicatorTable`); or the paper's table over seeds and
+its Fig. 6 analogue (:class:`PaperTable`). The study pages
+(``benchmarks/studies/*.md``) name the entry under each figure; this file is the one place that
+says what a figure is drawn from.
 
 Usage::
 
@@ -13,8 +15,8 @@ Usage::
     python benchmarks/figures.py push_interval_clip      # some of them
     python benchmarks/figures.py --list                  # the names and what each compares
 
-The single-worker figures of RESULTS.md's older sections (2026-12-13 to 2026-12-15) are not
-here: their run folders were not kept (RESULTS.md, "Learning runs").
+The figures of the single-worker runs of 2026-12-13 to 2026-12-15 are not here: their run folders
+were not kept (``benchmarks/studies/methods.md``, "Where the data and the figures live").
 """
 from __future__ import annotations
 
@@ -53,7 +55,7 @@ class Figure:
     success: str = "success_rate"
     #: the test-success rates the table gives cycles and env steps to
     levels: tuple[float, ...] = sweep.LEVELS
-    #: what :meth:`draw` writes (RESULTS.md shows the first)
+    #: what :meth:`draw` writes (RESULTS.md or a study page shows the first)
     files: ClassVar[tuple[str, ...]] = (".png", ".md")
 
     def showing(self, metric: str, what: str) -> "Figure":
@@ -75,7 +77,7 @@ class CurriculumFigure:
 
     run: str
     what: str
-    #: what :meth:`draw` writes (RESULTS.md shows the first)
+    #: what :meth:`draw` writes (RESULTS.md or a study page shows the first)
     files: ClassVar[tuple[str, ...]] = (".png", ".md")
 
     @property
@@ -107,13 +109,38 @@ class IndicatorTable:
     seeds: Optional[tuple[int, ...]] = None
     goals: Optional[tuple[str, ...]] = None
     window: int = 50_000
-    #: what :meth:`draw` writes (RESULTS.md links the first)
+    #: what :meth:`draw` writes (RESULTS.md or a study page links the first)
     files: ClassVar[tuple[str, ...]] = (".md",)
 
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.md``; returns the table."""
         return sweep.indicator_table([learning / r for r in self.roots], at=self.at, window=self.window, out=out, name=name,
                                      labels=self.labels, seeds=self.seeds, goals=self.goals)
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    """The paper's table at the paper's scale (:func:`recipes.sweep.paper_table`): per task, the arms'
+    cycles and env steps to each test-success level, the paper's claims as ratios with bootstrap
+    intervals and a verdict, the IQM over cycles; and the Fig. 6 analogue over all seeds. A root
+    not published yet (a rerun under way) is left out, and the table says so."""
+
+    roots: tuple[str, ...]
+    what: str
+    arms: tuple[str, ...]
+    #: the table's test success: the 100-episode retests where a run has them (recipes/retest.py)
+    success: str = sweep.RETEST_COLUMN
+    levels: tuple[float, ...] = sweep.PAPER_TABLE_LEVELS
+    #: what :meth:`draw` writes (a study page links the first)
+    files: ClassVar[tuple[str, ...]] = (".md", ".png")
+
+    def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
+        """Writes ``out/<name>.md`` and ``out/<name>.png``; returns the table."""
+        published = [r for r in self.roots if any((learning / r).glob("*/config.yaml"))]
+        pending = [r for r in self.roots if r not in published]
+        notes = [f"Not published yet (left out): {', '.join(f'`benchmarks/learning/{r}`' for r in pending)}."] if pending else []
+        return sweep.paper_table([learning / r for r in published], out=out, name=name, arms=self.arms, success=self.success,
+                                 levels=self.levels, notes=notes)
 
 
 _INTERVAL_WORKERS = Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals")
@@ -154,7 +181,7 @@ _PNP_REFERENCE = Figure(
     labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
 )
 
-FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
+FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS,
     "push_standard_levers_moved": _LEVERS.showing(*_MOVED),
@@ -225,6 +252,15 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable]] = {
         ("reach-interval-reference", "push-interval-reference", "slide-interval-reference", "pnp-interval-reference"),
         "Fig. 6 analogue: HER vs HERDT under the authors' settings, interval goals, a panel per task",
         labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
+    ),
+    # the paper's table at the paper's scale: 10 seeds of Push and Reach (seeds 3-9 in paper-table), the ablations
+    "paper_table": PaperTable(
+        ("push-interval-reference", "reach-interval-reference", "paper-table", "slide-interval-reference",
+         "pnp-interval-reference", "push-interval-reference-feedback", "push-interval-reference-n"),
+        "the paper's table per task over all seeds, the authors' settings, interval goals: levels, HER / HERDT and the "
+        "ablations / HERDT with bootstrap intervals and verdicts, IQM; the Fig. 6 analogue",
+        arms=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}", f"herdt,feedback=False-{_AUTHORS}",
+              *(f"herdt,n_recursive={n}-{_AUTHORS}" for n in (2, 3))),
     ),
     "curriculum_slide_interval_reference_seed0": CurriculumFigure(
         f"slide-interval-reference/FetchSlide-interval-herdt-{_AUTHORS}-seed0",

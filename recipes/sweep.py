@@ -30,7 +30,6 @@ committed ``benchmarks/learning``)::
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -42,142 +41,24 @@ from omegaconf import OmegaConf
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes import plots
-from recipes import seed_statistics
-from recipes.config import Config, HERDTConfig, run_defining_settings
-from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
-from recipes.run_folder import CONFIG_FILE, METRICS_FILE, RETEST_COLUMN, RETEST_FILE, read_metrics, relative_config_yaml
+from recipes import plots  # noqa: E402
+from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum  # noqa: E402
+from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table  # noqa: E402
+from recipes.run_folder import (  # noqa: E402
+    CONFIG_FILE, METRICS_FILE, RETEST_COLUMN, RETEST_FILE, read_metrics, relative_config_yaml,
+)
+from recipes.run_index import (  # noqa: E402
+    LEVELS, METRIC_LABELS, PAPER_CYCLES, algo_name, as_roots, check_levels, defining_settings, discover_runs,
+    first_cycle_at, out_folder, panel_name, protocol_name, run_name, run_settings, select_runs,
+)
 
-# Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
-PAPER_CYCLES = {"FetchReach": (5, 6), "FetchPickAndPlace": (75, 400), "FetchPush": (35, 65), "FetchSlide": (50, 300)}
-METRIC_LABELS = {
-    "success_rate": "test success rate",
-    "train_success_rate": "training success (curriculum goals)",
-    "curriculum_done": "tracks handed over",
-    "curriculum_q": "critic Q at the curriculum goals",
-    "clipped_share": "transitions with an input beyond the normaliser's clip",
-    RETEST_COLUMN: "test success (retested cycles: on the retest's episodes)",
-}
-
-
-def run_settings(run: dict):
-    """The run's ``config.yaml`` (``None`` if it has none yet)."""
-    config = Path(run["out_dir"]) / CONFIG_FILE
-    return OmegaConf.load(config) if config.is_file() else None
-
-
-def panel_name(task: str, settings) -> str:
-    """``task (goal distribution)``: what a row compares under. The replay and the other levers
-    name the row's protocol instead (:func:`protocol_name`), so that a figure can set them side
-    by side on one task."""
-    if settings is None or not settings.get("goal_distribution"):
-        return task
-    return f"{task} ({settings.goal_distribution})"
-
-
-# settings that make a protocol differ from the paper's, and the word each adds to its name
-_LEVER_WORDS = {
-    ("normalizer_feed", "buffer"): "bufferfeed",
-    ("init", "xavier"): "xavier",
-    ("clip_placement", "bootstrap"): "bootclip",
-    ("replay_priority", "energy"): "energy",
-    # where the rounds are played (the protocol is the same; the exploration streams are not)
-    ("collector", "multiprocess"): "multiprocess",
-    ("collector", "distributed"): "distributed",
-    ("collection", "async"): "async",
-}
-
-
-def protocol_name(settings) -> str:
-    """``single`` (the paper's one worker) or ``workers<N>``, then a word per non-default lever
-    (``clip<c>`` for a normaliser clip other than the default).
-
-    Examples: ``single``, ``workers8``, ``workers8-bufferfeed-xavier``, ``workers8-clip100``.
-    """
-    num_envs = int(settings.get("num_envs", 1))
-    words = ["single" if num_envs == 1 else f"workers{num_envs}"]
-    words += [word for (key, value), word in _LEVER_WORDS.items() if settings.get(key) == value]
-    clip = float(settings.get("normalizer_clip", Config.normalizer_clip))
-    if clip != Config.normalizer_clip:
-        words.append(f"clip{clip:g}")
-    return "-".join(words)
-
-
-def defining_settings(settings) -> dict:
-    """A run's flattened run-defining settings (:func:`recipes.config.run_defining_settings`),
-    a setting its ``config.yaml`` predates counted at the recipe's default: the value the run
-    used, so that a later run that changes it is told apart from the runs before it."""
-    saved = OmegaConf.to_container(settings)
-    defaults = dataclasses.asdict(Config())
-    merged = {**defaults, **saved}
-    if saved.get("algo") == "herdt":
-        merged["herdt"] = {**defaults["herdt"], **saved.get("herdt", {})}
-    else:  # only a HERDT run has curriculum settings (a HER run's or a peer library's run has none)
-        merged.pop("herdt")
-    return run_defining_settings(merged)
-
-
-def algo_name(settings) -> str:
-    """``her``, ``herdt``, or ``herdt`` followed by ``,key=value`` for each curriculum setting
-    that differs from the recipe's default (``herdt,q_scale=10,anchor=episode``), so that two
-    HERDT variants of one task, protocol and seed are committed under different folders."""
-    if settings.algo != "herdt" or "herdt" not in settings:
-        return settings.algo
-    defaults = dataclasses.asdict(HERDTConfig())
-    changed = [f",{k}={v}" for k, v in settings.herdt.items() if k in defaults and v != defaults[k]]
-    return settings.algo + "".join(changed)
-
-
-def run_name(settings) -> str:
-    """``<task>-<goals>-<algo>-<protocol>-seed<k>``: the folder a run's data is committed under
-    (``<algo>``: :func:`algo_name`)."""
-    s = settings
-    return f"{s.task}-{s.goal_distribution}-{algo_name(s)}-{protocol_name(s)}-seed{s.seed}"
-
-
-# settings a label never names: the seed and the task (a run's own coordinates), what the
-# label's "<algo>-<protocol>" stem or the panel name already says, and test_every: it sets which
-# cycles are tested, not what is learned (the test episodes draw nothing from the training's
-# random streams), so two seeds tested every 2nd and every 5th cycle are one arm's seeds
-_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority", "test_every", "normalizer_clip",
-                  *(key for key, _ in _LEVER_WORDS)}
-
-
-def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
-    """The runs in the sub-folders of ``root`` (one folder or several) that hold a
-    ``config.yaml`` (a multirun's jobs, or committed learning data).
-
-    Each is labelled ``<algo>-<protocol>`` (:func:`protocol_name`; the goal distribution goes
-    into the panel name), followed by ``,key=value`` for every other run-defining setting
-    whose value differs among the runs of its panel (:func:`panel_name`: the runs a figure
-    compares, whichever root they come from) that share its algorithm and protocol, e.g.
-    ``herdt-single,herdt.n_recursive=2`` in a sweep over ``herdt.n_recursive=1,2,3`` (seeds and
-    tasks never count; nor does a setting that only differs between protocols, such as the
-    workers protocol's batch, which the protocol's name says).
-    """
-    roots = [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
-    panels: dict[str, list] = {}  # panel name -> its runs' (folder, settings, flat settings)
-    for r in roots:
-        for config in sorted(r.glob("*/config.yaml")):
-            s = OmegaConf.load(config)
-            item = (config.parent, s, defining_settings(s))
-            panels.setdefault(panel_name(s.task, s), []).append(item)
-    runs = []
-    for items in panels.values():
-        # a setting is named where it varies among the runs of one algorithm and protocol: what
-        # differs between protocols (the workers' batch, a test budget) their names already say
-        arms: dict[str, list] = {}
-        for item in items:
-            arms.setdefault("-".join([item[1].algo, protocol_name(item[1])]), []).append(item)
-        for arm, arm_items in arms.items():
-            keys = sorted({k for _, _, flat in arm_items for k in flat} - _NOT_IN_LABELS)
-            varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in arm_items if k in flat}) > 1]
-            for folder, s, flat in arm_items:
-                label = arm + "".join(f",{k}={flat[k]}" for k in varying if k in flat)
-                runs.append({"task": s.task, "goals": s.get("goal_distribution", "standard"), "label": label,
-                             "seed": int(s.seed), "out_dir": str(folder)})
-    return runs
-
+#: what scripts and the figures read through this module (the runs' names and selection live in
+#: recipes.run_index, the paper's table in recipes.paper_table)
+__all__ = [
+    "LEVELS", "METRIC_LABELS", "PAPER_CYCLES", "PAPER_TABLE_LEVELS", "RETEST_COLUMN", "VERDICT_LEVELS", "aggregate",
+    "algo_name", "defining_settings", "discover_runs", "first_cycle_at", "indicator_table", "main", "panel_name",
+    "paper_table", "protocol_name", "publish", "read_metrics", "run_name", "run_settings", "select_runs",
+]
 
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     """Copies each run's ``metrics.csv`` and ``config.yaml`` (and ``retest.csv`` where it has one)
@@ -204,82 +85,6 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
             curriculum.until(int(rows[-1]["cycle"]) if rows else 0).save(target / CURRICULUM_FILE)
         written.append(target)
     return written
-
-
-#: The test-success levels the table reports cycles and env steps to, unless told others.
-LEVELS = (0.5, 0.9)
-
-
-def _check_levels(levels: Sequence[float]) -> tuple[float, ...]:
-    """``levels`` as a tuple, ascending; an empty list, a level outside (0, 1] or a repeated one
-    is an error (a table column per level, read as a share of test episodes)."""
-    levels = tuple(float(level) for level in levels)
-    if not levels or any(not 0.0 < level <= 1.0 for level in levels) or len(set(levels)) != len(levels):
-        raise ValueError(f"levels must be distinct test-success rates in (0, 1], at least one; got {list(levels)}.")
-    return tuple(sorted(levels))
-
-
-def first_cycle_at(rows: list[dict], level: float, success: str = "success_rate"):
-    """``(cycle, env steps, wall minutes)`` of the first row whose test success (column
-    ``success``) reaches ``level`` (wall ``nan`` for runs that predate the ``wall_s`` column),
-    or ``None``."""
-    for row in rows:
-        if row[success] >= level:
-            return int(row["cycle"]), int(row["env_steps"]), row.get("wall_s", float("nan")) / 60
-    return None
-
-
-def _keep(runs: list[dict], field: str, wanted: Sequence, missing: str) -> list[dict]:
-    """The runs whose ``field`` is one of ``wanted``; a wanted value no run has is an error."""
-    have = {r[field] for r in runs}
-    unknown = set(wanted) - have
-    if unknown:
-        raise ValueError(f"{missing} {sorted(unknown)}; it has {sorted(have)}.")
-    return [r for r in runs if r[field] in wanted]
-
-
-def _roots(root: Path | Sequence[Path]) -> list[Path]:
-    return [Path(root)] if isinstance(root, (str, Path)) else [Path(r) for r in root]
-
-
-def _out_folder(roots: list[Path], out: Path | None, what: str) -> Path:
-    """``out``, or the root where there is only one (several roots need ``out`` for ``what``)."""
-    if out is not None:
-        return out
-    if len(roots) != 1:
-        raise ValueError(f"aggregating {len(roots)} roots needs `out`, the folder for {what}.")
-    return roots[0]
-
-
-def select_runs(
-    root: Path | Sequence[Path],
-    *,
-    labels: Sequence[str] | None = None,
-    seeds: Sequence[int] | None = None,
-    tasks: Sequence[str] | None = None,
-    goals: Sequence[str] | None = None,
-) -> list[dict]:
-    """The runs of ``root`` (:func:`discover_runs`) that :func:`aggregate`'s selection keeps,
-    ordered by task, then ``labels``' order (else alphabetically), then seed. A root without
-    runs, or a wanted label, task or goal distribution that no run has, is an error."""
-    roots = _roots(root)
-    runs = discover_runs(roots)
-    found_in = {Path(r["out_dir"]).parent for r in runs}
-    for r in roots:
-        if r not in found_in:
-            raise FileNotFoundError(f"{r} holds no run folders with a config.yaml.")
-    where = ", ".join(map(str, roots))
-    if labels is not None:
-        runs = _keep(runs, "label", labels, f"{where} has no runs labelled")
-    if tasks is not None:
-        runs = _keep(runs, "task", tasks, f"{where} has no runs of")
-    if goals is not None:
-        runs = _keep(runs, "goals", goals, f"{where} has no runs on goal distributions")
-    if seeds is not None:
-        keep = set(seeds)
-        runs = [r for r in runs if r["seed"] in keep]
-    order = list(labels) if labels is not None else sorted({r["label"] for r in runs})
-    return sorted(runs, key=lambda r: (r["task"], order.index(r["label"]), r["seed"]))
 
 
 def aggregate(
@@ -314,9 +119,9 @@ def aggregate(
     ``levels`` are the test-success rates the table gives cycles, env steps and wall time to
     (e.g. ``(0.5, 0.8, 0.9)`` where runs plateau near 0.9 and the first 0.9 is a touch of the line).
     """
-    levels = _check_levels(levels)
-    roots = _roots(root)
-    out = _out_folder(roots, out, "the figure and the table")
+    levels = check_levels(levels)
+    roots = as_roots(root)
+    out = out_folder(roots, out, "the figure and the table")
     runs = select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals)
     curves: dict[str, dict[str, list]] = {}
     steps: dict[str, dict[str, list]] = {}
@@ -466,8 +271,8 @@ def indicator_table(
     at = sorted(int(step) for step in at)
     if not at or at[0] <= 0 or window <= 0 or len(set(at)) != len(at):
         raise ValueError(f"indicator steps must be distinct positive env-step counts and window positive; got {at}, {window}.")
-    roots = _roots(root)
-    out = _out_folder(roots, out, "the table")
+    roots = as_roots(root)
+    out = out_folder(roots, out, "the table")
     arms: dict[tuple[str, str], list[list[dict]]] = {}
     for run in select_runs(roots, labels=labels, seeds=seeds, tasks=tasks, goals=goals):
         rows = read_metrics(Path(run["out_dir"]))
@@ -503,342 +308,6 @@ def _indicator_cell(column: str, value: float) -> str:
     if not np.isfinite(value):
         return "-"
     return f"{value:+.1f}" if column == "towards_goal_cm" else f"{value:.2f}"
-
-
-# --------------------------------------------------------------------------- the paper's table, over seeds
-#: The test-success levels the paper table reports, and those its verdict reads a claim at: the
-#: first of them that either arm's median reaches.
-PAPER_TABLE_LEVELS = (0.5, 0.8, 0.9)
-VERDICT_LEVELS = (0.9, 0.5)
-#: The paper's ablation claims (Sect. 4.2), by the curriculum setting a HERDT variant changes:
-#: ``(direction, what the paper says)`` per task (``None``: every other task), the direction
-#: being that of ``variant / HERDT`` in env steps (:func:`recipes.seed_statistics.verdict`;
-#: ``None``: the paper gives none to test).
-PAPER_ABLATIONS = {
-    "feedback": {None: (1, "Fig. 8: the feedback speeds learning up")},
-    "n_recursive": {"FetchPush": (0, "Fig. 7: n does not significantly affect FetchPush"),
-                    None: (None, "Fig. 7: n = 1 dwindles late, larger n start lower")},
-}
-
-
-@dataclasses.dataclass
-class _PaperArm:
-    """One arm of a panel of the paper table: its runs' test success, cut to the panel's cycles."""
-
-    name: str
-    settings: object
-    seeds: list = dataclasses.field(default_factory=list)
-    cycles: list = dataclasses.field(default_factory=list)  # per seed: [cycles] the rows' cycle numbers
-    success: list = dataclasses.field(default_factory=list)  # per seed: [cycles] test success
-    env_steps: list = dataclasses.field(default_factory=list)  # per seed: [cycles] env steps at each cycle's end
-    test_rollouts: set = dataclasses.field(default_factory=set)
-    retested: int = 0
-
-    def cut(self, cycles: int) -> None:
-        self.cycles = [c[:cycles] for c in self.cycles]
-        self.success = [s[:cycles] for s in self.success]
-        self.env_steps = [e[:cycles] for e in self.env_steps]
-
-    def to_level(self, level: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(cycles, env steps, censored)`` per seed to the first cycle testing >= ``level``; a seed
-        that never did enters at its budget (its last cycle, its env steps), censored."""
-        success = np.stack(self.success)
-        reached = success >= level  # an untested cycle (NaN) reaches nothing
-        first = np.where(reached.any(1), reached.argmax(1), success.shape[1] - 1)
-        seeds = np.arange(len(success))
-        return np.stack(self.cycles)[seeds, first], np.stack(self.env_steps)[seeds, first], ~reached.any(1)
-
-    def final(self, cycles: int) -> np.ndarray:
-        """Each seed's mean test success over its last ``cycles`` cycles (untested ones skipped)."""
-        return np.array([np.nanmean(s[-cycles:]) if np.isfinite(s[-cycles:]).any() else np.nan for s in self.success])
-
-
-def paper_table(
-    root: Path | Sequence[Path],
-    *,
-    out: Path | None = None,
-    name: str = "paper_table",
-    arms: Sequence[str] | None = None,
-    success: str = "success_rate",
-    levels: Sequence[float] = PAPER_TABLE_LEVELS,
-    verdict_levels: Sequence[float] = VERDICT_LEVELS,
-    final_cycles: int = 10,
-    reps: int = seed_statistics.REPS,
-    seed: int = 0,
-    notes: Sequence[str] = (),
-) -> str:
-    """The paper's table at the paper's scale: per task, each arm's cycles and env steps to the
-    test-success ``levels`` and its final success over seeds, the speed-up of the paper's claims
-    with bootstrap intervals and a verdict, and the IQM of test success over cycles; writes
-    ``<name>.md`` and ``<name>.png`` (the Fig. 6 analogue: HER and HERDT per task, the mean over
-    seeds and the inter-quartile band) to ``out`` (default: the one root) and returns the table.
-
-    An arm is an algorithm and protocol (``<algo>-<protocol>`` of :func:`run_name`, e.g.
-    ``herdt,feedback=False-single-bufferfeed-xavier-bootclip-energy``), whichever root its seeds
-    come from; a panel is a task and goal distribution (:func:`panel_name`). Every run of a panel
-    is cut to the panel's shortest run, so that its arms compare at one budget. The claims are
-    HERDT against HER of the same protocol (``HER / HERDT``, the paper's numbers from
-    :data:`PAPER_CYCLES`) and each HERDT variant against HERDT (``variant / HERDT``, the paper's
-    reading from :data:`PAPER_ABLATIONS`). The statistics are :mod:`recipes.seed_statistics`'.
-
-    Args:
-        root: one folder of run folders or several.
-
-    Keyword Args:
-        out (Path, optional): the folder for the files (needed for several roots).
-        name (str): the files' stem. Defaults to ``paper_table``.
-        arms (sequence of str, optional): only these arms, in this order (an arm no panel has is an
-            error). Defaults to every arm.
-        success (str): the ``metrics.csv`` column of test success: ``success_rate``, or
-            ``success_rate_retest`` for the 100-episode retests (``recipes/retest.py``; a run without
-            retests enters with its training's tests, and the table counts the runs that have them).
-        levels (sequence of float): the test-success levels. Defaults to 0.5, 0.8 and 0.9.
-        verdict_levels (sequence of float): the levels a verdict is read at, the first that either
-            arm's median reaches (each one of ``levels``). Defaults to 0.9, then 0.5.
-        final_cycles (int): the last cycles final success averages over. Defaults to 10.
-        reps (int): bootstrap replicates of every interval.
-        seed (int): the bootstrap's seed (the same runs give the same table).
-        notes (sequence of str): lines printed under the title (e.g. the roots not published yet).
-
-    Examples:
-        >>> paper_table(["benchmarks/learning/push-interval-reference", "benchmarks/learning/paper-table"],
-        ...             out=Path("benchmarks/figures"), success="success_rate_retest")  # doctest: +SKIP
-    """
-    levels = _check_levels(levels)
-    verdict_levels = tuple(float(level) for level in verdict_levels)
-    if not verdict_levels or set(verdict_levels) - set(levels):
-        raise ValueError(f"verdict_levels must be some of the table's levels {list(levels)}; got {list(verdict_levels)}.")
-    if final_cycles < 1:
-        raise ValueError(f"final_cycles must be at least 1; got {final_cycles}.")
-    roots = _roots(root)
-    out = _out_folder(roots, out, "the paper table")
-    panels = _paper_arms(roots, arms, success)
-    out.mkdir(parents=True, exist_ok=True)
-    # the Fig. 6 analogue: HER and HERDT (the recipe's defaults) of each panel
-    curves = {panel: {arm.name: arm.success for arm in panel_arms.values() if algo_name(arm.settings) in ("her", "herdt")}
-              for panel, panel_arms in panels.items()}
-    steps = {panel: {arm.name: arm.env_steps[0] for arm in panel_arms.values()} for panel, panel_arms in panels.items()}
-    curves = {panel: drawn for panel, drawn in curves.items() if drawn}
-    if curves:
-        plots.plot_success_bands(curves, out / f"{name}.png", steps=steps,
-                                 title=f"Fig. 6 analogue: mean test success over seeds (line), inter-quartile range (band); {success}")
-    interval = f"{100 * seed_statistics.CONFIDENCE:g}%"
-    lines = ["# The paper's table: HER vs HERDT per task, over seeds", "", *notes, *([""] if notes else []),
-             (f"Test success from `{success}`: the retest's on the cycles a run retested (recipes/retest.py), the "
-              "training's test on the others and in the runs without retests." if success == RETEST_COLUMN
-              else f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."),
-             f"Intervals: {interval}, percentile bootstrap over {reps} replicates (seed {seed}), each arm's seeds "
-             "resampled on their own.", ""]
-    for panel, panel_arms in panels.items():
-        lines += _paper_panel(panel, panel_arms, levels=levels, verdict_levels=verdict_levels, final_cycles=final_cycles,
-                              reps=reps, seed=seed)
-    lines += _paper_table_legend(final_cycles, interval, verdict_levels)
-    table = "\n".join(lines) + "\n"
-    (out / f"{name}.md").write_text(table)
-    return table
-
-
-def _paper_arms(roots: list[Path], arms: Sequence[str] | None, success: str) -> dict[str, dict[str, _PaperArm]]:
-    """The runs of ``roots`` by panel and arm (``arms``' order, else the runs'), each panel's runs cut
-    to its shortest."""
-    panels: dict[str, dict[str, _PaperArm]] = {}
-    for run in select_runs(roots):
-        settings = run_settings(run)
-        arm_name = f"{algo_name(settings)}-{protocol_name(settings)}"
-        rows = read_metrics(Path(run["out_dir"]))
-        if (arms is not None and arm_name not in arms) or not rows:
-            continue
-        column = success
-        if column not in rows[0]:
-            if column != RETEST_COLUMN:
-                raise ValueError(f"{run['out_dir']} logs no {column!r}; its metrics.csv has {sorted(rows[0])}.")
-            column = "success_rate"  # a run without retests: its training's tests
-        arm = panels.setdefault(panel_name(run["task"], settings), {}).setdefault(arm_name, _PaperArm(arm_name, settings))
-        arm.seeds.append(run["seed"])
-        arm.cycles.append(np.array([r["cycle"] for r in rows]))
-        arm.success.append(np.array([r[column] for r in rows]))
-        arm.env_steps.append(np.array([r["env_steps"] for r in rows]))
-        arm.test_rollouts.add(int(settings.get("test_rollouts", Config.test_rollouts)))
-        arm.retested += column == RETEST_COLUMN
-    if arms is not None:
-        unknown = set(arms) - {name for panel_arms in panels.values() for name in panel_arms}
-        if unknown:
-            raise ValueError(f"{', '.join(map(str, roots))} has no runs of the arms {sorted(unknown)}.")
-        panels = {panel: {name: panel_arms[name] for name in arms if name in panel_arms} for panel, panel_arms in panels.items()}
-    # the paper's order of the tasks (Sect. 4), then the others
-    order = {task: i for i, task in enumerate(PAPER_CYCLES)}
-
-    def paper_order(item) -> tuple[int, str]:
-        task = next(iter(item[1].values())).settings.task
-        return order.get(task, len(order)), item[0]
-
-    panels = dict(sorted(panels.items(), key=paper_order))
-    for panel_arms in panels.values():
-        cycles = min(len(s) for arm in panel_arms.values() for s in arm.success)
-        for arm in panel_arms.values():
-            arm.cut(cycles)
-    return panels
-
-
-def _paper_claims(panel_arms: dict[str, _PaperArm]) -> list[tuple[_PaperArm, _PaperArm, str, str, int | None]]:
-    """``(a, b, what, paper, direction)`` of each claim the panel's arms can test, the ratio being
-    ``a / b`` in env steps: HER / HERDT of one protocol, each HERDT variant / HERDT."""
-    claims = []
-    by_algo = {(algo_name(arm.settings), protocol_name(arm.settings)): arm for arm in panel_arms.values()}
-    for arm in panel_arms.values():
-        s = arm.settings
-        protocol = protocol_name(s)
-        if s.algo != "herdt":
-            continue
-        if algo_name(s) == "herdt":
-            her = by_algo.get(("her", protocol))
-            if her is None:
-                continue
-            known = s.task in PAPER_CYCLES and s.get("goal_distribution") != "standard"
-            herdt_cycles, her_cycles = PAPER_CYCLES.get(s.task, (None, None))
-            paper = f"HER {her_cycles} / HERDT {herdt_cycles} cycles = {her_cycles / herdt_cycles:.2f}" if known else "-"
-            claims.append((her, arm, "HER / HERDT", paper, 1 if known else None))
-            continue
-        herdt = by_algo.get(("herdt", protocol))
-        if herdt is None:
-            continue
-        defaults = dataclasses.asdict(HERDTConfig())
-        changed = [k for k, v in s.herdt.items() if k in defaults and v != defaults[k]]
-        ablation = PAPER_ABLATIONS.get(changed[0], {}) if len(changed) == 1 else {}
-        direction, paper = ablation.get(s.task, ablation.get(None, (None, "-")))
-        variant = algo_name(s).split(",", 1)[1]
-        claims.append((arm, herdt, f"{variant} / HERDT", paper, direction))
-    return claims
-
-
-def _paper_panel(panel: str, panel_arms: dict[str, _PaperArm], *, levels, verdict_levels, final_cycles: int, reps: int,
-                 seed: int) -> list[str]:
-    """The paper table's section of one panel: the arms, the claims, the IQM over cycles."""
-    cycles = len(next(iter(panel_arms.values())).success[0])
-    final_cycles = min(final_cycles, cycles)
-    lines = [f"## {panel}", "", f"Every run cut to {cycles} cycles (the panel's shortest run).", ""]
-    header = (["variant", "seeds", "test episodes", f"final success, last {final_cycles} cycles (median [IQR])"]
-              + [f"{what} to {level:g} (median [IQR])" for what in ("cycles", "env steps") for level in levels]
-              + ["paper: cycles to converge"])
-    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    paper = {"her": 1, "herdt": 0}
-    for arm in panel_arms.values():
-        final = arm.final(final_cycles)
-        final_cell = "-" if np.isnan(final).any() else _quantile_cell(final, np.zeros(final.shape, bool), "{:.2f}")
-        reached = [arm.to_level(level) for level in levels]
-        cells = [_quantile_cell(r[index], r[2], fmt) for index, fmt in ((0, "{:g}"), (1, "{:.0f}")) for r in reached]
-        rollouts = " / ".join(str(n) for n in sorted(arm.test_rollouts))
-        tests = f"{rollouts}; retests on {arm.retested} of {len(arm.seeds)}" if arm.retested else rollouts
-        known = arm.settings.task in PAPER_CYCLES and arm.settings.get("goal_distribution") != "standard"
-        which = paper.get(algo_name(arm.settings))
-        paper_cell = str(PAPER_CYCLES[arm.settings.task][which]) if known and which is not None else "-"
-        lines.append(f"| {arm.name} | {len(arm.seeds)} ({_seed_list(arm.seeds)}) | {tests} | {final_cell} | "
-                     f"{' | '.join(cells)} | {paper_cell} |")
-    claims = _paper_claims(panel_arms)
-    if claims:
-        header = (["A / B", "seeds (A / B)"] + [f"env steps to {level:g}, A / B [CI]" for level in levels]
-                  + ["paper", "P(B > A), final success [CI]", "verdict"])
-        lines += ["", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        for a, b, what, paper_cell, direction in claims:
-            ratios = {}
-            for level in levels:
-                _, a_steps, a_censored = a.to_level(level)
-                _, b_steps, b_censored = b.to_level(level)
-                ratios[level] = seed_statistics.ratio_of_medians(
-                    a_steps, b_steps, numerator_censored=a_censored, denominator_censored=b_censored, reps=reps, seed=seed)
-            a_final, b_final = a.final(final_cycles), b.final(final_cycles)
-            if np.isnan(a_final).any() or np.isnan(b_final).any():
-                improvement = "-"
-            else:
-                p, low, high = seed_statistics.probability_of_improvement(b_final[:, None], a_final[:, None], reps=reps, seed=seed)
-                improvement = f"{p:.2f} [{low:.2f}, {high:.2f}]"
-            lines.append(f"| {what} | {len(a.seeds)} / {len(b.seeds)} | "
-                         f"{' | '.join(ratios[level].format() for level in levels)} | {paper_cell} | {improvement} | "
-                         f"{_claim_verdict(ratios, verdict_levels, direction)} |")
-    lines += ["", *_iqm_rows(panel_arms, cycles, final_cycles, reps=reps, seed=seed), ""]
-    return lines
-
-
-def _claim_verdict(ratios: dict, verdict_levels: Sequence[float], direction: int | None) -> str:
-    """The verdict at the first of ``verdict_levels`` that either arm's median reaches."""
-    if direction is None:
-        return "- (no direction to test)"
-    for level in verdict_levels:
-        if ratios[level].bound != "none":
-            return f"{seed_statistics.verdict(ratios[level], direction=direction)} (at {level:g})"
-    return f"{seed_statistics.NOT_REACHED} (by either, at {' or '.join(f'{level:g}' for level in verdict_levels)})"
-
-
-def _iqm_rows(panel_arms: dict[str, _PaperArm], cycles: int, final_cycles: int, *, reps: int, seed: int) -> list[str]:
-    """The IQM over seeds of each seed's mean test success in each quarter of the cycles and in
-    the last ``final_cycles``, with stratified-bootstrap intervals."""
-    edges = np.linspace(0, cycles, 5).round().astype(int)
-    blocks = [(lo, hi) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo] + [(cycles - final_cycles, cycles)]
-    header = (["variant, IQM of test success [CI]"] + [f"cycles {lo + 1}-{hi}" for lo, hi in blocks[:-1]]
-              + [f"last {final_cycles} cycles"])
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for arm in panel_arms.values():
-        success = np.stack(arm.success)
-        tested = np.isfinite(success)
-        # [seeds, blocks]: each seed's mean over the block's tested cycles (NaN where it has none)
-        sums = np.stack([np.where(tested, success, 0.0)[:, lo:hi].sum(1) for lo, hi in blocks], 1)
-        counts = np.stack([tested[:, lo:hi].sum(1) for lo, hi in blocks], 1)
-        means = sums / np.where(counts > 0, counts, np.nan)
-        complete = np.isfinite(means).all(0)
-        cells = ["-"] * len(blocks)
-        if complete.any():
-            point, low, high = seed_statistics.iqm_interval(means[:, None, complete], reps=reps, seed=seed)
-            for i, column in enumerate(np.flatnonzero(complete)):
-                cells[column] = f"{point[i]:.2f} [{low[i]:.2f}, {high[i]:.2f}]"
-        lines.append(f"| {arm.name} | {' | '.join(cells)} |")
-    return lines
-
-
-def _quantile_cell(values: np.ndarray, censored: np.ndarray, fmt: str) -> str:
-    """``median [q1, q3]`` over seeds (the median alone for one seed), ``> x`` for a censored one."""
-    quantiles, flagged = seed_statistics.censored_quantiles(values, censored)
-    q1, median, q3 = (f"> {fmt.format(v)}" if flag else fmt.format(v) for v, flag in zip(quantiles, flagged))
-    return median if len(values) == 1 else f"{median} [{q1}, {q3}]"
-
-
-def _seed_list(seeds: Sequence[int]) -> str:
-    """``0-2``, ``0-2, 5``: the seeds, consecutive runs as ranges."""
-    seeds = sorted(seeds)
-    spans: list[list[int]] = []
-    for s in seeds:
-        if spans and s == spans[-1][1] + 1:
-            spans[-1][1] = s
-        else:
-            spans.append([s, s])
-    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in spans)
-
-
-def _paper_table_legend(final_cycles: int, interval: str, verdict_levels: Sequence[float]) -> list[str]:
-    first, *rest = verdict_levels
-    then = f", else {' or '.join(f'{level:g}' for level in rest)} where no median reaches it" if rest else ""
-    return [
-        "What the columns say:",
-        "",
-        "- *cycles / env steps to a level* (per arm): the first cycle whose test success reaches the level; a seed that "
-        "never does enters at its budget (censored, not dropped). `> x`: that quantile rests on such a seed, the true one "
-        "is later (a median `> x`: at least half the seeds did not get there; x is the budget, or between budgets for an "
-        "even count of seeds).",
-        f"- *final success*: each seed's mean test success over its last {final_cycles} cycles; median [inter-quartile "
-        "range] over seeds.",
-        "- *A / B*: a claim of the paper: HER / HERDT of one protocol (HERDT gets there sooner), a HERDT variant / HERDT "
-        "(the ablated piece helps, or does not matter).",
-        f"- *env steps to a level, A / B [CI]*: median env steps of arm A over arm B's, with its {interval} "
-        "percentile-bootstrap interval (each arm's seeds resampled, censored seeds at their budget). `≥`: A's median is "
-        "censored, the ratio is a lower bound; `≤`: B's is, an upper bound; `-`: neither median got there.",
-        "- *paper*: the paper's cycles to converge (Sect. 4; its HER / HERDT ratio), or what its ablation figure says.",
-        "- *P(B > A)*: the probability that a seed of B ends above a seed of A in final success (ties a half; Agarwal et "
-        "al. 2021), with its stratified-bootstrap interval (rliable).",
-        f"- *verdict*: read at {first:g}{then}: *reproduced* where the ratio's interval lies on the paper's side of 1 (for "
-        "a claim of no effect: contains 1), *not reproduced* where it contains 1, *reversed* where it lies on the other "
-        "side; a bound counts only the way it bounds.",
-        "- *IQM*: the interquartile mean over seeds of each seed's mean test success in the block of cycles, with its "
-        "stratified-bootstrap interval (rliable); with fewer than 4 seeds it is the mean.",
-    ]
 
 
 def main(argv=None) -> None:
