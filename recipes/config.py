@@ -143,6 +143,15 @@ class Config:
     collector_ray_address: Optional[str] = setting(
         None, "collector=ray: the Ray cluster to join (auto: the one this node belongs to; None: start a local instance)"
     )
+    # the learner; a run that predates this setting read as ddpg (what every run did then)
+    loss: str = setting(
+        "ddpg",
+        "the off-policy loss HER (and HERDT's curriculum feedback) trains with: ddpg (the HER paper's), td3 "
+        "(twin Q heads, target policy smoothing, an actor update every second update, the action penalty) or "
+        "sac (a TanhNormal actor, twin Q heads, TorchRL's learned temperature; explores by sampling, so "
+        "random_action_prob and noise_std are unused); all with the clipped target",
+        choices=("ddpg", "td3", "sac"),
+    )
     # DDPG + HER, the HER paper's values
     buffer_size: int = setting(1_000_000, "replay capacity in transitions")
     gamma: float = setting(0.98, "discount")
@@ -604,8 +613,12 @@ def run_defining_settings(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def config_hash(cfg: Config) -> str:
-    """A short hash of the settings that define a run (a label; resumption checks :func:`config_differences`)."""
-    d = run_defining_settings(dataclasses.asdict(cfg))
+    """A short hash of the settings that define a run (a label; resumption checks :func:`config_differences`).
+
+    Settings at their default are left out: a setting added to the recipe later leaves the hash
+    of a run that keeps its default (what the run did before the setting existed) as it was."""
+    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
+    d = {k: v for k, v in run_defining_settings(dataclasses.asdict(cfg)).items() if k not in default or default[k] != v}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -48,14 +48,13 @@ from recipes.collectors import make_collector, next_round
 from recipes.config import Config, config_hash, envs_in_learner, exit_with_error
 from recipes.interrupts import caused_by_interrupt, interrupts_deferred, report_interrupt
 from recipes.utils import (
-    TEST_BATCH, TEST_STREAM, TRAIN_STREAM, CycleMetrics, episode_seed, make_base_env, make_curriculum, make_logger,
-    make_loss, make_networks, make_optimizers, make_replay_buffer, make_train_env, make_update, record_tests,
+    TEST_BATCH, TEST_STREAM, TRAIN_STREAM, CycleMetrics, episode_seed, make_base_env, make_curriculum, make_exploration,
+    make_logger, make_loss, make_networks, make_optimizers, make_replay_buffer, make_train_env, make_update, record_tests,
     rng_state, run_warmup, saved_weights_success, seed_everything, set_rng_state, store,
 )
 from torchrl_herdt.checkpoint import CheckpointError
 from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
-from torchrl_herdt.modules.exploration import HERExploration
 
 
 def train(cfg: Config) -> dict:
@@ -76,8 +75,8 @@ def train(cfg: Config) -> dict:
     actor, critic, normalizer = make_networks(cfg, probe, device=device)
     probe.close()
     loss_module, target_updater = make_loss(cfg, actor, critic)
-    actor_opt, critic_opt = make_optimizers(cfg, loss_module)
-    update = make_update(loss_module, actor_opt, critic_opt, compile=cfg.compile, backend=cfg.compile_backend)
+    optimizers = make_optimizers(cfg, loss_module)  # by checkpoint key: actor_opt, critic_opt (, alpha_opt)
+    update = make_update(loss_module, *optimizers.values(), compile=cfg.compile, backend=cfg.compile_backend)
     rb = make_replay_buffer(cfg, task, goal_dim, device)
 
     # environments: the curriculum (HERDT) sits on the training env only; collector=multiprocess|
@@ -95,7 +94,7 @@ def train(cfg: Config) -> dict:
     curriculum = None
     if cfg.algo == "herdt":
         warmup = run_warmup(cfg, out_dir)[:4] if ckpt is None else run_folder.load_warmup(out_dir)
-        curriculum = make_curriculum(cfg, *warmup, actor, critic)
+        curriculum = make_curriculum(cfg, *warmup, actor, critic, loss_module=loss_module)
         # in place on a TransformedEnv, a new TransformedEnv around any other env
         train_env = train_env.append_transform(curriculum)
 
@@ -110,7 +109,7 @@ def train(cfg: Config) -> dict:
         # restores the curriculum: that episode gets the env's goal too, as the first training
         # episode of a fresh run does (its reset came at the warm-up's end)
         curriculum.freeze()
-    exploration = HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
+    exploration = make_exploration(cfg, actor)
     collector = make_collector(
         cfg, train_env, exploration, frames_per_batch=cfg.num_envs * task.episode_length,
         init_random_frames=warmup_left, seed=train_seed, device=device,
@@ -121,7 +120,7 @@ def train(cfg: Config) -> dict:
     logger = make_logger(cfg, out_dir, run_hash)
 
     # everything whose state a checkpoint saves and a resume restores, by checkpoint key
-    stateful = {"actor": actor, "critic": critic, "loss": loss_module, "actor_opt": actor_opt, "critic_opt": critic_opt}
+    stateful = {"actor": actor, "critic": critic, "loss": loss_module, **optimizers}
     if curriculum is not None:
         stateful["curriculum"] = curriculum
     history: list[dict] = []
@@ -226,7 +225,7 @@ def train(cfg: Config) -> dict:
         run_folder.write_figures(cfg, out_dir, history)
     return {
         "history": history, "out_dir": str(out_dir), "actor": actor, "critic": critic, "loss": loss_module,
-        "optimizers": (actor_opt, critic_opt), "replay_buffer": rb, "curriculum": curriculum,
+        "optimizers": tuple(optimizers.values()), "replay_buffer": rb, "curriculum": curriculum,
     }
 
 

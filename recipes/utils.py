@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import get_logger
 
@@ -19,8 +19,9 @@ from recipes.config import Config
 from torchrl_herdt.envs.tasks import GoalTask, get_task
 from torchrl_herdt.evaluation import success_rate
 from torchrl_herdt.goals import MOVED_DISTANCE, SparseGoalReward, episode_progress
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
-from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic, make_q_heads, make_sac_actor
+from torchrl_herdt.modules.exploration import HERExploration
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss, HERSACLoss, HERTD3Loss, LossQValue
 
 TEST_BATCH = 25  # test episodes played side by side (100 = 4 batched rollouts)
 
@@ -81,56 +82,139 @@ def make_train_env(cfg: Config, seed: int) -> EnvBase:
 
 
 # --------------------------------------------------------------------------- networks, loss, optimisers
+#: The losses ``loss=`` names: what :func:`make_loss` builds.
+LOSSES = ("ddpg", "td3", "sac")
+#: Q heads of the twin-critic losses (TD3's and SAC's two).
+NUM_Q_HEADS = 2
+
+
 def make_networks(cfg: Config, env: EnvBase, device=None):
     """The run's actor, critic and their shared normaliser, sized by ``env``'s specs: what a
-    checkpoint's or a kept policy's weights load into."""
-    return make_ddpg_actor_critic(
+    checkpoint's or a kept policy's weights load into.
+
+    ``loss=ddpg``: DDPG's deterministic actor and its critic. ``loss=td3``: the same actor and
+    :data:`NUM_Q_HEADS` Q heads (an ``nn.ModuleList``; the loss trains copies of them, see
+    :class:`~torchrl_herdt.objectives.HERTD3Loss`). ``loss=sac``: SAC's ``TanhNormal`` actor
+    over the same normaliser, and the Q heads."""
+    actor, critic, normalizer = make_ddpg_actor_critic(
         env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
         env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
         device=device,
     )
+    if cfg.loss == "ddpg":
+        return actor, critic, normalizer
+    heads = torch.nn.ModuleList(make_q_heads(critic, NUM_Q_HEADS, init=cfg.init))
+    if cfg.loss == "sac":
+        actor = make_sac_actor(
+            normalizer, env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, device=device
+        )
+    return actor, heads, normalizer
 
 
-def make_loss(cfg: Config, actor, critic) -> tuple[HERDDPGLoss, ForeachSoftUpdate]:
-    """DDPG+HER's loss (target clipping, action L2) and its target networks' soft update."""
-    loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
+def make_loss(cfg: Config, actor, critic):
+    """The ``cfg.loss`` learner and its target networks' soft update (``polyak``, once per round).
+
+    ``ddpg``: :class:`~torchrl_herdt.objectives.HERDDPGLoss` (target clipping, action L2).
+    ``td3``: :class:`~torchrl_herdt.objectives.HERTD3Loss` over the Q heads (TorchRL's target
+    policy smoothing, the clipped target, action L2, the actor updated every second update).
+    ``sac``: :class:`~torchrl_herdt.objectives.HERSACLoss` (TorchRL's learned temperature and
+    its ``-dim(A)`` target entropy, the clipped target). All use ``clip_placement`` and the
+    TD(0) estimator at ``gamma``; TD3 and SAC keep TorchRL's smooth-L1 Q loss."""
+    if cfg.loss == "ddpg":
+        loss_module = HERDDPGLoss(actor, critic, action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
+    elif cfg.loss == "td3":
+        loss_module = HERTD3Loss(actor, list(critic), action_l2=cfg.action_l2, clip_placement=cfg.clip_placement)
+    elif cfg.loss == "sac":
+        loss_module = HERSACLoss(actor, list(critic), clip_placement=cfg.clip_placement)
+    else:
+        raise ValueError(f"loss must be one of {LOSSES}, got {cfg.loss!r}.")
     loss_module.make_value_estimator(gamma=cfg.gamma)
     return loss_module, ForeachSoftUpdate(loss_module, eps=cfg.polyak)  # TorchRL's eps is the polyak coefficient
 
 
-def make_optimizers(cfg: Config, loss_module: HERDDPGLoss) -> tuple[torch.optim.Adam, torch.optim.Adam]:
-    """Adam for the actor and for the critic, over the parameters the loss trains (TorchRL's
-    losses hold them as ``<network>_params``; for DDPG they are the networks' own tensors, in
-    the networks' order, so checkpoints of either construction load into the other).
+def make_optimizers(cfg: Config, loss_module) -> dict[str, torch.optim.Adam]:
+    """Adam for each parameter group the loss trains, by checkpoint key: ``actor_opt`` and
+    ``critic_opt`` (TorchRL's losses hold the parameters as ``<network>_params``; for DDPG they
+    are the networks' own tensors, in the networks' order, so checkpoints of either
+    construction load into the other; for TD3 and SAC the critic's are the Q heads' stacked
+    copies), and for SAC ``alpha_opt`` over the log-temperature (at ``lr_actor``).
 
     The fused kernel does the same Adam step as the default per-tensor loop on CPU, at a third
     of its cost (0.85 vs 2.78 ms for both nets: benchmarks/studies/performance.md, the DDPG update)."""
-    actor_opt = torch.optim.Adam(loss_module.actor_network_params.parameters(), lr=cfg.lr_actor, fused=True)
-    critic_opt = torch.optim.Adam(loss_module.value_network_params.parameters(), lr=cfg.lr_critic, fused=True)
-    return actor_opt, critic_opt
+    critic_params = (
+        loss_module.value_network_params if isinstance(loss_module, HERDDPGLoss) else loss_module.qvalue_network_params
+    )
+    optimizers = {
+        "actor_opt": torch.optim.Adam(loss_module.actor_network_params.parameters(), lr=cfg.lr_actor, fused=True),
+        "critic_opt": torch.optim.Adam(critic_params.parameters(), lr=cfg.lr_critic, fused=True),
+    }
+    if isinstance(loss_module, HERSACLoss) and not loss_module.fixed_alpha:
+        optimizers["alpha_opt"] = torch.optim.Adam([loss_module.log_alpha], lr=cfg.lr_actor, fused=True)
+    return optimizers
 
 
-def make_update(loss_module, actor_opt, critic_opt, *, compile: bool, backend: str = "inductor"):
-    """One DDPG update on a sampled batch (both losses, one backward, both Adam steps); returns
-    the detached losses. ``compile``: the loss (its forward and, through AOT autograd, its
-    backward) goes through ``torch.compile`` after one eager call (TorchRL's
-    ``compile_with_warmup``); ``HERDDPGLoss`` traces as one graph, its NaN checks then read by
-    ``raise_if_nonfinite``. Compiling the optimiser steps too was slower here
-    (benchmarks/studies/performance.md, "torch.compile and bf16"). ``backend`` is ``torch.compile``'s."""
+def make_exploration(cfg: Config, actor):
+    """The training policy: DDPG's and TD3's actor with HER's exploration (uniform actions with
+    ``random_action_prob``, else Gaussian noise); SAC's stochastic actor as it is (it samples
+    under the collector's ``ExplorationType.RANDOM``, and plays its deterministic action in
+    the tests)."""
+    if cfg.loss == "sac":
+        return actor
+    return HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
+
+
+def make_update(loss_module, actor_opt, critic_opt, alpha_opt=None, *, compile: bool, backend: str = "inductor"):
+    """One update on a sampled batch (the losses, one backward, the Adam steps); returns the
+    detached ``loss_actor`` and ``loss_value`` (TD3's and SAC's ``loss_qvalue``). ``compile``:
+    the loss (its forward and, through AOT autograd, its backward) goes through
+    ``torch.compile`` after one eager call (TorchRL's ``compile_with_warmup``);
+    ``HERDDPGLoss`` traces as one graph, its NaN checks then read by ``raise_if_nonfinite``
+    (TD3 and SAC have not been compiled here). Compiling the optimiser steps too was slower
+    here (benchmarks/studies/performance.md, "torch.compile and bf16"). ``backend`` is
+    ``torch.compile``'s.
+
+    A loss with a ``policy_delay`` (:class:`~torchrl_herdt.objectives.HERTD3Loss`) moves the
+    actor on every ``policy_delay``-th call only (the count restarts with the update function:
+    a resumed run's delay phase is a fresh run's when a cycle's updates are a multiple of it).
+    ``alpha_opt``: SAC's temperature optimiser, stepped on ``loss_alpha``."""
     loss_fn = loss_module
     if compile:
         from torchrl._utils import compile_with_warmup
 
         loss_fn = compile_with_warmup(loss_module, warmup=1, backend=backend)
+    if isinstance(loss_module, HERDDPGLoss):
+
+        def update(sample: TensorDictBase) -> TensorDictBase:
+            loss = loss_fn(sample)
+            actor_opt.zero_grad(set_to_none=True)
+            critic_opt.zero_grad(set_to_none=True)
+            (loss["loss_actor"] + loss["loss_value"]).backward()
+            actor_opt.step()
+            critic_opt.step()
+            return loss.select("loss_actor", "loss_value").detach()
+
+        return update
+
+    policy_delay = getattr(loss_module, "policy_delay", 1)
+    calls = 0
 
     def update(sample: TensorDictBase) -> TensorDictBase:
+        nonlocal calls
+        calls += 1
+        move_actor = calls % policy_delay == 0
         loss = loss_fn(sample)
-        actor_opt.zero_grad(set_to_none=True)
-        critic_opt.zero_grad(set_to_none=True)
-        (loss["loss_actor"] + loss["loss_value"]).backward()
-        actor_opt.step()
-        critic_opt.step()
-        return loss.select("loss_actor", "loss_value").detach()
+        optimizers = [critic_opt] + ([actor_opt] if move_actor else []) + ([alpha_opt] if alpha_opt is not None else [])
+        for opt in optimizers:
+            opt.zero_grad(set_to_none=True)
+        total = loss["loss_qvalue"]
+        if move_actor:
+            total = total + loss["loss_actor"]
+        if alpha_opt is not None:
+            total = total + loss["loss_alpha"]
+        total.backward()
+        for opt in optimizers:
+            opt.step()
+        return TensorDict(loss_actor=loss["loss_actor"], loss_value=loss["loss_qvalue"]).detach()
 
     return update
 
@@ -175,42 +259,39 @@ class CycleMetrics:
 
     Success at an episode's last step is on the goal it was trained for (the curriculum goal
     under HERDT); ``moved_5cm`` and ``towards_goal_cm`` are the leading indicators of a run that
-    does not succeed yet (did the episode move the object, which way; NaN on a task without
-    one, ``has_object=False``); ``clipped_share``
-    is how much of what the actor saw the normaliser's clip flattened.
+    does not succeed yet (did the episode move the object, which way), in the row only for a
+    task with an object (``has_object``: Push, Slide, PickAndPlace, not Reach or a point);
+    ``clipped_share`` is how much of what the actor saw the normaliser's clip flattened.
     """
 
     def __init__(self, *, has_object: bool) -> None:
-        # a task without an object (Reach, a point) has no object to move: those columns stay NaN
         self.has_object = has_object
         self.losses, self.train_success, self.moved, self.towards, self.clipped = [], [], [], [], []
 
     def add_round(self, batch: TensorDictBase, normalizer) -> None:
         self.train_success.append(batch["next", "is_success"][..., -1].float().reshape(-1))
-        moved, towards = episode_progress(
-            batch["achieved_goal"][..., 0, :], batch["next", "achieved_goal"][..., -1, :], batch["desired_goal"][..., 0, :]
-        )
-        self.moved.append(moved.reshape(-1))
-        self.towards.append(towards.reshape(-1))
+        if self.has_object:
+            moved, towards = episode_progress(
+                batch["achieved_goal"][..., 0, :], batch["next", "achieved_goal"][..., -1, :],
+                batch["desired_goal"][..., 0, :],
+            )
+            self.moved.append(moved.reshape(-1))
+            self.towards.append(towards.reshape(-1))
         self.clipped.append(normalizer.clipped_share(batch["observation"], batch["desired_goal"]))
 
     def add_update(self, losses: TensorDictBase) -> None:
         self.losses.append(losses)
 
     def row(self) -> dict:
-        nan = float("nan")
-
         def mean_loss(key: str) -> float:
             return float(torch.stack([loss[key] for loss in self.losses]).mean()) if self.losses else float("nan")
 
-        return {
-            "train_success_rate": round(float(torch.cat(self.train_success).mean()), 4),
-            "moved_5cm": round(float((torch.cat(self.moved) > MOVED_DISTANCE).float().mean()), 4) if self.has_object else nan,
-            "towards_goal_cm": round(100 * float(torch.cat(self.towards).mean()), 3) if self.has_object else nan,
-            "clipped_share": round(float(torch.stack(self.clipped).mean()), 4),
-            "loss_actor": mean_loss("loss_actor"),
-            "loss_value": mean_loss("loss_value"),
-        }
+        row = {"train_success_rate": round(float(torch.cat(self.train_success).mean()), 4)}
+        if self.has_object:
+            row["moved_5cm"] = round(float((torch.cat(self.moved) > MOVED_DISTANCE).float().mean()), 4)
+            row["towards_goal_cm"] = round(100 * float(torch.cat(self.towards).mean()), 3)
+        return {**row, "clipped_share": round(float(torch.stack(self.clipped).mean()), 4),
+                "loss_actor": mean_loss("loss_actor"), "loss_value": mean_loss("loss_value")}
 
 
 # --------------------------------------------------------------------------- tests of a cycle's policy
@@ -299,9 +380,12 @@ def run_warmup(cfg: Config, out_dir: Path):
     return grid, trees, starts, targets, result
 
 
-def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
+def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic, *, loss_module=None):
     """HERDT's :class:`~torchrl_herdt.transforms.curriculum.CurriculumGoalTransform` over the
-    evolved trees, its Q-value feedback read from the run's actor and critic."""
+    evolved trees, its Q-value feedback read from the run's actor and critic (``loss=ddpg``),
+    or, for the losses that train copies of their Q heads (``td3``, ``sac``), from the
+    parameters ``loss_module`` trains (:class:`~torchrl_herdt.objectives.LossQValue`: the min
+    over the heads)."""
     from torchrl_herdt.modules.tree_policy import TreePolicy
     from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
 
@@ -311,8 +395,7 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
         TreePolicy(trees, grid, target_key="target" if h.tree == "goal_conditioned" else None),
         starts,
         targets,
-        actor=actor,
-        critic=critic,
+        **({"actor": actor, "critic": critic} if cfg.loss == "ddpg" else {"value_fn": _trained_q_value(loss_module)}),
         step=h.step if h.step is not None else task.curriculum_step,
         c=h.c,
         q_scale=h.q_scale,
@@ -323,3 +406,9 @@ def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic):
         handover=h.handover,
         anchor=h.anchor,
     )
+
+
+def _trained_q_value(loss_module) -> LossQValue:
+    if loss_module is None:
+        raise ValueError("a twin-critic loss's curriculum reads the Q heads the loss trains: pass loss_module=.")
+    return LossQValue(loss_module)

@@ -100,36 +100,31 @@ def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
 
 
 def _documented_train_commands():
-    """Every ``python recipes/train.py ...`` in the README and benchmarks/RESULTS.md (code
-    blocks and inline code, continuation lines joined), as its list of arguments."""
+    """Every ``python recipes/train.py ...`` a reader pastes: in the README, benchmarks/RESULTS.md,
+    its study pages and the docs pages (code blocks and inline code, continuation lines joined),
+    as its list of arguments."""
     import re
     import shlex
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    for doc in ("README.md", "benchmarks/RESULTS.md"):
-        text = (root / doc).read_text().replace("\\\n", " ")
+    pages = [root / "README.md", root / "benchmarks" / "RESULTS.md", *sorted((root / "benchmarks" / "studies").glob("*.md")),
+             *sorted(p for p in (root / "docs").rglob("*.md") if "_build" not in p.parts)]
+    for page in pages:
+        doc = str(page.relative_to(root))
+        text = page.read_text().replace("\\\n", " ")
         for line in text.splitlines():
-            for command in re.findall(r"python recipes/train\.py ([^`#|]*)", line):
+            for command in re.findall(r"python recipes/train\.py ([^`#|\"]*)", line):
                 yield doc, command.strip(), shlex.split(command)
 
 
 def test_every_documented_train_command_parses():
     # a renamed setting or a removed preset must not leave the commands a reader pastes broken
     import re
-    import shlex
-    from pathlib import Path
 
     from recipes.config import _check_keys
 
     commands = list(_documented_train_commands())
-    # the study pages of benchmarks/RESULTS.md and the docs/ pages hold commands a reader pastes too
-    root = Path(__file__).resolve().parents[2]
-    for page in sorted([*(root / "benchmarks" / "studies").glob("*.md"), *(root / "docs").glob("*.md")]):
-        text = page.read_text().replace("\\\n", " ")
-        for line in text.splitlines():
-            for command in re.findall(r"python recipes/train\.py ([^`#|]*)", line):
-                commands.append((str(page.relative_to(root)), command.strip(), shlex.split(command)))
     assert len(commands) > 40
     broken = []
     for doc, command, args in commands:

@@ -259,8 +259,8 @@ def test_metrics_log_leading_indicators_and_cumulative_wall_time(tmp_path):
     run_tiny(tmp_path, *common, "cycles=1")
     run_tiny(tmp_path, *common, "cycles=2", "resume=true")
     rows = read_rows(tmp_path / "run")
-    for row in rows:  # the point env has no object: the object's indicators stay empty
-        assert row["moved_5cm"] == row["towards_goal_cm"] == "nan"
+    for row in rows:  # the point env has no object: no column speaks of one
+        assert "moved_5cm" not in row and "towards_goal_cm" not in row
         assert 0.0 <= float(row["train_success_rate"]) <= 1.0
     # wall time is the run's, carried over the resume: it grows by at least the cycle's time
     walls = [float(r["wall_s"]) for r in rows]
@@ -295,7 +295,7 @@ def test_cycle_metrics_read_the_objects_progress_off_the_achieved_goals():
     assert row["clipped_share"] == 0.25 and row["loss_actor"] == 1.5 and row["loss_value"] == 4.0
     without = CycleMetrics(has_object=False)
     without.add_round(batch, Normalizer())
-    assert math.isnan(without.row()["moved_5cm"]) and math.isnan(without.row()["towards_goal_cm"])
+    assert list(without.row()) == ["train_success_rate", "clipped_share", "loss_actor", "loss_value"]
     assert math.isnan(without.row()["loss_actor"])  # no update yet (the warm-up's rounds)
 
 

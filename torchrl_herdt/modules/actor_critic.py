@@ -1,7 +1,9 @@
-"""Goal-conditioned DDPG actor and critic with the observation/goal normaliser inside."""
+"""Goal-conditioned actors and critics (DDPG's, TD3's twin Q heads, SAC's Gaussian actor) with
+the observation/goal normaliser inside."""
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 
 import torch
@@ -15,7 +17,10 @@ __all__ = [
     "GoalConditionedActorNet",
     "GoalConditionedCriticNet",
     "TensorOutputModule",
+    "GoalConditionedGaussianActorNet",
     "make_ddpg_actor_critic",
+    "make_q_heads",
+    "make_sac_actor",
 ]
 
 
@@ -263,3 +268,149 @@ def make_ddpg_actor_critic(
         critic_net, in_keys=[observation_key, goal_key, action_key], out_keys=[value_key]
     )
     return actor, critic, normalizer
+
+
+def _initialise(module: nn.Module, init: str) -> None:
+    for layer in module.modules():
+        if isinstance(layer, nn.Linear):
+            if init == "xavier":
+                nn.init.xavier_uniform_(layer.weight)
+                nn.init.zeros_(layer.bias)
+            else:
+                layer.reset_parameters()
+
+
+def make_q_heads(critic: TensorDictModule, num_heads: int, *, init: str = "torch") -> list[TensorDictModule]:
+    """``num_heads`` Q-networks for a twin-critic loss (TD3, SAC): ``critic`` itself, then copies
+    of it with weights initialised anew (``init``, as in :func:`make_ddpg_actor_critic`) that
+    share ``critic``'s normaliser: a loss given the list reads one set of statistics.
+
+    Args:
+        critic (TensorDictModule): a critic of :func:`make_ddpg_actor_critic` (its module holds
+            the normaliser as ``normalizer``).
+        num_heads (int): how many heads, ``>= 1``.
+
+    Keyword Args:
+        init (str, optional): ``"torch"`` or ``"xavier"``. Defaults to ``"torch"``.
+
+    Examples:
+        >>> actor, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(8,))
+        >>> heads = make_q_heads(critic, 2)
+        >>> heads[0] is critic, heads[1].module.normalizer is normalizer
+        (True, True)
+    """
+    if isinstance(num_heads, bool) or not isinstance(num_heads, int) or num_heads < 1:
+        raise ValueError(f"num_heads must be an int >= 1, got {num_heads!r}.")
+    if init not in INITIALISATIONS:
+        raise ValueError(f"init must be one of {INITIALISATIONS}, got {init!r}.")
+    normalizer = critic.module.normalizer
+    heads = [critic]
+    for _ in range(num_heads - 1):
+        head = copy.deepcopy(critic, memo={id(normalizer): normalizer})  # the normaliser is shared, not copied
+        _initialise(head.module.mlp, init)
+        heads.append(head)
+    return heads
+
+
+class GoalConditionedGaussianActorNet(nn.Module):
+    """Gaussian policy parameters ``(loc, scale)`` of ``MLP([norm(obs), norm(goal)])``.
+
+    The MLP writes ``2 * action_dim`` values, split by TorchRL's
+    :class:`~tensordict.nn.NormalParamExtractor` into a location and a positive scale (biased
+    softplus); :func:`make_sac_actor` puts a ``TanhNormal`` over them.
+
+    Args:
+        normalizer (GoalObservationNormalizer): the (shared) normaliser.
+        action_dim (int): size of the action.
+
+    Keyword Args:
+        hidden_sizes (sequence of int, optional): hidden widths. Defaults to ``(256, 256, 256)``.
+
+    Examples:
+        >>> import torch
+        >>> net = GoalConditionedGaussianActorNet(GoalObservationNormalizer(4, 2), 2, hidden_sizes=(8,))
+        >>> loc, scale = net(torch.randn(5, 4), torch.randn(5, 2))
+        >>> loc.shape, bool((scale > 0).all())
+        (torch.Size([5, 2]), True)
+    """
+
+    def __init__(
+        self, normalizer: GoalObservationNormalizer, action_dim: int, *, hidden_sizes: Sequence[int] = (256, 256, 256)
+    ) -> None:
+        super().__init__()
+        from tensordict.nn import NormalParamExtractor
+
+        self.normalizer = normalizer
+        self.mlp = _mlp(normalizer.observation_dim + normalizer.goal_dim, hidden_sizes, 2 * action_dim)
+        self.extractor = NormalParamExtractor()
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        obs, goal = self.normalizer(observation, goal)
+        return self.extractor(self.mlp(torch.cat([obs, goal], -1)))
+
+
+def make_sac_actor(
+    normalizer: GoalObservationNormalizer,
+    action_dim: int,
+    *,
+    hidden_sizes: Sequence[int] = (256, 256, 256),
+    max_action: float = 1.0,
+    init: str = "torch",
+    observation_key: NestedKey = "observation",
+    goal_key: NestedKey = "desired_goal",
+    action_key: NestedKey = "action",
+    device: torch.device | str | None = None,
+):
+    """SAC's stochastic goal-conditioned actor: a ``TanhNormal`` in ``[-max_action, max_action]``
+    over :class:`GoalConditionedGaussianActorNet`, reading the observation and goal through
+    ``normalizer`` (pass the critic's, so both see the same statistics).
+
+    Under ``ExplorationType.RANDOM`` (collectors, SAC's loss) it samples; under
+    ``DETERMINISTIC`` (the tests, the curriculum's feedback) it writes the tanh of the
+    Gaussian's location. Its ``state_dict`` holds the normaliser, as the DDPG actor's does.
+
+    Args:
+        normalizer (GoalObservationNormalizer): the shared normaliser.
+        action_dim (int): size of the action.
+
+    Keyword Args:
+        hidden_sizes (sequence of int, optional): defaults to ``(256, 256, 256)``.
+        max_action (float, optional): action bound. Defaults to ``1.0``.
+        init (str, optional): ``"torch"`` or ``"xavier"``. Defaults to ``"torch"``.
+        observation_key, goal_key, action_key (NestedKey, optional): the keys read and written.
+        device (torch.device, optional): where the network lives.
+
+    Returns:
+        a :class:`~torchrl.modules.ProbabilisticActor`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> _, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(8,))
+        >>> actor = make_sac_actor(normalizer, 2, hidden_sizes=(8,))
+        >>> td = TensorDict(observation=torch.randn(3, 4), desired_goal=torch.randn(3, 2), batch_size=[3])
+        >>> with set_exploration_type(ExplorationType.DETERMINISTIC):
+        ...     actor(td)["action"].shape
+        torch.Size([3, 2])
+    """
+    from torchrl.data import Bounded
+    from torchrl.modules import ProbabilisticActor, TanhNormal
+
+    if init not in INITIALISATIONS:
+        raise ValueError(f"init must be one of {INITIALISATIONS}, got {init!r}.")
+    if not max_action > 0:
+        raise ValueError(f"max_action must be > 0, got {max_action}.")
+    net = GoalConditionedGaussianActorNet(normalizer, action_dim, hidden_sizes=tuple(hidden_sizes)).to(device)
+    if init == "xavier":
+        _initialise(net.mlp, init)
+    params = TensorOutputModule(net, in_keys=[observation_key, goal_key], out_keys=["loc", "scale"])
+    return ProbabilisticActor(
+        params,
+        in_keys=["loc", "scale"],
+        out_keys=[action_key],
+        spec=Bounded(-max_action, max_action, shape=(action_dim,), device=device),
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": -max_action, "high": max_action},
+        return_log_prob=False,
+    )

@@ -95,7 +95,15 @@ class CurriculumGoalTransform(Transform):
             observation and goal keys and writing the action. Required when
             ``feedback=True``.
         critic (TensorDictModuleBase, optional): the current critic, reading observation, goal
-            and action and writing ``value_key`` ``[*B, 1]``. Required when ``feedback=True``.
+            and action and writing ``value_key`` ``[*B, 1]``. With ``feedback=True`` either
+            ``actor`` and ``critic`` or ``value_fn`` is required.
+        value_fn (callable, optional): ``value_fn(tensordict) -> Q`` (``[*B]`` or ``[*B, 1]``),
+            the value of the reset observation under the goal written at ``desired_goal_key``
+            and the policy's action: the feedback for a loss that trains copies of its
+            Q-networks (TD3's and SAC's heads), e.g.
+            :class:`~torchrl_herdt.objectives.LossQValue` ``(loss)``, which reads the
+            parameters the loss trains. Held by reference, as ``actor``/``critic``; excludes
+            them.
         step (float): curriculum step in goal-space units (metres for Fetch). Defaults to
             ``0.01`` (the authors'; ``0.015`` for FetchSlide).
         n_recursive (int): number of recursive tree goals averaged into ``kappa``. Defaults
@@ -172,6 +180,7 @@ class CurriculumGoalTransform(Transform):
         *,
         actor: Callable | None = None,
         critic: Callable | None = None,
+        value_fn: Callable | None = None,
         step: float = 0.01,
         n_recursive: int = 1,
         feedback: bool = True,
@@ -238,7 +247,7 @@ class CurriculumGoalTransform(Transform):
         self.track_key = track_key
         self.frozen = bool(frozen)
         # ---- networks (held by reference: the recipe trains and saves them)
-        self.set_networks(actor, critic, value_key=value_key)
+        self.set_networks(actor, critic, value_key=value_key, value_fn=value_fn)
         self.__dict__["_issued"] = collections.deque(maxlen=int(log_size))
 
     # the curriculum's state and settings, read through
@@ -294,8 +303,16 @@ class CurriculumGoalTransform(Transform):
         """The critic used for the feedback (not a submodule)."""
         return self.__dict__["_critic"]
 
-    def set_networks(self, actor, critic, *, value_key: NestedKey | None = None) -> None:
-        """Sets the actor and critic read by the feedback (e.g. after rebuilding them).
+    @property
+    def value_fn(self):
+        """The callable read by the feedback in place of ``actor``/``critic`` (not a submodule), or ``None``."""
+        return self.__dict__["_value_fn"]
+
+    def set_networks(
+        self, actor, critic, *, value_key: NestedKey | None = None, value_fn: Callable | None = None
+    ) -> None:
+        """Sets the actor and critic read by the feedback (e.g. after rebuilding them), or the
+        ``value_fn`` read in their place.
 
         Args:
             actor (TensorDictModuleBase or None): the deterministic actor.
@@ -304,11 +321,18 @@ class CurriculumGoalTransform(Transform):
         Keyword Args:
             value_key (NestedKey, optional): the critic's output key. Defaults to the critic's
                 only ``out_keys`` entry, else ``"state_action_value"``.
+            value_fn (callable, optional): ``value_fn(tensordict) -> Q`` per env (see the
+                class's ``value_fn``); exclusive with ``actor``/``critic``.
         """
-        if self.feedback and (actor is None or critic is None):
+        if value_fn is not None:
+            if actor is not None or critic is not None:
+                raise ValueError("pass either value_fn or actor and critic, not both.")
+            if not callable(value_fn):
+                raise TypeError(f"value_fn must be callable, got {type(value_fn).__name__}.")
+        elif self.feedback and (actor is None or critic is None):
             raise ValueError(
                 "feedback=True needs both an actor and a critic (got "
-                f"actor={type(actor).__name__}, critic={type(critic).__name__}); pass them or "
+                f"actor={type(actor).__name__}, critic={type(critic).__name__}), or a value_fn; pass them or "
                 "set feedback=False."
             )
         for name, net in (("actor", actor), ("critic", critic)):
@@ -320,6 +344,7 @@ class CurriculumGoalTransform(Transform):
         # nn.Module.__setattr__ would register them as submodules; keep plain references.
         self.__dict__["_actor"] = actor
         self.__dict__["_critic"] = critic
+        self.__dict__["_value_fn"] = value_fn
         self.value_key = unravel_key(value_key)
 
     def pop_issued_goals(self) -> TensorDict:
@@ -351,14 +376,19 @@ class CurriculumGoalTransform(Transform):
 
     # ------------------------------------------------------------------ feedback
     def _critic_value(self, td_s0: TensorDictBase, kappa: torch.Tensor) -> torch.Tensor:
-        """Q = critic(s0, actor(s0, kappa), kappa), shape [m]."""
-        actor, critic = self.actor, self.critic
+        """Q = critic(s0, actor(s0, kappa), kappa) (or ``value_fn`` of it), shape [m]."""
+        value_fn = self.value_fn
         td = td_s0.clone(False)
         td.set(self.desired_goal_key, kappa)
-        device = _module_device(critic) if isinstance(critic, nn.Module) else None
+        if value_fn is not None:
+            nets, device = (("value_fn", value_fn),), getattr(value_fn, "device", None)
+        else:
+            nets = (("actor", self.actor), ("critic", self.critic))
+            device = _module_device(self.critic) if isinstance(self.critic, nn.Module) else None
         if device is not None and td.device != device:
             td = td.to(device)
-        for name, net in (("actor", actor), ("critic", critic)):
+        q = None
+        for name, net in nets:
             missing = [k for k in getattr(net, "in_keys", []) if unravel_key(k) not in _keys_of(td)]
             if missing:
                 raise KeyError(
@@ -367,15 +397,20 @@ class CurriculumGoalTransform(Transform):
                 )
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 out = net(td)
-            if isinstance(out, TensorDictBase):
+            if value_fn is not None:
+                q = out
+            elif isinstance(out, TensorDictBase):
                 td = out
-        q = td.get(self.value_key, None)
+        if value_fn is None:
+            q = td.get(self.value_key, None)
         m = kappa.shape[0]
         if q is None:
             raise KeyError(f"the critic did not write {self.value_key!r} (value_key).")
+        if not isinstance(q, torch.Tensor):
+            raise TypeError(f"value_fn must return a tensor of Q-values, got {type(q).__name__}.")
         if q.shape not in (torch.Size([m, 1]), torch.Size([m])):
             raise ValueError(
-                f"the critic's {self.value_key!r} has shape {tuple(q.shape)}, expected "
+                f"the {'value_fn' if value_fn is not None else 'critic'}'s Q ({self.value_key!r}) has shape {tuple(q.shape)}, expected "
                 f"[{m}, 1] (one Q per resetting env)."
             )
         q = q.reshape(m).to(device=kappa.device, dtype=kappa.dtype)

@@ -1,0 +1,78 @@
+"""The recipe under each loss (``loss=ddpg|td3|sac``): tiny end-to-end runs, resumes, and the
+setting's reading of runs that predate it."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from recipes.config import Config, config_differences, saved_config
+from tests.recipes.tiny_config import read_rows, run_tiny
+
+POINT = ("task=Point2D", "goal_distribution=interval")
+
+
+def test_loss_choices_are_the_recipes():
+    from recipes.utils import LOSSES
+
+    choices = next(f.metadata["choices"] for f in dataclasses.fields(Config) if f.name == "loss")
+    assert set(choices) == set(LOSSES) and Config().loss == "ddpg"
+
+
+def test_a_config_that_predates_loss_reads_as_ddpg():
+    stored = dataclasses.asdict(Config())
+    stored.pop("loss")
+    assert saved_config(stored).loss == "ddpg"
+    assert config_differences(stored, Config()) == []
+    assert any(d.startswith("loss:") for d in config_differences(stored, Config(loss="td3")))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+@pytest.mark.parametrize("loss", ["td3", "sac"])
+def test_point_run_under_each_loss(tmp_path, loss, algo):
+    from torchrl_herdt.objectives import HERSACLoss, HERTD3Loss
+
+    result, out = run_tiny(tmp_path, *POINT, f"algo={algo}", f"loss={loss}")
+    assert isinstance(result["loss"], {"td3": HERTD3Loss, "sac": HERSACLoss}[loss])
+    rows = read_rows(out)
+    assert [int(r["cycle"]) for r in rows] == [1, 2] and [int(r["env_steps"]) for r in rows] == [200, 300]
+    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    assert all(math.isfinite(float(r[k])) for r in rows for k in ("loss_actor", "loss_value"))
+    assert len(result["optimizers"]) == (3 if loss == "sac" else 2)  # SAC's temperature has its own
+    if algo == "herdt":
+        # the feedback read the loss's Q heads: a Q per issued goal, inside the clipped range
+        q = torch.tensor([float(r["curriculum_q"]) for r in rows])
+        assert torch.isfinite(q).all() and (q <= 0.0).all() and (q >= -1.0 / (1.0 - 0.98)).all()
+
+
+def _state_equal(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["td3", "sac"])
+def test_resume_under_each_loss(tmp_path, loss):
+    common = (*POINT, "algo=herdt", f"loss={loss}")
+    first, out = run_tiny(tmp_path, *common, "cycles=2")
+    again, _ = run_tiny(tmp_path, *common, "cycles=2", "resume=true")  # rebuilt from the checkpoint alone
+    assert _state_equal(first["actor"].state_dict(), again["actor"].state_dict())
+    assert _state_equal(first["loss"].state_dict(), again["loss"].state_dict())  # Q heads, targets, alpha
+    assert len(first["optimizers"]) == len(again["optimizers"])
+    for opt_a, opt_b in zip(first["optimizers"], again["optimizers"]):
+        sa, sb = opt_a.state_dict()["state"], opt_b.state_dict()["state"]
+        assert sa.keys() == sb.keys() and all(_state_equal(sa[k], sb[k]) for k in sa)
+    # the restored loss still reads the live normaliser: its copies follow a statistics update
+    loss_module = again["loss"]
+    live = next(b for n, b in again["actor"].named_buffers() if n.endswith("normalizer.observation.loc"))
+    tied = loss_module.target_qvalue_network_params.get(("module", "normalizer", "observation", "loc"))
+    assert tied.data_ptr() == live.data_ptr()
+    # and the run goes on from there
+    _, _ = run_tiny(tmp_path, *common, "cycles=3", "resume=true")
+    assert [int(r["cycle"]) for r in read_rows(out)] == [1, 2, 3]
+    from torchrl_herdt.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match=f"loss: checkpoint has '{loss}'"):  # another loss is refused, by name
+        run_tiny(tmp_path, *common[:-1], "loss=ddpg", "cycles=4", "resume=true")
