@@ -13,7 +13,7 @@ from torchrl_herdt.modules import (
     TreePolicy,
     make_ddpg_actor_critic,
 )
-from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss, HERSACLoss, HERTD3Loss, LossQValue
 from torchrl_herdt.transforms import (
     CurriculumGoalTransform,
     EpisodeEnergyTransform,
@@ -45,8 +45,11 @@ __all__ = [
     "GoalObservationNormalizer",
     "GridWorld",
     "HERDDPGLoss",
+    "HERSACLoss",
+    "HERTD3Loss",
     "HERExploration",
     "HERRelabelTransform",
+    "LossQValue",
     "PointGoalEnv",
     "ProcessEvaluator",
     "ProportionalSampler",
