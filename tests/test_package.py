@@ -21,9 +21,15 @@ _EXAMPLES_NEED_MUJOCO = {
 }
 
 
-def test_public_names_resolve():
-    for name in torchrl_herdt.__all__:
-        assert getattr(torchrl_herdt, name) is not None, name
+def test_public_names_resolve_to_the_packages_own_objects():
+    # an __all__ entry that names nothing, is listed twice or re-exports another library's object
+    # would mislead `from torchrl_herdt import *` and the API reference
+    assert len(set(torchrl_herdt.__all__)) == len(torchrl_herdt.__all__)
+    missing = [name for name in torchrl_herdt.__all__ if not hasattr(torchrl_herdt, name)]
+    assert not missing, f"__all__ names what the package does not define: {missing}"
+    foreign = [name for name in torchrl_herdt.__all__ if callable(obj := getattr(torchrl_herdt, name))
+               and not getattr(obj, "__module__", "").startswith("torchrl_herdt")]
+    assert not foreign, f"__all__ re-exports objects of other libraries: {foreign}"
 
 
 @pytest.mark.parametrize(

@@ -22,7 +22,8 @@ def test_point_run_writes_outputs(tmp_path, algo):
     assert [int(r["cycle"]) for r in rows] == [1, 2]
     # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle
     assert [int(r["env_steps"]) for r in rows] == [200, 300]
-    assert all(0.0 <= float(r["success_rate"]) <= 1.0 for r in rows)
+    # a share of whole test episodes (TINY plays 2): 0, 0.5 or 1, not a mean over steps
+    assert all(float(r["success_rate"]) in (0.0, 0.5, 1.0) for r in rows)
     assert (out / "curves.png").stat().st_size > 0
     assert (out / "checkpoint.pt").is_file()
     if algo == "herdt":
