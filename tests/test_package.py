@@ -51,6 +51,7 @@ def test_every_public_class_has_an_example():
     assert not missing, f"public classes without an Examples block: {missing}"
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_imports_and_runs_without_mujoco():
     code = textwrap.dedent(
         """
@@ -80,6 +81,7 @@ def test_imports_and_runs_without_mujoco():
 README_EXAMPLE_TIMEOUT_S = 300
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_readme_examples_run_alone(tmp_path):
     # a user pastes one README example at a time: each python block runs as printed in a fresh
     # interpreter, so a block that needs an earlier block's names (or a hung one) fails here

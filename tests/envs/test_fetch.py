@@ -17,6 +17,7 @@ TASKS = sorted(FETCH_TASKS)
 pytestmark = pytest.mark.fetch
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_import_does_not_need_mujoco():
     # Simulate an install without MuJoCo: the module (and its metadata) must still import,
     # without importing gymnasium-robotics, and the factory must fail with a clear message.

@@ -118,6 +118,7 @@ def _documented_train_commands():
                 yield doc, command.strip(), shlex.split(command)
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_every_documented_train_command_parses():
     # a renamed setting or a removed preset must not leave the commands a reader pastes broken
     import re

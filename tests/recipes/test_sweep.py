@@ -474,6 +474,7 @@ def _benchmark_figures():
     return figures
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_every_figure_of_the_results_redraws_from_the_committed_data(tmp_path, monkeypatch):
     # benchmarks/figures.py is what RESULTS.md's learning figures are drawn from: each entry still
     # finds its runs (a relabelled arm or a moved folder fails here) and gives the committed table

@@ -121,6 +121,7 @@ def test_serial_env_outside():
     _assert_reward_against_goal(td)
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_parallel_env_outside():
     t = make_transform(track_key="track")
     env = TransformedEnv(ParallelEnv(2, make_point_env_2d, mp_start_method="spawn"), t).train()

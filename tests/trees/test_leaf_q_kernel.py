@@ -210,6 +210,7 @@ def test_backend_resolution(monkeypatch):
                     config=dataclasses.replace(cfg, backend="numba"))
 
 
+@pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
 def test_package_works_without_numba():
     code = (
         "import sys; sys.modules['numba'] = None\n"
