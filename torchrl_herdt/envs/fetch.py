@@ -52,6 +52,8 @@ class FetchTaskInfo:
     max_episode_steps: int = 50
 
 
+#: The four Fetch tasks by name: each one's gymnasium id and the facts HERDT needs (goal size,
+#: the goal coordinates the curriculum moves in, its step).
 FETCH_TASKS: dict[str, FetchTaskInfo] = {
     "FetchReach": FetchTaskInfo("FetchReach-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01),
     "FetchPush": FetchTaskInfo("FetchPush-v4", goal_dim=3, grid_dims=2, curriculum_step=0.01),

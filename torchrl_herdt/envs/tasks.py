@@ -116,6 +116,7 @@ class GoalTask:
         return self.factory(goal_distribution, num_envs, device)
 
 
+#: The registered tasks by name (:func:`register_task` adds one, :func:`get_task` reads it).
 GOAL_TASKS: dict[str, GoalTask] = {}
 
 

@@ -2,5 +2,6 @@
 from torchrl_herdt.transforms.curriculum import CurriculumGoalTransform
 from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
 from torchrl_herdt.transforms.her import HERRelabelTransform
+from torchrl_herdt.transforms.hgg import HGGGoalTransform
 
-__all__ = ["CurriculumGoalTransform", "EpisodeEnergyTransform", "HERRelabelTransform"]
+__all__ = ["CurriculumGoalTransform", "EpisodeEnergyTransform", "HERRelabelTransform", "HGGGoalTransform"]

@@ -10,6 +10,7 @@ from torchrl_herdt.trees.grid_world import DEFAULT_GRID_REWARD, GRID_REWARDS, de
 
 __all__ = ["EARLY_STOP_MODES", "EVALUATION_BACKENDS", "EvolutionConfig"]
 
+#: When a track's evolution stops before its last generation (``EvolutionConfig.early_stop``).
 EARLY_STOP_MODES = ("greedy", "shortest", "fitness", "none")
 #: ``"auto"``: numba when it is importable and the tensors are on the CPU, else torch.
 EVALUATION_BACKENDS = ("auto", "numba", "torch")
