@@ -186,7 +186,8 @@ class HGGGoalTransform(Transform):
         [0.0, 0.0]
         >>> torch.equal(env.reset()["desired_goal"], goals)  # the next reset hands them out
         True
-        >>> frozen = t.freeze().reset()
+        >>> _ = t.freeze()
+        >>> frozen = env.reset()  # the env's own goals
         >>> torch.equal(frozen["desired_goal"], frozen["env_desired_goal"])
         True
     """
