@@ -14,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
 from torchrl_herdt.modules.tree_curriculum import TreeCurriculum
+from torchrl_herdt.transforms._entries import keys_of, set_like
 
 __all__ = ["CurriculumGoalTransform"]
 
@@ -28,19 +29,6 @@ def _module_device(module) -> torch.device | None:
     for tensor in module.buffers():
         return tensor.device
     return None
-
-
-def _keys_of(td: TensorDictBase) -> set:
-    return {unravel_key(k) for k in td.keys(include_nested=True, leaves_only=True)}
-
-
-def _set_like(td: TensorDictBase, key: NestedKey, value: torch.Tensor) -> None:
-    """Sets ``value`` at ``key`` in the shape and dtype of the entry there, float32 if none."""
-    old = td.get(key, None)
-    if old is None:
-        td.set(key, value.to(torch.float32))
-    else:
-        td.set(key, value.reshape(old.shape).to(old.dtype))
 
 
 def _from_curriculum(name: str) -> property:
@@ -389,11 +377,11 @@ class CurriculumGoalTransform(Transform):
             td = td.to(device)
         q = None
         for name, net in nets:
-            missing = [k for k in getattr(net, "in_keys", []) if unravel_key(k) not in _keys_of(td)]
+            missing = [k for k in getattr(net, "in_keys", []) if unravel_key(k) not in keys_of(td)]
             if missing:
                 raise KeyError(
                     f"the {name} reads {missing}, missing from the env's reset output (keys: "
-                    f"{sorted(map(str, _keys_of(td)))}): the networks do not fit the env."
+                    f"{sorted(map(str, keys_of(td)))}): the networks do not fit the env."
                 )
             with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
                 out = net(td)
@@ -426,7 +414,7 @@ class CurriculumGoalTransform(Transform):
         if env_goal is None:
             raise KeyError(
                 f"CurriculumGoalTransform: the env's reset output has no {self.desired_goal_key!r} "
-                f"(desired_goal_key); keys: {sorted(map(str, _keys_of(tensordict_reset)))}."
+                f"(desired_goal_key); keys: {sorted(map(str, keys_of(tensordict_reset)))}."
             )
         if env_goal.shape[-1] != self.goal_dim:
             raise ValueError(
@@ -447,7 +435,7 @@ class CurriculumGoalTransform(Transform):
             if tensordict_reset.get(key, None) is None:
                 raise KeyError(
                     f"CurriculumGoalTransform: the env's reset output has no {key!r}; keys: "
-                    f"{sorted(map(str, _keys_of(tensordict_reset)))}."
+                    f"{sorted(map(str, keys_of(tensordict_reset)))}."
                 )
         reset = tensordict.get(self._reset_key, None) if tensordict is not None else None
         if reset is None:
@@ -475,7 +463,7 @@ class CurriculumGoalTransform(Transform):
             tensordict_reset.set(self.track_key, tracks_flat.reshape(batch_shape))
         if self.success_key is not None:
             success = self._success(tensordict_reset.get(self.achieved_goal_key), goals)
-            _set_like(tensordict_reset, self.success_key, success)
+            set_like(tensordict_reset, self.success_key, success)
         return tensordict_reset
 
     @property
@@ -555,7 +543,7 @@ class CurriculumGoalTransform(Transform):
         reward, success = self._reward_and_success(achieved, goal, self.success_key is not None)
         next_tensordict.set(self.reward_key, reward.reshape(old_reward.shape).to(old_reward.dtype))
         if self.success_key is not None:
-            _set_like(next_tensordict, self.success_key, success)
+            set_like(next_tensordict, self.success_key, success)
         return next_tensordict
 
     def _reward_and_success(self, achieved, goal, need_success: bool):

@@ -4,7 +4,6 @@ from __future__ import annotations
 from typing import Callable
 
 import torch
-from scipy.optimize import linear_sum_assignment
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, Unbounded
@@ -12,7 +11,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_herdt.data.hgg_pool import AchievedGoalPool, _adopt_loaded_shapes
 from torchrl_herdt.goals import SparseGoalReward, goal_distance
-from torchrl_herdt.transforms.curriculum import _keys_of, _set_like
+from torchrl_herdt.transforms._entries import keys_of, set_like
 
 __all__ = ["HGGGoalTransform", "hgg_matching_cost", "min_cost_matching"]
 
@@ -86,6 +85,8 @@ def min_cost_matching(cost: torch.Tensor) -> torch.Tensor:
         raise ValueError(f"cost must be [P, N], got shape {tuple(cost.shape)}.")
     if not torch.isfinite(cost).all():
         raise ValueError("the matching cost has NaN or infinite entries (check the value_fn).")
+    from scipy.optimize import linear_sum_assignment  # here, not at import: scipy.optimize is slow to load
+
     rows, cols = linear_sum_assignment(cost.detach().to("cpu", torch.float64).numpy())
     matched = torch.full((cost.shape[1],), -1, dtype=torch.long)
     matched[torch.as_tensor(cols, dtype=torch.long)] = torch.as_tensor(rows, dtype=torch.long)
@@ -422,7 +423,7 @@ class HGGGoalTransform(Transform):
         if env_goal is None:
             raise KeyError(
                 f"HGGGoalTransform: the env's reset output has no {self.desired_goal_key!r} "
-                f"(desired_goal_key); keys: {sorted(map(str, _keys_of(tensordict_reset)))}."
+                f"(desired_goal_key); keys: {sorted(map(str, keys_of(tensordict_reset)))}."
             )
         tensordict_reset.set(self.env_goal_key, env_goal.clone())
         if self.frozen:
@@ -432,7 +433,7 @@ class HGGGoalTransform(Transform):
         if achieved is None:
             raise KeyError(
                 f"HGGGoalTransform: the env's reset output has no {self.achieved_goal_key!r}; keys: "
-                f"{sorted(map(str, _keys_of(tensordict_reset)))}."
+                f"{sorted(map(str, keys_of(tensordict_reset)))}."
             )
         batch_shape, dim = env_goal.shape[:-1], env_goal.shape[-1]
         reset = tensordict.get(self._reset_key, None) if tensordict is not None else None
@@ -459,7 +460,7 @@ class HGGGoalTransform(Transform):
         goals = goals.reshape(env_goal.shape)
         tensordict_reset.set(self.desired_goal_key, goals)
         if self.success_key is not None:
-            _set_like(tensordict_reset, self.success_key, self._success(achieved, goals))
+            set_like(tensordict_reset, self.success_key, self._success(achieved, goals))
         return tensordict_reset
 
     def _add_missing_success(self, td: TensorDictBase, goal: torch.Tensor) -> None:
@@ -517,7 +518,7 @@ class HGGGoalTransform(Transform):
         reward = self.reward_fn(achieved, goal)
         next_tensordict.set(self.reward_key, reward.reshape(old_reward.shape).to(old_reward.dtype))
         if self.success_key is not None:
-            _set_like(next_tensordict, self.success_key, self._success(achieved, goal))
+            set_like(next_tensordict, self.success_key, self._success(achieved, goal))
         return next_tensordict
 
     # ------------------------------------------------------------------ specs
