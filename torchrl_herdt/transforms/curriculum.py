@@ -9,12 +9,11 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import Composite, Unbounded
-from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_herdt.goals import SparseGoalReward, goal_distance
+from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.modules.tree_curriculum import TreeCurriculum
-from torchrl_herdt.transforms._entries import keys_of, set_like
+from torchrl_herdt.transforms._goal_override import GoalOverrideTransform, keys_of, set_like
 
 __all__ = ["CurriculumGoalTransform"]
 
@@ -35,7 +34,7 @@ def _from_curriculum(name: str) -> property:
     return property(lambda self: getattr(self.curriculum, name), doc=f"The curriculum's ``{name}``.")
 
 
-class CurriculumGoalTransform(Transform):
+class CurriculumGoalTransform(GoalOverrideTransform):
     """Replaces the env's desired goal by a curriculum goal proposed by decision trees.
 
     A thin env adapter around a :class:`~torchrl_herdt.modules.TreeCurriculum` (``.curriculum``,
@@ -159,6 +158,8 @@ class CurriculumGoalTransform(Transform):
         tensor([[0.1000, 0.0000],
                 [0.0000, 0.0000]])
     """
+
+    _stash_key = _STASH_KEY
 
     def __init__(
         self,
@@ -466,42 +467,6 @@ class CurriculumGoalTransform(Transform):
             set_like(tensordict_reset, self.success_key, success)
         return tensordict_reset
 
-    @property
-    def _reset_key(self) -> NestedKey:
-        """The partial-reset mask the env uses (its parent's reset key; ``"_reset"`` unattached)."""
-        parent = self.parent
-        keys = getattr(parent, "reset_keys", None) if parent is not None else None
-        return keys[0] if keys else "_reset"
-
-    def _add_missing_success(self, td: TensorDictBase, goal: torch.Tensor) -> None:
-        """Writes success against ``goal`` where the env reports none (the spec promises it)."""
-        if self.success_key is None or td.get(self.success_key, None) is not None:
-            return
-        achieved = td.get(self.achieved_goal_key, None)
-        if achieved is None:
-            raise KeyError(
-                f"CurriculumGoalTransform adds {self.success_key!r} (success_key), computed from "
-                f"{self.achieved_goal_key!r}, which the env's output lacks; pass success_key=None."
-            )
-        td.set(self.success_key, self._success(achieved, goal).to(torch.float32))
-
-    def _success(self, achieved: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        success_fn = getattr(self.reward_fn, "success", None)
-        if success_fn is not None:
-            return success_fn(achieved, goal)
-        return goal_distance(achieved, goal) <= self.threshold
-
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # The base env steps with its own goal (an env keeping its goal in the tensordict
-        # must not adopt the curriculum goal); the curriculum goal rides along privately.
-        if not self.frozen:
-            env_goal = tensordict.get(self.env_goal_key, None)
-            goal = tensordict.get(self.desired_goal_key, None)
-            if env_goal is not None and goal is not None:
-                tensordict.set(_STASH_KEY, goal)
-                tensordict.set(self.desired_goal_key, env_goal)
-        return tensordict
-
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         env_goal = next_tensordict.get(self.desired_goal_key, None)
         if env_goal is None:
@@ -587,14 +552,6 @@ class CurriculumGoalTransform(Transform):
                 shape=observation_spec.shape, dtype=torch.long, device=goal_spec.device
             )
         return observation_spec
-
-    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
-        if self.reward_key not in reward_spec.keys(True, True):
-            raise KeyError(
-                f"CurriculumGoalTransform recomputes {self.reward_key!r} (reward_key), which the env's "
-                f"reward spec lacks; it has {sorted(map(str, reward_spec.keys(True, True)))}."
-            )
-        return reward_spec
 
     def __repr__(self) -> str:
         return (

@@ -7,11 +7,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, Unbounded
-from torchrl.envs.transforms import Transform
 
 from torchrl_herdt.data.hgg_pool import AchievedGoalPool, _adopt_loaded_shapes
-from torchrl_herdt.goals import SparseGoalReward, goal_distance
-from torchrl_herdt.transforms._entries import keys_of, set_like
+from torchrl_herdt.goals import SparseGoalReward
+from torchrl_herdt.transforms._goal_override import GoalOverrideTransform, keys_of, set_like
 
 __all__ = ["HGGGoalTransform", "hgg_matching_cost", "min_cost_matching"]
 
@@ -93,7 +92,7 @@ def min_cost_matching(cost: torch.Tensor) -> torch.Tensor:
     return matched.to(cost.device)
 
 
-class HGGGoalTransform(Transform):
+class HGGGoalTransform(GoalOverrideTransform):
     """Hands out Hindsight Goal Generation goals: the pool's achieved goals, matched to episodes.
 
     HGG (Ren et al., 2019) replaces hard desired goals by intermediate goals that are both
@@ -192,6 +191,8 @@ class HGGGoalTransform(Transform):
         >>> torch.equal(frozen["desired_goal"], frozen["env_desired_goal"])
         True
     """
+
+    _stash_key = _STASH_KEY
 
     _LAZY_BUFFERS = ("planned_goals", "planned_trajectory")
 
@@ -412,12 +413,6 @@ class HGGGoalTransform(Transform):
         self._rng.set_state(self.rng_state.cpu())
 
     # ------------------------------------------------------------------ env hooks
-    @property
-    def _reset_key(self) -> NestedKey:
-        parent = self.parent
-        keys = getattr(parent, "reset_keys", None) if parent is not None else None
-        return keys[0] if keys else "_reset"
-
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         env_goal = tensordict_reset.get(self.desired_goal_key, None)
         if env_goal is None:
@@ -462,33 +457,6 @@ class HGGGoalTransform(Transform):
         if self.success_key is not None:
             set_like(tensordict_reset, self.success_key, self._success(achieved, goals))
         return tensordict_reset
-
-    def _add_missing_success(self, td: TensorDictBase, goal: torch.Tensor) -> None:
-        if self.success_key is None or td.get(self.success_key, None) is not None:
-            return
-        achieved = td.get(self.achieved_goal_key, None)
-        if achieved is None:
-            raise KeyError(
-                f"HGGGoalTransform adds {self.success_key!r} (success_key), computed from "
-                f"{self.achieved_goal_key!r}, which the env's output lacks; pass success_key=None."
-            )
-        td.set(self.success_key, self._success(achieved, goal).to(torch.float32))
-
-    def _success(self, achieved: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        success_fn = getattr(self.reward_fn, "success", None)
-        if success_fn is not None:
-            return success_fn(achieved, goal)
-        return goal_distance(achieved, goal) <= self.threshold
-
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        # The base env steps with its own goal; the HGG goal rides along privately.
-        if not self.frozen:
-            env_goal = tensordict.get(self.env_goal_key, None)
-            goal = tensordict.get(self.desired_goal_key, None)
-            if env_goal is not None and goal is not None:
-                tensordict.set(_STASH_KEY, goal)
-                tensordict.set(self.desired_goal_key, env_goal)
-        return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         env_goal = next_tensordict.get(self.desired_goal_key, None)
@@ -536,11 +504,6 @@ class HGGGoalTransform(Transform):
                 shape=observation_spec.shape, dtype=torch.float32, device=goal_spec.device
             )
         return observation_spec
-
-    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
-        if self.reward_key not in reward_spec.keys(True, True):
-            raise KeyError(f"HGGGoalTransform recomputes {self.reward_key!r} (reward_key), which the env's reward spec lacks.")
-        return reward_spec
 
     def __repr__(self) -> str:
         return (
