@@ -76,6 +76,19 @@ class GoalOverrideTransform(Transform):
                 tensordict.set(self.desired_goal_key, env_goal)
         return tensordict
 
+    def _goal_in_flight(self, tensordict: TensorDictBase, env_goal: torch.Tensor) -> torch.Tensor:
+        """The transform's goal of the episode a step was played in (stashed by :meth:`_inv_call`,
+        else still under the desired goal's key), in the env goal's dtype."""
+        goal = tensordict.get(self._stash_key, None)
+        if goal is None:
+            goal = tensordict.get(self.desired_goal_key, None)
+        if goal is None:
+            raise KeyError(
+                f"{type(self).__name__}: the input of env.step has no {self.desired_goal_key!r}: the "
+                "episode's goal travels in it (step from the output of env.reset()/the previous step)."
+            )
+        return goal.to(env_goal.dtype).clone()
+
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
         if self.reward_key not in reward_spec.keys(True, True):
             raise KeyError(

@@ -483,16 +483,7 @@ class CurriculumGoalTransform(GoalOverrideTransform):
         if self.frozen:
             self._add_missing_success(next_tensordict, env_goal)
             return next_tensordict
-        goal = tensordict.get(_STASH_KEY, None)
-        if goal is None:
-            goal = tensordict.get(self.desired_goal_key, None)
-        if goal is None:
-            raise KeyError(
-                f"CurriculumGoalTransform: the input of env.step has no {self.desired_goal_key!r}: "
-                "the curriculum goal of the episode travels in it (step from the output of "
-                "env.reset()/the previous step)."
-            )
-        goal = goal.to(env_goal.dtype).clone()
+        goal = self._goal_in_flight(tensordict, env_goal)
         next_tensordict.set(self.desired_goal_key, goal)
         achieved = next_tensordict.get(self.achieved_goal_key, None)
         if achieved is None:
