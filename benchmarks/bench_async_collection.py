@@ -17,6 +17,7 @@ Usage::
 
     python benchmarks/bench_async_collection.py --rounds 50 --blocks 2
 """
+
 from __future__ import annotations
 
 import argparse
@@ -71,8 +72,15 @@ def episodes(kind: str, policy):
     from torchrl.collectors import AsyncCollector, Collector
 
     if kind == "async":
-        collector = AsyncCollector(make_env, policy, frames_per_batch=EPISODE, total_frames=-1,
-                                   device="cpu", auto_register_policy_transforms=False, num_threads=1)
+        collector = AsyncCollector(
+            make_env,
+            policy,
+            frames_per_batch=EPISODE,
+            total_frames=-1,
+            device="cpu",
+            auto_register_policy_transforms=False,
+            num_threads=1,
+        )
         it = iter(collector)
 
         def next_episode():
@@ -80,8 +88,16 @@ def episodes(kind: str, policy):
             return next(it).reshape(1, EPISODE)
 
         return next_episode, collector.shutdown
-    collector = Collector(make_env(), policy, frames_per_batch=EPISODE, total_frames=-1,
-                          auto_register_policy_transforms=False, env_device="cpu", policy_device="cpu", storing_device="cpu")
+    collector = Collector(
+        make_env(),
+        policy,
+        frames_per_batch=EPISODE,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+        env_device="cpu",
+        policy_device="cpu",
+        storing_device="cpu",
+    )
     it = iter(collector)
     if kind == "sync":
         return (lambda: next(it).reshape(1, EPISODE)), collector.shutdown
@@ -139,8 +155,10 @@ def main(argv=None) -> None:
         for kind in args.kinds:
             times[kind].append(time_rounds(kind, args.rounds, args.updates))
             print(f"block {block}: {kind} {times[kind][-1]:.2f} s", flush=True)
-    print(f"machine: {platform.machine()}, 1 learner thread; torch {torch.__version__}; "
-          f"{args.rounds} episodes x {args.updates} updates of 256 per timing, {args.blocks} blocks")
+    print(
+        f"machine: {platform.machine()}, 1 learner thread; torch {torch.__version__}; "
+        f"{args.rounds} episodes x {args.updates} updates of 256 per timing, {args.blocks} blocks"
+    )
     print("| collection | seconds per timing (median) | ratio to sync |")
     print("|---|---|---|")
     sync = statistics.median(times["sync"]) if "sync" in times else float("nan")

@@ -17,6 +17,7 @@ Usage::
 
     python benchmarks/bench_batched_collection.py --steps 2000 --repeats 3 --envs 1 8 16
 """
+
 from __future__ import annotations
 
 import argparse
@@ -98,7 +99,9 @@ def main(argv=None) -> None:
             raw.append(r)
             ours.append(c)
             ratios.append(c / r)
-        print(f"| {n} | {1e3 * statistics.median(raw):.3f} | {1e3 * statistics.median(ours):.3f} | {statistics.median(ratios):.2f} |")
+        print(
+            f"| {n} | {1e3 * statistics.median(raw):.3f} | {1e3 * statistics.median(ours):.3f} | {statistics.median(ratios):.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ Usage::
 
     python benchmarks/bench_collector_step.py --blocks 5 --episodes 4
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,13 +59,16 @@ def main(argv=None) -> None:
     policy = HERExploration(actor)
     named = {"env_device": "cpu", "policy_device": "cpu", "storing_device": "cpu"}
     collectors = {}
-    for env_name, make in (("GymEnv + DoubleToFloat", lambda: gymenv_path(env_id)),
-                           ("GymGoalEnv", lambda: make_fetch_env("FetchPush", goal_distribution="interval"))):
+    for env_name, make in (
+        ("GymEnv + DoubleToFloat", lambda: gymenv_path(env_id)),
+        ("GymGoalEnv", lambda: make_fetch_env("FetchPush", goal_distribution="interval")),
+    ):
         for dev_name, kw in (("devices unset", {}), ("devices named", named)):
             env = make()
             env.set_seed(0)
-            col = Collector(env, policy, frames_per_batch=EPISODE, total_frames=-1,
-                            auto_register_policy_transforms=False, **kw)
+            col = Collector(
+                env, policy, frames_per_batch=EPISODE, total_frames=-1, auto_register_policy_transforms=False, **kw
+            )
             collectors[f"{env_name}, {dev_name}"] = iter(col)
     raw = gym.make(env_id)
     raw.reset(seed=0)
@@ -84,7 +88,9 @@ def main(argv=None) -> None:
             raw.reset()
         if block:
             times["raw gymnasium step"].append((time.perf_counter() - t0) / (args.episodes * EPISODE) * 1e3)
-    print(f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}; torch {torch.__version__}, 1 thread")
+    print(
+        f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}; torch {torch.__version__}, 1 thread"
+    )
     print("| path | ms per env step (median) |\n|---|---:|")
     for name, values in times.items():
         print(f"| {name} | {statistics.median(values):.2f} |")

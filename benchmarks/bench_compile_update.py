@@ -19,6 +19,7 @@ Usage::
     python benchmarks/bench_compile_update.py --batch 256 2048 --torchrl
     python benchmarks/bench_compile_update.py --batch 256 2048 --gemm-share   # what a compiler cannot remove
 """
+
 from __future__ import annotations
 
 import argparse
@@ -95,7 +96,8 @@ def gemm_share(batch: int, updates: int = 20) -> float:
 
     td = ddpg.make_batch(batch)
     tensors = [td[k] for k in ("observation", "desired_goal", "action")] + [
-        td["next", k] for k in ("observation", "desired_goal", "reward", "terminated")]
+        td["next", k] for k in ("observation", "desired_goal", "reward", "terminated")
+    ]
     update = make_update(losses)
     for _ in range(3):
         update(tensors)
@@ -113,12 +115,18 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[256, 2048])
     parser.add_argument("--blocks", type=int, default=8)
-    parser.add_argument("--torchrl", action="store_true", help="also the recipe's HERDDPGLoss update, eager vs compiled loss")
-    parser.add_argument("--gemm-share", action="store_true", help="only the GEMMs' share of the plain eager update (profiler)")
+    parser.add_argument(
+        "--torchrl", action="store_true", help="also the recipe's HERDDPGLoss update, eager vs compiled loss"
+    )
+    parser.add_argument(
+        "--gemm-share", action="store_true", help="only the GEMMs' share of the plain eager update (profiler)"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, 1 thread, "
-          f"1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    print(
+        f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, 1 thread, "
+        f"1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n"
+    )
     if args.gemm_share:
         print("| batch | GEMM share of the eager update's CPU time | best compiled / eager if all else vanished |")
         print("|---|---|---|")
@@ -131,7 +139,8 @@ def main(argv=None) -> int:
     for batch in args.batch:
         td = ddpg.make_batch(batch)
         tensors = [td[k] for k in ("observation", "desired_goal", "action")] + [
-            td["next", k] for k in ("observation", "desired_goal", "reward", "terminated")]
+            td["next", k] for k in ("observation", "desired_goal", "reward", "terminated")
+        ]
         eager = make_update(losses)
         compiled = make_update(torch.compile(losses))
         t0 = time.perf_counter()
@@ -150,8 +159,10 @@ def main(argv=None) -> int:
             ms = torchrl_update_ms(td, args.blocks)
             for name in ("loss", "update"):
                 e, c = ms["eager"][0], ms[name][0]
-                print(f"| {batch}, HERDDPGLoss, compiled {name} | {e:.1f} | {c:.1f} | {e / c:.2f} | {ms[name][1]:.0f} s |",
-                      flush=True)
+                print(
+                    f"| {batch}, HERDDPGLoss, compiled {name} | {e:.1f} | {c:.1f} | {e / c:.2f} | {ms[name][1]:.0f} s |",
+                    flush=True,
+                )
     x, w = torch.randn(2048, 256), torch.randn(256, 256)
     rates = {}
     for dtype in (torch.float32, torch.bfloat16):
@@ -161,8 +172,10 @@ def main(argv=None) -> int:
         for _ in range(3):
             xd @ wd
         rates[dtype] = (time.perf_counter() - t0) / 3 * 1e3
-    print(f"\none [2048, 256] x [256, 256] matmul: fp32 {rates[torch.float32]:.2f} ms, bf16 {rates[torch.bfloat16]:.1f} ms "
-          f"({rates[torch.bfloat16] / rates[torch.float32]:.0f}x slower)")
+    print(
+        f"\none [2048, 256] x [256, 256] matmul: fp32 {rates[torch.float32]:.2f} ms, bf16 {rates[torch.bfloat16]:.1f} ms "
+        f"({rates[torch.bfloat16] / rates[torch.float32]:.0f}x slower)"
+    )
     return 0
 
 

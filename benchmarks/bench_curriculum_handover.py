@@ -11,6 +11,7 @@ Usage::
 
     python benchmarks/bench_curriculum_handover.py --cycles 80
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,14 +34,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    starts, targets = sample_start_target_pairs(make_fetch_env("FetchPush", goal_distribution="interval", seed=args.seed), 50)
+    starts, targets = sample_start_target_pairs(
+        make_fetch_env("FetchPush", goal_distribution="interval", seed=args.seed), 50
+    )
     grid = GoalGrid.authors_preset(2)
-    result = warm_up(starts[:, :2], targets[:, :2], grid, config=EvolutionConfig.authors(reward="negative_distance"), seed=args.seed)
+    result = warm_up(
+        starts[:, :2], targets[:, :2], grid, config=EvolutionConfig.authors(reward="negative_distance"), seed=args.seed
+    )
     print(f"trees whose grid walk reaches the target: {int(result.reached.sum())}/50")
     print("| hand-over rule | tracks done after " + " | ".join(str(c) for c in (20, 40, args.cycles)) + " cycles |")
     print("|---|" + "---|" * 3)
     for rule in ("distance", "cell"):
-        transform = CurriculumGoalTransform(TreePolicy(result.trees, grid), starts, targets, feedback=False, step=0.01, handover=rule)
+        transform = CurriculumGoalTransform(
+            TreePolicy(result.trees, grid), starts, targets, feedback=False, step=0.01, handover=rule
+        )
         env = TransformedEnv(PointGoalEnv(3, low=-5.0, high=5.0, seed=0), transform)
         done = {}
         for cycle in range(1, args.cycles + 1):

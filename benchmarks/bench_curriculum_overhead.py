@@ -19,6 +19,7 @@ Usage::
     python benchmarks/bench_curriculum_overhead.py --env FetchPush --num-envs 8 --repeats 3
     python benchmarks/bench_curriculum_overhead.py --env point --num-envs 8 --per-call --calls 2000
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,8 +49,9 @@ TRACKS = 50
 def plus_x_trees(k: int, dim: int) -> DecisionTree:
     """``k`` single-leaf trees that always take +x."""
     z = torch.zeros(k, 1, dtype=torch.long)
-    return DecisionTree(z, z, z, z - 1, z - 2, torch.zeros(k, 2, dtype=torch.long), torch.zeros(k, dtype=torch.long),
-                        input_dim=dim)
+    return DecisionTree(
+        z, z, z, z - 1, z - 2, torch.zeros(k, 2, dtype=torch.long), torch.zeros(k, dtype=torch.long), input_dim=dim
+    )
 
 
 def make_env(name: str, num_envs: int):
@@ -69,9 +71,14 @@ def curriculum(env, name: str, *, feedback: bool) -> CurriculumGoalTransform:
     actor, critic, _ = make_ddpg_actor_critic(obs_dim, goal_dim, act_dim)
     grid = GoalGrid([0.0, 0.0], 0.1) if name == "point" else GoalGrid.authors_preset(2)
     starts = torch.zeros(TRACKS, goal_dim) + 0.5
-    return CurriculumGoalTransform(TreePolicy(plus_x_trees(TRACKS, 2), grid), starts, starts + 0.4,
-                                   actor=actor if feedback else None, critic=critic if feedback else None,
-                                   feedback=feedback)
+    return CurriculumGoalTransform(
+        TreePolicy(plus_x_trees(TRACKS, 2), grid),
+        starts,
+        starts + 0.4,
+        actor=actor if feedback else None,
+        critic=critic if feedback else None,
+        feedback=feedback,
+    )
 
 
 def with_curriculum(name: str, num_envs: int, *, feedback: bool):
@@ -118,21 +125,27 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="point", help="point or a Fetch task (FetchPush, ...)")
     parser.add_argument("--num-envs", type=int, default=1)
-    parser.add_argument("--episodes", type=int, default=None, help="episodes per measurement (default: 100 point, 10 Fetch)")
+    parser.add_argument(
+        "--episodes", type=int, default=None, help="episodes per measurement (default: 100 point, 10 Fetch)"
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--per-call", action="store_true", help="time the transform's hooks directly")
     parser.add_argument("--calls", type=int, default=2000)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     if args.per_call:
-        print(f"{args.env}, num_envs {args.num_envs}, {args.calls} calls per hook, 1 torch thread, "
-              f"1-min load {os.getloadavg()[0]:.1f}\n")
+        print(
+            f"{args.env}, num_envs {args.num_envs}, {args.calls} calls per hook, 1 torch thread, "
+            f"1-min load {os.getloadavg()[0]:.1f}\n"
+        )
         print("| env | feedback | _reset min / median (us) | _step min / median (us) |")
         print("|---|---|---|---|")
         for feedback in (True, False):
             t = per_call_us(args.env, args.num_envs, args.calls, feedback=feedback)
-            print(f"| {args.env} x{args.num_envs} | {'on' if feedback else 'off'} | {t['_reset'][0]:.0f} / {t['_reset'][1]:.0f} "
-                  f"| {t['_step'][0]:.0f} / {t['_step'][1]:.0f} |")
+            print(
+                f"| {args.env} x{args.num_envs} | {'on' if feedback else 'off'} | {t['_reset'][0]:.0f} / {t['_reset'][1]:.0f} "
+                f"| {t['_step'][0]:.0f} / {t['_step'][1]:.0f} |"
+            )
         return 0
     episodes = args.episodes or (100 if args.env == "point" else 10)
     builders = {
@@ -146,8 +159,10 @@ def main(argv=None) -> int:
         for name, build in builders.items():
             rates[name].append(steps_per_second(build(), episodes, args.num_envs))
     plain = statistics.median(rates["plain"])
-    print(f"{args.env}, num_envs {args.num_envs}, {episodes} episodes x {args.repeats} repeats, 1 torch thread, "
-          f"1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
+    print(
+        f"{args.env}, num_envs {args.num_envs}, {episodes} episodes x {args.repeats} repeats, 1 torch thread, "
+        f"1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n"
+    )
     print("| env | " + " | ".join(builders) + " |")
     print("|---|" + "---|" * len(builders))
     cells = [f"{statistics.median(r):.0f} ({statistics.median(r) / plain:.2f}x)" for r in rates.values()]

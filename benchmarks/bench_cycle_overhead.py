@@ -21,6 +21,7 @@ a copy of the cycle's weights: the second cycle's time then holds the updates, w
 first cycle's test and the next round's collection played beside them (the second cycle's
 own test runs after its row is written, beside the cycle that would come next).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -93,12 +94,24 @@ def main() -> None:
     torch.set_num_threads(1)
 
     with tempfile.TemporaryDirectory() as out:
-        cfg = parse_config([
-            f"task={args.task}", f"goal_distribution={args.goal_distribution}", f"algo={args.algo}",
-            "cycles=2", f"episodes_per_cycle={args.episodes}", f"updates_per_episode={args.updates}",
-            f"test_rollouts={args.test_rollouts}", f"collection={args.collection}", f"evaluation={args.evaluation}", "warmup_steps=1000", "buffer_size=200000",
-            "progress=false", "checkpoint_buffer=false", f"out_dir={out}/run",
-        ])
+        cfg = parse_config(
+            [
+                f"task={args.task}",
+                f"goal_distribution={args.goal_distribution}",
+                f"algo={args.algo}",
+                "cycles=2",
+                f"episodes_per_cycle={args.episodes}",
+                f"updates_per_episode={args.updates}",
+                f"test_rollouts={args.test_rollouts}",
+                f"collection={args.collection}",
+                f"evaluation={args.evaluation}",
+                "warmup_steps=1000",
+                "buffer_size=200000",
+                "progress=false",
+                "checkpoint_buffer=false",
+                f"out_dir={out}/run",
+            ]
+        )
         history = train(cfg)["history"]
     # TorchRL's process-based collectors hand their workers' threads back to this process when
     # they shut down (collection=async leaves it at 2): the floor is timed on 1 thread, as the
@@ -114,7 +127,9 @@ def main() -> None:
     floor = sim + upd
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
-    print("| task | collection | evaluation | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |")
+    print(
+        "| task | collection | evaluation | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     print(
         f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "

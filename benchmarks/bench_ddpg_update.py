@@ -197,7 +197,10 @@ def adam_step_ms(blocks: int = 5, steps: int = 200) -> dict[str, float]:
     for p in params:
         p.grad = torch.randn_like(p)
     kinds = {"per-tensor (CPU default)": {"foreach": False}, "foreach": {"foreach": True}, "fused": {"fused": True}}
-    opts = {name: torch.optim.Adam([p.detach().clone().requires_grad_() for p in params], lr=LR, **kw) for name, kw in kinds.items()}
+    opts = {
+        name: torch.optim.Adam([p.detach().clone().requires_grad_() for p in params], lr=LR, **kw)
+        for name, kw in kinds.items()
+    }
     for opt in opts.values():
         for p, q in zip(opt.param_groups[0]["params"], params):
             p.grad = q.grad
@@ -244,7 +247,11 @@ def main() -> None:
             (threads, med["HERDDPGLoss (torchrl)"], med["HERDDPGLoss + SoftUpdate"], med["plain PyTorch"], ratio)
         )
         parts_rows.append(
-            (threads, profile_parts(impls["HERDDPGLoss (torchrl)"], td), profile_plain_parts(impls["plain PyTorch"], td))
+            (
+                threads,
+                profile_parts(impls["HERDDPGLoss (torchrl)"], td),
+                profile_plain_parts(impls["plain PyTorch"], td),
+            )
         )
         print(
             f"threads={threads}: torchrl {med['HERDDPGLoss (torchrl)']:.2f} ms "
@@ -279,9 +286,7 @@ def main() -> None:
         "| plain PyTorch (ms) | ratio ours/plain | ratio stock/plain |",
         "|---:|---:|---:|---:|---:|---:|",
     ]
-    lines += [
-        f"| {t} | {a:.2f} | {s:.2f} | {b:.2f} | {r:.2f} | {s / b:.2f} |" for t, a, s, b, r in rows
-    ]
+    lines += [f"| {t} | {a:.2f} | {s:.2f} | {b:.2f} | {r:.2f} | {s / b:.2f} |" for t, a, s, b, r in rows]
     torch.set_num_threads(1)
     adam = adam_step_ms()
     lines += ["", "One Adam step over both nets (1 thread, medians of 5 interleaved blocks of 200 steps):", ""]

@@ -10,6 +10,7 @@ Usage::
 
     python benchmarks/bench_energy_replay.py [--size 1000000] [--blocks 7] [--episodes 30]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,7 +34,9 @@ UPDATES_PER_EPISODE = 20
 def filled_buffer(size: int, energy: bool, seed: int):
     gen = torch.Generator().manual_seed(seed)
     rb = make_her_replay_buffer(
-        HERRelabelTransform(her_ratio=0.8), capacity=size, batch_size=256,
+        HERRelabelTransform(her_ratio=0.8),
+        capacity=size,
+        batch_size=256,
         energy=EpisodeEnergyTransform() if energy else None,
     )
     for first in range(0, size // T, 200):
@@ -76,9 +79,11 @@ def main(argv=None) -> None:
             traj += args.episodes
     load_after = os.getloadavg()
     uniform, energy = (statistics.median(res[n]) for n in ("uniform", "energy"))
-    print(f"torch {torch.__version__}, 1 thread; buffer {args.size:.0e} transitions (full); "
-          f"medians of {args.blocks} interleaved blocks of {args.episodes} episodes; "
-          f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}\n")
+    print(
+        f"torch {torch.__version__}, 1 thread; buffer {args.size:.0e} transitions (full); "
+        f"medians of {args.blocks} interleaved blocks of {args.episodes} episodes; "
+        f"load average before {load_before[0]:.2f}, after {load_after[0]:.2f}\n"
+    )
     print(f"| per episode: extend 50 rows + {UPDATES_PER_EPISODE} samples of 256 | ms |")
     print("|---|---:|")
     print(f"| uniform (make_her_replay_buffer) | {uniform:.2f} |")

@@ -13,6 +13,7 @@ Usage::
 Prints a markdown table of medians over ``--repeats`` runs (the two Fetch loops are
 interleaved run by run, and their ratio is the median of the per-pair ratios).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,9 +43,7 @@ def bench_point(batch: int, steps: int, repeats: int) -> float:
     def policy(td):
         return td.set("action", torch.rand(shape) * 2 - 1)
 
-    return _median_rate(
-        lambda n: env.rollout(n, policy, break_when_any_done=False), steps, repeats
-    )
+    return _median_rate(lambda n: env.rollout(n, policy, break_when_any_done=False), steps, repeats)
 
 
 def bench_pendulum(steps: int, repeats: int) -> float:
@@ -56,9 +55,7 @@ def bench_pendulum(steps: int, repeats: int) -> float:
     def policy(td):
         return td.set("action", torch.rand(1) * 4 - 2)
 
-    return _median_rate(
-        lambda n: env.rollout(n, policy, break_when_any_done=False), steps, repeats
-    )
+    return _median_rate(lambda n: env.rollout(n, policy, break_when_any_done=False), steps, repeats)
 
 
 def bench_fetch_pair(steps: int, repeats: int) -> tuple[float, float, float]:
@@ -116,19 +113,19 @@ def main() -> None:
     p1 = bench_point(1, args.point_steps, args.repeats)
     p64 = bench_point(64, args.point_steps, args.repeats)
     raw, trl, ratio = bench_fetch_pair(args.fetch_steps, args.repeats)
-    print(f"torch {torch.__version__}, torchrl {torchrl.__version__}, 1 torch thread, "
-          f"medians of {args.repeats}")
+    print(f"torch {torch.__version__}, torchrl {torchrl.__version__}, 1 torch thread, medians of {args.repeats}")
     print("| env | env steps/s | frames/s | ratio |")
     print("|---|---|---|---|")
     print(f"| torchrl PendulumEnv batch 1 (rollout) | {pend:.0f} | {pend:.0f} | 1.00 |")
-    print(f"| PointGoalEnv batch 1 (rollout) | {p1:.0f} | {p1:.0f} | {p1 / pend:.2f} of "
-          f"Pendulum |")
-    print(f"| PointGoalEnv batch 64 (rollout) | {p64:.0f} | {64 * p64:.0f} | "
-          f"{64 * p64 / p1:.1f}x frames of batch 1 |")
+    print(f"| PointGoalEnv batch 1 (rollout) | {p1:.0f} | {p1:.0f} | {p1 / pend:.2f} of Pendulum |")
+    print(f"| PointGoalEnv batch 64 (rollout) | {p64:.0f} | {64 * p64:.0f} | {64 * p64 / p1:.1f}x frames of batch 1 |")
     print(f"| raw gymnasium FetchPush-v4 (step loop) | {raw:.0f} | {raw:.0f} | 1.00 |")
-    print(f"| make_fetch_env('FetchPush') (rollout) | {trl:.0f} | {trl:.0f} | "
-          f"{ratio:.2f} of raw (median of interleaved pairs); "
-          f"+{1e3 / trl - 1e3 / raw:.2f} ms/step |")
+    print(
+        f"| make_fetch_env('FetchPush') (rollout) | {trl:.0f} | {trl:.0f} | "
+        f"{ratio:.2f} of raw (median of interleaved pairs); "
+        f"+{1e3 / trl - 1e3 / raw:.2f} ms/step |"
+    )
+
 
 if __name__ == "__main__":
     main()

@@ -13,6 +13,7 @@ Usage::
 Prints a Markdown table of per-sample medians (ms) and the ratio peer / ours, then whether
 each HER buffer still samples after its circular storage wrapped.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -92,8 +93,11 @@ def bench(size: int, repeats: int, calls: int, seed: int) -> dict[str, float]:
     gen = torch.Generator().manual_seed(seed)
     ours = make_her_replay_buffer(HERRelabelTransform(her_ratio=0.8), capacity=size, batch_size=256)
     peer = HERReplayBuffer(
-        reward_fn=peer_reward, her_ratio=0.8, strategy="future",
-        storage=LazyTensorStorage(size), batch_size=256,
+        reward_fn=peer_reward,
+        her_ratio=0.8,
+        strategy="future",
+        storage=LazyTensorStorage(size),
+        batch_size=256,
     )
     plain = TensorDictReplayBuffer(storage=LazyTensorStorage(size), batch_size=256)
     chunk_eps = 200
@@ -157,8 +161,10 @@ def main() -> None:
         f"{tensordict.__version__}, python {platform.python_version()}, threads 1, "
         f"seed {args.seed}, repeats {args.repeats} x {args.calls} calls\n"
     )
-    print("| transitions | ours (ms) | torchrl HERReplayBuffer (ms) | plain sample (ms) "
-          "| peer / ours | extend all, ours / peer (s) |")
+    print(
+        "| transitions | ours (ms) | torchrl HERReplayBuffer (ms) | plain sample (ms) "
+        "| peer / ours | extend all, ours / peer (s) |"
+    )
     print("|---|---|---|---|---|---|")
     for size in args.sizes:
         r = bench(size, args.repeats, args.calls, args.seed)

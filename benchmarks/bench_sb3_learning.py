@@ -26,6 +26,7 @@ Usage::
 
 Needs the optional extra ``pip install -e .[sb3]``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,7 +53,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--batch-size", type=int, default=2048)
     parser.add_argument("--gradient-steps", type=int, default=20, help="updates after every round of n_envs episodes")
     parser.add_argument("--episodes-per-cycle", type=int, default=48)
-    parser.add_argument("--cycles", type=int, default=210, help="210 x 48 episodes x 50 steps + 10k warm-up = 514k env steps")
+    parser.add_argument(
+        "--cycles", type=int, default=210, help="210 x 48 episodes x 50 steps + 10k warm-up = 514k env steps"
+    )
     parser.add_argument("--warmup-steps", type=int, default=10_000)
     parser.add_argument("--test-rollouts", type=int, default=100)
     parser.add_argument("--test-every", type=int, default=5)
@@ -61,9 +64,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args(argv)
     if args.episodes_per_cycle % args.n_envs:
-        parser.error(f"--episodes-per-cycle ({args.episodes_per_cycle}) must be a multiple of --n-envs ({args.n_envs}).")
+        parser.error(
+            f"--episodes-per-cycle ({args.episodes_per_cycle}) must be a multiple of --n-envs ({args.n_envs})."
+        )
     if args.warmup_steps % (args.n_envs * EPISODE_LENGTH):
-        parser.error(f"--warmup-steps must be a multiple of n_envs x {EPISODE_LENGTH} = {args.n_envs * EPISODE_LENGTH}.")
+        parser.error(
+            f"--warmup-steps must be a multiple of n_envs x {EPISODE_LENGTH} = {args.n_envs * EPISODE_LENGTH}."
+        )
     return args
 
 
@@ -71,10 +78,19 @@ def sweep_config(args: argparse.Namespace, config: dict) -> dict:
     """The run's settings under the recipe's names (what ``recipes/sweep.py`` reads), the rest
     of SB3's under ``sb3``."""
     shared = {
-        "task": args.task.removesuffix("-v4"), "goal_distribution": "standard", "algo": config["algo"], "seed": args.seed,
-        "num_envs": args.n_envs, "batch_size": args.batch_size, "updates_per_episode": args.gradient_steps,
-        "episodes_per_cycle": args.episodes_per_cycle, "cycles": args.cycles, "warmup_steps": args.warmup_steps,
-        "test_rollouts": args.test_rollouts, "test_every": args.test_every, "threads": args.threads,
+        "task": args.task.removesuffix("-v4"),
+        "goal_distribution": "standard",
+        "algo": config["algo"],
+        "seed": args.seed,
+        "num_envs": args.n_envs,
+        "batch_size": args.batch_size,
+        "updates_per_episode": args.gradient_steps,
+        "episodes_per_cycle": args.episodes_per_cycle,
+        "cycles": args.cycles,
+        "warmup_steps": args.warmup_steps,
+        "test_rollouts": args.test_rollouts,
+        "test_every": args.test_every,
+        "threads": args.threads,
     }
     sb3 = {k: config[k] for k in ("tau", "gamma", "learning_rate", "net_arch", "n_sampled_goal", "action_noise")}
     sb3["versions"] = {k: str(v) for k, v in config["versions"].items()}  # torch's is a str subclass yaml refuses
@@ -101,14 +117,29 @@ def main(argv=None) -> int:
         print(f"error: --resume but {model_path} does not exist.", file=sys.stderr)
         return 2
     if not args.resume and metrics_path.exists():
-        print(f"error: {metrics_path} exists; pass --resume to continue that run or choose another --out.", file=sys.stderr)
+        print(
+            f"error: {metrics_path} exists; pass --resume to continue that run or choose another --out.",
+            file=sys.stderr,
+        )
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    config = {**{k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "resume"},
-              "algo": "sb3-ddpg-her", "goal_distribution": "standard", "tau": 0.05, "gamma": 0.98,
-              "learning_rate": 1e-3, "net_arch": [256, 256, 256], "n_sampled_goal": 4, "action_noise": 0.2,
-              "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-                           "gymnasium_robotics": gymnasium_robotics.__version__, "python": platform.python_version()}}
+    config = {
+        **{k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "resume"},
+        "algo": "sb3-ddpg-her",
+        "goal_distribution": "standard",
+        "tau": 0.05,
+        "gamma": 0.98,
+        "learning_rate": 1e-3,
+        "net_arch": [256, 256, 256],
+        "n_sampled_goal": 4,
+        "action_noise": 0.2,
+        "versions": {
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "gymnasium_robotics": gymnasium_robotics.__version__,
+            "python": platform.python_version(),
+        },
+    }
     (out / "config.json").write_text(json.dumps(config, indent=1) + "\n")
     (out / "config.yaml").write_text(yaml.safe_dump(sweep_config(args, config), sort_keys=False))
 
@@ -143,13 +174,23 @@ def main(argv=None) -> int:
     else:
         noise = NormalActionNoise(np.zeros(4), 0.2 * np.ones(4))
         model = DDPG(
-            "MultiInputPolicy", env,
+            "MultiInputPolicy",
+            env,
             replay_buffer_class=HerReplayBuffer,
             replay_buffer_kwargs={"n_sampled_goal": 4, "goal_selection_strategy": "future"},
             policy_kwargs={"net_arch": [256, 256, 256]},
-            buffer_size=1_000_000, batch_size=args.batch_size, learning_rate=1e-3, gamma=0.98, tau=0.05,
-            learning_starts=args.warmup_steps, train_freq=(EPISODE_LENGTH, "step"), gradient_steps=args.gradient_steps,
-            action_noise=VectorizedActionNoise(noise, args.n_envs), device="cpu", seed=args.seed, verbose=0,
+            buffer_size=1_000_000,
+            batch_size=args.batch_size,
+            learning_rate=1e-3,
+            gamma=0.98,
+            tau=0.05,
+            learning_starts=args.warmup_steps,
+            train_freq=(EPISODE_LENGTH, "step"),
+            gradient_steps=args.gradient_steps,
+            action_noise=VectorizedActionNoise(noise, args.n_envs),
+            device="cpu",
+            seed=args.seed,
+            verbose=0,
         )
         with metrics_path.open("w", newline="") as f:
             csv.writer(f).writerow(FIELDS)
@@ -196,11 +237,19 @@ def main(argv=None) -> int:
             tested = cycle % args.test_every == 0 or cycle == args.cycles
             success = test_success(self.model, cycle) if tested else math.nan
             now = time.perf_counter()
-            row = [cycle, steps, success, float(np.mean(self.train_successes)) if self.train_successes else math.nan,
-                   round(wall_before + now - start, 1), round(now - self.cycle_start, 2)]
+            row = [
+                cycle,
+                steps,
+                success,
+                float(np.mean(self.train_successes)) if self.train_successes else math.nan,
+                round(wall_before + now - start, 1),
+                round(now - self.cycle_start, 2),
+            ]
             with metrics_path.open("a", newline="") as f:
                 csv.writer(f).writerow(row)
-            print(f"cycle {cycle} steps {steps} success {success:.2f} train {row[3]:.2f} wall {row[4]:.0f}s", flush=True)
+            print(
+                f"cycle {cycle} steps {steps} success {success:.2f} train {row[3]:.2f} wall {row[4]:.0f}s", flush=True
+            )
             self.train_successes, self.cycle_start = [], time.perf_counter()
             if now - self.last_save > 60 * args.save_every_min:
                 save(self.model)

@@ -41,6 +41,7 @@ Usage::
 Needs the optional extra ``pip install -e .[sb3]``. ``--sb3-python`` runs the SB3 side with
 another interpreter (a separate venv), should SB3 ever need a different torch or gymnasium.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,14 +74,28 @@ def run_ours(args: argparse.Namespace) -> dict:
     torch.set_num_threads(1)
     cycle_steps = args.episodes * EPISODE_LENGTH
     with tempfile.TemporaryDirectory() as out:
-        cfg = parse_config([
-            f"task={TASK}", "goal_distribution=standard", "algo=her", f"seed={args.seed}",
-            f"cycles={1 + args.measure}", f"episodes_per_cycle={args.episodes}",
-            f"updates_per_episode={args.updates}", f"batch_size={256 * args.envs}", "hidden_size=256",
-            f"num_envs={args.envs}", f"collection={args.collection[0]}",
-            f"warmup_steps={args.warmup_steps}", "test_rollouts=1", f"buffer_size={args.buffer_size}",
-            "threads=1", "progress=false", "checkpoint_buffer=false", f"out_dir={out}/run",
-        ])
+        cfg = parse_config(
+            [
+                f"task={TASK}",
+                "goal_distribution=standard",
+                "algo=her",
+                f"seed={args.seed}",
+                f"cycles={1 + args.measure}",
+                f"episodes_per_cycle={args.episodes}",
+                f"updates_per_episode={args.updates}",
+                f"batch_size={256 * args.envs}",
+                "hidden_size=256",
+                f"num_envs={args.envs}",
+                f"collection={args.collection[0]}",
+                f"warmup_steps={args.warmup_steps}",
+                "test_rollouts=1",
+                f"buffer_size={args.buffer_size}",
+                "threads=1",
+                "progress=false",
+                "checkpoint_buffer=false",
+                f"out_dir={out}/run",
+            ]
+        )
         history = train(cfg)["history"]
     measured = history[1:]
     seconds = sum(row["train_time_s"] for row in measured)
@@ -115,7 +130,9 @@ def run_sb3(args: argparse.Namespace) -> dict:
     start_step = args.warmup_steps + cycle_steps
     end_step = start_step + args.measure * cycle_steps
     if args.warmup_steps % round_steps:
-        raise ValueError(f"--warmup-steps must be a multiple of {round_steps} (--envs x {EPISODE_LENGTH}), got {args.warmup_steps}.")
+        raise ValueError(
+            f"--warmup-steps must be a multiple of {round_steps} (--envs x {EPISODE_LENGTH}), got {args.warmup_steps}."
+        )
 
     class RolloutClock(BaseCallback):
         """Reads the clock when a rollout starts at the window's first and last env step."""
@@ -188,11 +205,26 @@ def versions(python: str) -> dict:
 
 def worker_cmd(python: str, side: str, args: argparse.Namespace) -> list[str]:
     return [
-        python, str(Path(__file__).resolve()), "--worker", side,
-        "--warmup-steps", str(args.warmup_steps), "--episodes", str(args.episodes),
-        "--measure", str(args.measure), "--updates", str(args.updates),
-        "--buffer-size", str(args.buffer_size), "--seed", str(args.seed),
-        "--envs", str(args.envs), "--collection", args.collection[0],
+        python,
+        str(Path(__file__).resolve()),
+        "--worker",
+        side,
+        "--warmup-steps",
+        str(args.warmup_steps),
+        "--episodes",
+        str(args.episodes),
+        "--measure",
+        str(args.measure),
+        "--updates",
+        str(args.updates),
+        "--buffer-size",
+        str(args.buffer_size),
+        "--seed",
+        str(args.seed),
+        "--envs",
+        str(args.envs),
+        "--collection",
+        args.collection[0],
     ]
 
 
@@ -205,7 +237,7 @@ def run_worker(python: str, side: str, args: argparse.Namespace) -> dict:
     lines = [line for line in proc.stdout.splitlines() if line.startswith(RESULT_TAG)]
     if not lines:
         raise RuntimeError(f"{side} worker printed no result:\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
-    result = json.loads(lines[-1][len(RESULT_TAG):])
+    result = json.loads(lines[-1][len(RESULT_TAG) :])
     result["wall_s"] = time.perf_counter() - t0
     return result
 
@@ -265,12 +297,18 @@ def render(args, runs, ver, load_before, load_after, started, command, collect_r
         "",
         "| side | env steps/s (median) | runs (env steps/s) | ratio ours/SB3 |",
         "|---|---:|---|---:|",
-        *(f"| {side} (recipe) | {med_ours[side]:.1f} | {', '.join(f'{x:.1f}' for x in r)} | **{med_ours[side] / med_sb3:.2f}** |"
-          for side, r in ours.items()),
+        *(
+            f"| {side} (recipe) | {med_ours[side]:.1f} | {', '.join(f'{x:.1f}' for x in r)} | **{med_ours[side] / med_sb3:.2f}** |"
+            for side, r in ours.items()
+        ),
         f"| SB3 DDPG + HerReplayBuffer | {med_sb3:.1f} | {', '.join(f'{x:.1f}' for x in sb3)} | 1.00 |",
         "",
-        *(f"Per back-to-back pair, ratio {side}/SB3: " + ", ".join(f"{o / b:.2f}" for o, b in zip(r, sb3))
-          + f" (median {statistics.median([o / b for o, b in zip(r, sb3)]):.2f})." for side, r in ours.items()),
+        *(
+            f"Per back-to-back pair, ratio {side}/SB3: "
+            + ", ".join(f"{o / b:.2f}" for o, b in zip(r, sb3))
+            + f" (median {statistics.median([o / b for o, b in zip(r, sb3)]):.2f})."
+            for side, r in ours.items()
+        ),
         "",
         f"Target ≥ 1.5x env steps/s: **{met}** ({ratio:.2f}x, {best}).",
         "",
@@ -316,24 +354,43 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=25, help="episodes per cycle (the first cycle is discarded)")
     parser.add_argument("--measure", type=int, default=1, help="timed cycles after the discarded one")
     parser.add_argument("--updates", type=int, default=20, help="gradient steps after every 50 env steps")
-    parser.add_argument("--collect-pairs", type=int, default=2,
-                        help="extra pairs with 0 updates (collection overhead alone), run after the main pairs; 0 = none")
+    parser.add_argument(
+        "--collect-pairs",
+        type=int,
+        default=2,
+        help="extra pairs with 0 updates (collection overhead alone), run after the main pairs; 0 = none",
+    )
     parser.add_argument("--buffer-size", type=int, default=200_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--envs", type=int, default=1,
-                        help="N envs side by side per round, updates of batch N x 256 (the workers protocol); both sides")
-    parser.add_argument("--collection", nargs="+", default=["sync"], choices=("sync", "async"),
-                        help="ours only: async plays the next round in its own process while the learner updates; "
-                             "several values run one 'ours' side each, interleaved with SB3")
+    parser.add_argument(
+        "--envs",
+        type=int,
+        default=1,
+        help="N envs side by side per round, updates of batch N x 256 (the workers protocol); both sides",
+    )
+    parser.add_argument(
+        "--collection",
+        nargs="+",
+        default=["sync"],
+        choices=("sync", "async"),
+        help="ours only: async plays the next round in its own process while the learner updates; "
+        "several values run one 'ours' side each, interleaved with SB3",
+    )
     parser.add_argument("--sb3-python", default=sys.executable, help="interpreter for the SB3 side")
-    parser.add_argument("--out", default="/tmp/results_sb3.md", help="where the Markdown report goes (paste it into benchmarks/studies/performance.md)")
+    parser.add_argument(
+        "--out",
+        default="/tmp/results_sb3.md",
+        help="where the Markdown report goes (paste it into benchmarks/studies/performance.md)",
+    )
     parser.add_argument("--no-write", action="store_true", help="print the table only")
     parser.add_argument("--worker", choices=("ours", "sb3"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.repeats < 1 or args.measure < 1 or args.episodes < 1 or args.updates < 0 or args.envs < 1:
         raise ValueError("--repeats, --measure, --episodes and --envs must be positive, --updates non-negative.")
     if args.episodes % args.envs:
-        raise ValueError(f"--episodes ({args.episodes}) must be a multiple of --envs ({args.envs}): a round plays one episode per env.")
+        raise ValueError(
+            f"--episodes ({args.episodes}) must be a multiple of --envs ({args.envs}): a round plays one episode per env."
+        )
     if not args.worker and args.updates == 0:
         raise ValueError("--updates must be positive for the comparison (--collect-pairs measures 0 updates).")
 
@@ -342,15 +399,14 @@ def main() -> None:
         print(RESULT_TAG + json.dumps(result), flush=True)
         return
 
-    command = "python benchmarks/bench_sb3_throughput.py" + "".join(
-        f" {a}" for a in sys.argv[1:]
-    )
+    command = "python benchmarks/bench_sb3_throughput.py" + "".join(f" {a}" for a in sys.argv[1:])
     started = datetime.now().strftime("%Y-%m-%d %H:%M")
     ver = versions(sys.executable)
     if args.sb3_python != sys.executable:
         ver_sb3 = versions(args.sb3_python)
         ver["stable-baselines3"] = ver_sb3["stable-baselines3"] + f" (in {args.sb3_python}, torch {ver_sb3['torch']})"
     load_before = load()
+
     def interleaved(run_args, pairs: int, label: str) -> list:
         """ours, sb3, ours, sb3, ...: each side in a fresh subprocess, one after the other."""
         results = []
@@ -359,13 +415,19 @@ def main() -> None:
             for side, python, collection in sides:
                 result = run_worker(python, side, argparse.Namespace(**{**vars(run_args), "collection": collection}))
                 results.append(result)
-                print(f"[{label}{i + 1}/{pairs}] {result['side']}: {result['steps_per_s']:.1f} env steps/s "
-                      f"({result['steps']} steps in {result['seconds']:.2f} s; load {load()})", flush=True)
+                print(
+                    f"[{label}{i + 1}/{pairs}] {result['side']}: {result['steps_per_s']:.1f} env steps/s "
+                    f"({result['steps']} steps in {result['seconds']:.2f} s; load {load()})",
+                    flush=True,
+                )
         return results
 
     runs = interleaved(args, args.repeats, "")
-    collect_runs = interleaved(argparse.Namespace(**{**vars(args), "updates": 0, "collection": args.collection[:1]}),
-                               args.collect_pairs, "0 updates ")
+    collect_runs = interleaved(
+        argparse.Namespace(**{**vars(args), "updates": 0, "collection": args.collection[:1]}),
+        args.collect_pairs,
+        "0 updates ",
+    )
     load_after = load()
     text = render(args, runs, ver, load_before, load_after, started, command, collect_runs)
     print(text)

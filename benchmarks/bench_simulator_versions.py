@@ -18,6 +18,7 @@ Usage::
 
     python benchmarks/bench_simulator_versions.py --episodes 30 --random-episodes 200
 """
+
 from __future__ import annotations
 
 import argparse

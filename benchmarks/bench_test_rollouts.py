@@ -10,6 +10,7 @@ Usage::
 
     python benchmarks/bench_test_rollouts.py [--task FetchPush] [--repeats 3]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,7 +38,9 @@ def main(argv=None) -> None:
     task = get_task(args.task)
     env = task.make("interval" if args.task != "FetchReach" else "standard", num_envs=TEST_BATCH)
     actor, _, _ = make_ddpg_actor_critic(
-        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1], env.action_spec.shape[-1]
+        env.observation_spec["observation"].shape[-1],
+        env.observation_spec["desired_goal"].shape[-1],
+        env.action_spec.shape[-1],
     )
     success_rate(env, actor, TEST_BATCH, task.episode_length)  # warm-up
     seconds = {20: [], 100: []}
@@ -48,8 +51,10 @@ def main(argv=None) -> None:
             seconds[episodes].append(time.perf_counter() - start)
     env.close()
     few, many = statistics.median(seconds[20]), statistics.median(seconds[100])
-    print(f"| task | 20 episodes (s) | 100 episodes (s) | 100 / 20 |\n|---|---|---|---|\n"
-          f"| {args.task} | {few:.2f} | {many:.2f} | {many / few:.2f} |")
+    print(
+        f"| task | 20 episodes (s) | 100 episodes (s) | 100 / 20 |\n|---|---|---|---|\n"
+        f"| {args.task} | {few:.2f} | {many:.2f} | {many / few:.2f} |"
+    )
 
 
 if __name__ == "__main__":

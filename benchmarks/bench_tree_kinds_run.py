@@ -17,6 +17,7 @@ Usage::
 
 Any further ``key=value`` is a recipe override shared by both runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,8 +40,19 @@ TIMINGS = {"train_time_s", "cycle_time_s", "wall_s"}
 
 def run(kind: str, overrides: list[str], cycles: int, root: Path) -> Path:
     out = root / kind
-    train(parse_config([*overrides, "algo=herdt", f"herdt.tree={kind}", f"cycles={cycles}", "progress=false",
-                        "checkpoint_buffer=false", f"out_dir={out}"]))
+    train(
+        parse_config(
+            [
+                *overrides,
+                "algo=herdt",
+                f"herdt.tree={kind}",
+                f"cycles={cycles}",
+                "progress=false",
+                "checkpoint_buffer=false",
+                f"out_dir={out}",
+            ]
+        )
+    )
     return out
 
 
@@ -60,8 +72,10 @@ def compare(dirs: dict[str, Path]) -> str:
         goals = [torch.load(dirs[kind] / f"curriculum-{int(a['cycle']):05d}.pt")["goal"] for kind in KINDS]
         equal_goals = int((goals[0] == goals[1]).all(-1).sum())
         verdict = "yes" if not differing else "no: " + ", ".join(differing)
-        lines.append(f"| {int(a['cycle'])} | {verdict} | {equal_goals} of {goals[0].shape[0]} | "
-                     f"{a['success_rate']} / {b['success_rate']} |")
+        lines.append(
+            f"| {int(a['cycle'])} | {verdict} | {equal_goals} of {goals[0].shape[0]} | "
+            f"{a['success_rate']} / {b['success_rate']} |"
+        )
     return "\n".join(lines)
 
 
@@ -71,7 +85,9 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="recipe key=value overrides both runs share")
     args = parser.parse_args()
     if any(o.split("=", 1)[0] in ("algo", "herdt.tree", "out_dir", "cycles") for o in args.overrides):
-        raise ValueError("algo, herdt.tree, cycles and out_dir are set by this benchmark; leave them out of the overrides.")
+        raise ValueError(
+            "algo, herdt.tree, cycles and out_dir are set by this benchmark; leave them out of the overrides."
+        )
     with tempfile.TemporaryDirectory() as root:
         dirs = {kind: run(kind, args.overrides, args.cycles, Path(root)) for kind in KINDS}
         print("overrides: " + " ".join(args.overrides))

@@ -12,6 +12,7 @@ Usage::
 
     python benchmarks/bench_tree_kinds_walks.py --tasks FetchPush FetchSlide FetchPickAndPlace --seed 0
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,7 +50,9 @@ def walk(policy: TreePolicy, grid, starts: torch.Tensor, targets: torch.Tensor) 
 def compare(task: str, seed: int) -> str:
     policies = {}
     for kind in KINDS:
-        cfg = parse_config([f"task={task}", "goal_distribution=interval", "algo=herdt", f"seed={seed}", f"herdt.tree={kind}"])
+        cfg = parse_config(
+            [f"task={task}", "goal_distribution=interval", "algo=herdt", f"seed={seed}", f"herdt.tree={kind}"]
+        )
         grid, trees, starts, targets, _ = run_warmup(cfg, Path(tempfile.mkdtemp()))
         policies[kind] = TreePolicy(trees, grid, target_key="target" if kind == "goal_conditioned" else None)
     goal = grid.to_cell(targets[:, : grid.dim])
@@ -72,7 +75,7 @@ def compare(task: str, seed: int) -> str:
         b, _ = policies["goal_conditioned"].act(position, None, targets[track].expand(every.shape[0], -1))
         alike.append(bool((a == b).all()))
     k = starts.shape[0]
-    return (f"| {task} | {k} | {lines[0]} | {lines[1]} | {int(same_walk.sum())} of {k} | {sum(alike)} of {k} |")
+    return f"| {task} | {k} | {lines[0]} | {lines[1]} | {int(same_walk.sum())} of {k} | {sum(alike)} of {k} |"
 
 
 def main(argv=None) -> int:
@@ -80,7 +83,9 @@ def main(argv=None) -> int:
     parser.add_argument("--tasks", nargs="+", default=["FetchPush", "FetchSlide", "FetchPickAndPlace"])
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    print("| task | tracks | per-pair: reached / shortest | goal-conditioned: reached / shortest | same walk | same action in every cell |")
+    print(
+        "| task | tracks | per-pair: reached / shortest | goal-conditioned: reached / shortest | same walk | same action in every cell |"
+    )
     print("|---|---|---|---|---|---|")
     for task in args.tasks:
         print(compare(task, args.seed), flush=True)

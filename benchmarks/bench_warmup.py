@@ -16,6 +16,7 @@ solves a pair, the evolution finishes that generation for all pairs, so whole-pa
 of different pairs do not compare). Load averages are printed around
 every timed section: the machine is shared. Figures (Fig. 4 analogue) come from the first backend.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -71,11 +72,15 @@ def set_reference_reward(name: str) -> None:
 
 def measure_compile() -> float:
     """Seconds to compile the numba kernels in a fresh process with an empty cache."""
-    code = ("from torchrl_herdt.trees import leaf_q_kernel as k; k._kernels(); "
-            "print(k.kernel_compile_seconds())")
+    code = "from torchrl_herdt.trees import leaf_q_kernel as k; k._kernels(); print(k.kernel_compile_seconds())"
     with tempfile.TemporaryDirectory() as cache:
-        out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "NUMBA_CACHE_DIR": cache},
-                             capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", code],
+            env={**os.environ, "NUMBA_CACHE_DIR": cache},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -102,8 +107,13 @@ def run_reference(pairs, s_cells, g_cells, result, cfg, args):
             if n >= args.ref_pairs and time.perf_counter() - t0 > args.ref_seconds:
                 break
             _, gens, solved = ref.evolve_pair(
-                s_cells[i].tolist(), g_cells[i].tolist(), result.optimal_return[i].item(), seed=args.seed + i,
-                population=cfg.population_size, generations=cfg.generations, episodes=cfg.episodes,
+                s_cells[i].tolist(),
+                g_cells[i].tolist(),
+                result.optimal_return[i].item(),
+                seed=args.seed + i,
+                population=cfg.population_size,
+                generations=cfg.generations,
+                episodes=cfg.episodes,
                 horizon=cfg.episode_length,
             )
             runs.append((gens, solved))
@@ -121,10 +131,12 @@ def summary(result, grid, starts, targets):
     ok = result.reached & (manhattan > 0)
     ratio = (result.path_length[ok].float() / manhattan[ok].float()).mean().item() if ok.any() else float("nan")
     sizes = result.trees.num_nodes.float()
-    return (f"generations run {result.generations_run}, solved (max return) {(result.stopped_at >= 0).sum().item()}/"
-            f"{len(starts)}, reached {result.reached.float().mean().item() * 100:.0f}%, path/manhattan {ratio:.3f}, "
-            f"manhattan mean {manhattan.float().mean():.1f}, tree nodes mean {sizes.mean():.1f} median "
-            f"{sizes.median():.0f} max {sizes.max():.0f}")
+    return (
+        f"generations run {result.generations_run}, solved (max return) {(result.stopped_at >= 0).sum().item()}/"
+        f"{len(starts)}, reached {result.reached.float().mean().item() * 100:.0f}%, path/manhattan {ratio:.3f}, "
+        f"manhattan mean {manhattan.float().mean():.1f}, tree nodes mean {sizes.mean():.1f} median "
+        f"{sizes.median():.0f} max {sizes.max():.0f}"
+    )
 
 
 def main():
@@ -135,16 +147,31 @@ def main():
     parser.add_argument("--ref-seconds", type=float, default=60.0, help="time budget of the reference")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--synthetic", action="store_true")
-    parser.add_argument("--grid", choices=["bounds", "authors"], default="authors",
-                        help="the authors' ceil(10x) grid or GoalGrid.from_bounds over the padded pair box")
-    parser.add_argument("--reward", choices=["inverse_distance", "negative_distance"], default="inverse_distance",
-                        help="grid reward: Eq. 5 (inverse_distance, the reference's) or -distance (the EvolutionConfig default)")
-    parser.add_argument("--evolution", choices=["authors", "default"], default="authors",
-                        help="EvolutionConfig.authors() (all-random population, the paper's) or EvolutionConfig()")
+    parser.add_argument(
+        "--grid",
+        choices=["bounds", "authors"],
+        default="authors",
+        help="the authors' ceil(10x) grid or GoalGrid.from_bounds over the padded pair box",
+    )
+    parser.add_argument(
+        "--reward",
+        choices=["inverse_distance", "negative_distance"],
+        default="inverse_distance",
+        help="grid reward: Eq. 5 (inverse_distance, the reference's) or -distance (the EvolutionConfig default)",
+    )
+    parser.add_argument(
+        "--evolution",
+        choices=["authors", "default"],
+        default="authors",
+        help="EvolutionConfig.authors() (all-random population, the paper's) or EvolutionConfig()",
+    )
     parser.add_argument("--backends", nargs="+", choices=["numba", "torch"], default=["numba", "torch"])
     parser.add_argument("--numba-threads", type=int, default=1)
-    parser.add_argument("--measure-compile", action="store_true",
-                        help="also time a cold numba compile in a subprocess with an empty cache")
+    parser.add_argument(
+        "--measure-compile",
+        action="store_true",
+        help="also time a cold numba compile in a subprocess with an empty cache",
+    )
     parser.add_argument("--figures", default=os.path.join(os.path.dirname(__file__), "figures"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -157,13 +184,18 @@ def main():
             print(f"numba {numba.__version__}: cold compile {measure_compile():.1f} s ({load()})")
         leaf_q_kernel._kernels()
         torch.set_num_threads(1)  # numba's OpenMP layer shares libgomp with torch: pin torch again
-        print(f"numba {numba.__version__}, {numba.get_num_threads()} thread(s): kernel load in this process "
-              f"{leaf_q_kernel.kernel_compile_seconds():.2f} s (from the cache if it is warm)")
+        print(
+            f"numba {numba.__version__}, {numba.get_num_threads()} thread(s): kernel load in this process "
+            f"{leaf_q_kernel.kernel_compile_seconds():.2f} s (from the cache if it is warm)"
+        )
     set_reference_reward(args.reward)
     for task in args.tasks:
         starts, targets = pairs_for(task, args.pairs, args.seed, args.synthetic)
-        grid = grid_for_pairs(starts, targets, cells=20) if args.grid == "bounds" else GoalGrid.authors_preset(
-            starts.shape[-1])
+        grid = (
+            grid_for_pairs(starts, targets, cells=20)
+            if args.grid == "bounds"
+            else GoalGrid.authors_preset(starts.shape[-1])
+        )
         walls, results = {}, {}
         for backend in args.backends:
             make_config = EvolutionConfig.authors if args.evolution == "authors" else EvolutionConfig
@@ -173,9 +205,11 @@ def main():
             results[backend] = warm_up(starts, targets, grid, config=config, seed=args.seed)
             walls[backend] = time.perf_counter() - t0
             cfg = results[backend].config
-            print(f"\n== {task} grid={args.grid} ({grid!r}) reward={args.reward} backend={backend}: K={len(starts)} "
-                  f"dim={grid.dim} generations<={cfg.generations} pop={cfg.population_size} episodes={cfg.episodes} "
-                  f"horizon={cfg.episode_length}")
+            print(
+                f"\n== {task} grid={args.grid} ({grid!r}) reward={args.reward} backend={backend}: K={len(starts)} "
+                f"dim={grid.dim} generations<={cfg.generations} pop={cfg.population_size} episodes={cfg.episodes} "
+                f"horizon={cfg.episode_length}"
+            )
             print(f"wall {walls[backend]:.1f} s ({walls[backend] / len(starts):.3f} s/tree); {before} -> {load()}")
             print(summary(results[backend], grid, starts, targets))
         if len(walls) == 2:
@@ -186,30 +220,44 @@ def main():
         # Reference on pairs that are not solved by the initial population (those cost it
         # nothing), same process, for at most --ref-seconds; the peer figure is the time per
         # evaluated individual, which is the per-tree ratio at equal work.
-        evaluations = {b: cfg.population_size * int(torch.where(results[b].stopped_at >= 0, results[b].stopped_at,
-                                                                results[b].generations_run).add(1).sum())
-                       for b in args.backends}
+        evaluations = {
+            b: cfg.population_size
+            * int(
+                torch.where(results[b].stopped_at >= 0, results[b].stopped_at, results[b].generations_run).add(1).sum()
+            )
+            for b in args.backends
+        }
         order = [i for i in range(len(starts)) if result.stopped_at[i] != 0] + [
-            i for i in range(len(starts)) if result.stopped_at[i] == 0]
+            i for i in range(len(starts)) if result.stopped_at[i] == 0
+        ]
         before = load()
         ref_evals, ref_runs, ref_wall = run_reference(order, s_cells, g_cells, result, cfg, args)
         per_eval_ref = ref_wall / max(ref_evals, 1)
-        print(f"reference: {ref_evals} individual evaluations in {ref_wall:.1f} s ({per_eval_ref * 1e3:.1f} ms each) "
-              f"on pairs {order[: len(ref_runs)]} (generations, solved: {ref_runs}); {before} -> {load()}")
+        print(
+            f"reference: {ref_evals} individual evaluations in {ref_wall:.1f} s ({per_eval_ref * 1e3:.1f} ms each) "
+            f"on pairs {order[: len(ref_runs)]} (generations, solved: {ref_runs}); {before} -> {load()}"
+        )
         for backend in args.backends:
             per_eval = walls[backend] / evaluations[backend]
-            print(f"{backend}: {evaluations[backend]} individual evaluations, {per_eval * 1e3:.2f} ms each; speed-up "
-                  f"per evaluation (= per tree at equal work) vs reference {per_eval_ref / per_eval:.0f}x; "
-                  f"reference-equivalent s/tree {per_eval_ref * evaluations[backend] / len(starts):.1f} vs "
-                  f"{walls[backend] / len(starts):.3f}")
+            print(
+                f"{backend}: {evaluations[backend]} individual evaluations, {per_eval * 1e3:.2f} ms each; speed-up "
+                f"per evaluation (= per tree at equal work) vs reference {per_eval_ref / per_eval:.0f}x; "
+                f"reference-equivalent s/tree {per_eval_ref * evaluations[backend] / len(starts):.1f} vs "
+                f"{walls[backend] / len(starts):.3f}"
+            )
         os.makedirs(args.figures, exist_ok=True)
         manhattan = (g_cells - s_cells).abs().sum(-1)
         k = int(torch.argmax((result.reached & (manhattan >= 4)).float() * manhattan.float()))
         tag = f"{task.lower()}_{args.grid}" + ("" if args.reward == "inverse_distance" else "_negdist")
-        result.trees.plot(os.path.join(args.figures, f"warmup_tree_{tag}.png"), track=k,
-                          title=f"{task} pair {k}: {s_cells[k].tolist()} -> {g_cells[k].tolist()}")
-        print(f"tree of pair {k} (start {s_cells[k].tolist()}, target {g_cells[k].tolist()}, "
-              f"path {result.path_length[k].item()}, manhattan {manhattan[k].item()}):")
+        result.trees.plot(
+            os.path.join(args.figures, f"warmup_tree_{tag}.png"),
+            track=k,
+            title=f"{task} pair {k}: {s_cells[k].tolist()} -> {g_cells[k].tolist()}",
+        )
+        print(
+            f"tree of pair {k} (start {s_cells[k].tolist()}, target {g_cells[k].tolist()}, "
+            f"path {result.path_length[k].item()}, manhattan {manhattan[k].item()}):"
+        )
         print(result.trees.to_text(k))
         import matplotlib
 

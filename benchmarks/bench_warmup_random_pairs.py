@@ -24,6 +24,7 @@ Usage::
 
     NUMBA_NUM_THREADS=1 python benchmarks/bench_warmup_random_pairs.py --pairs 50 --pairs-seed 1
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,8 +66,12 @@ def measure(dim: int, pairs: int, pairs_seed: int, config: EvolutionConfig) -> d
     seconds = time.perf_counter() - t0
     reached = result.reached
     ratio = (result.path_length[reached].float() / manhattan[reached]).mean().item() if reached.any() else float("nan")
-    return {"reach": reached.float().mean().item(), "ratio": ratio, "seconds": seconds,
-            "generations": result.generations_run}
+    return {
+        "reach": reached.float().mean().item(),
+        "ratio": ratio,
+        "seconds": seconds,
+        "generations": result.generations_run,
+    }
 
 
 def cell_pairs(dim: int, pairs: int, pairs_seed: int):
@@ -77,8 +82,9 @@ def cell_pairs(dim: int, pairs: int, pairs_seed: int):
     return grid.to_cell(starts), grid.to_cell(targets)
 
 
-def measure_goal_conditioned(dim: int, pairs: int, pairs_seed: int, config: EvolutionConfig, *,
-                             figures: str | None = None, tag: str = "") -> dict:
+def measure_goal_conditioned(
+    dim: int, pairs: int, pairs_seed: int, config: EvolutionConfig, *, figures: str | None = None, tag: str = ""
+) -> dict:
     train_starts, train_targets = cell_pairs(dim, pairs, pairs_seed - 1)
     starts, targets = cell_pairs(dim, pairs, pairs_seed)
     t0 = time.perf_counter()
@@ -103,8 +109,14 @@ def measure_goal_conditioned(dim: int, pairs: int, pairs_seed: int, config: Evol
         fig.tight_layout()
         fig.savefig(f"{stem}_convergence.png", dpi=110)
         plt.close(fig)
-    return {"train": result.reached.float().mean().item(), "reach": reached.float().mean().item(), "ratio": ratio,
-            "seconds": seconds, "generations": result.history.shape[-1] - 1, "nodes": int(result.tree.num_nodes[0])}
+    return {
+        "train": result.reached.float().mean().item(),
+        "reach": reached.float().mean().item(),
+        "ratio": ratio,
+        "seconds": seconds,
+        "generations": result.history.shape[-1] - 1,
+        "nodes": int(result.tree.num_nodes[0]),
+    }
 
 
 def main(argv=None) -> int:
@@ -112,20 +124,33 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", type=int, default=50)
     parser.add_argument("--pairs-seed", type=int, default=1)
     parser.add_argument("--dims", type=int, nargs="+", default=[2, 3])
-    parser.add_argument("--goal-conditioned", action="store_true", help="one goal-conditioned tree, walked on held-out pairs")
-    parser.add_argument("--figures", default=None, help="with --goal-conditioned: save each tree and its convergence here")
+    parser.add_argument(
+        "--goal-conditioned", action="store_true", help="one goal-conditioned tree, walked on held-out pairs"
+    )
+    parser.add_argument(
+        "--figures", default=None, help="with --goal-conditioned: save each tree and its convergence here"
+    )
     args = parser.parse_args(argv)
     if args.goal_conditioned:
-        print("| grid | evolution | training pairs reached | held-out pairs reached | walk / Manhattan (held out) "
-              "| internal nodes | evolution time | generations |")
+        print(
+            "| grid | evolution | training pairs reached | held-out pairs reached | walk / Manhattan (held out) "
+            "| internal nodes | evolution time | generations |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         for dim in args.dims:
-            for name, tag, config in (("default (seeded bracket)", "seeded", EvolutionConfig()),
-                                      ("all-random population", "random", EvolutionConfig.authors(early_stop="shortest"))):
+            for name, tag, config in (
+                ("default (seeded bracket)", "seeded", EvolutionConfig()),
+                ("all-random population", "random", EvolutionConfig.authors(early_stop="shortest")),
+            ):
                 m = measure_goal_conditioned(dim, args.pairs, args.pairs_seed, config, figures=args.figures, tag=tag)
-                print(f"| {dim}-D | {name} | {m['train']:.2f} | {m['reach']:.2f} | {m['ratio']:.2f} | {m['nodes']} "
-                      f"| {m['seconds']:.1f} s | {m['generations']} |", flush=True)
-        print(f"\n1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}")
+                print(
+                    f"| {dim}-D | {name} | {m['train']:.2f} | {m['reach']:.2f} | {m['ratio']:.2f} | {m['nodes']} "
+                    f"| {m['seconds']:.1f} s | {m['generations']} |",
+                    flush=True,
+                )
+        print(
+            f"\n1-min load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}"
+        )
         return 0
     # compile the numba kernels outside the timings
     measure(2, 2, 0, EvolutionConfig(population_size=4, generations=1))
@@ -133,7 +158,9 @@ def main(argv=None) -> int:
     for dim in args.dims:
         for name, config in SETTINGS.items():
             m = measure(dim, args.pairs, args.pairs_seed, config)
-            rows.append(f"| {dim}-D | {name} | {m['reach']:.2f} | {m['ratio']:.2f} | {m['seconds']:.1f} s | {m['generations']} |")
+            rows.append(
+                f"| {dim}-D | {name} | {m['reach']:.2f} | {m['ratio']:.2f} | {m['seconds']:.1f} s | {m['generations']} |"
+            )
             print(rows[-1], flush=True)
     load = os.getloadavg()[0]
     print(
@@ -141,7 +168,9 @@ def main(argv=None) -> int:
         f"torch {torch.__version__}, Python {platform.python_version()}, NUMBA_NUM_THREADS="
         f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, 1-min load at the end {load:.1f} on {os.cpu_count()} cores\n"
     )
-    print("| grid | evolution | trees reaching their target | walk / Manhattan (reaching trees) | time for all trees | most generations a pair ran |")
+    print(
+        "| grid | evolution | trees reaching their target | walk / Manhattan (reaching trees) | time for all trees | most generations a pair ran |"
+    )
     print("|---|---|---|---|---|---|")
     print("\n".join(rows))
     return 0

@@ -18,6 +18,7 @@ Usage::
 The figures of the single-worker runs of 2026-12-13 to 2026-12-15 are not here: their run folders
 were not kept (``benchmarks/studies/methods.md``, "Where the data and the figures live").
 """
+
 from __future__ import annotations
 
 import argparse
@@ -65,8 +66,16 @@ class Figure:
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         return sweep.aggregate(
-            [learning / r for r in self.roots], out=out, name=name, metric=self.metric, success=self.success, labels=self.labels,
-            seeds=self.seeds, tasks=self.tasks, goals=self.goals, levels=self.levels,
+            [learning / r for r in self.roots],
+            out=out,
+            name=name,
+            metric=self.metric,
+            success=self.success,
+            labels=self.labels,
+            seeds=self.seeds,
+            tasks=self.tasks,
+            goals=self.goals,
+            levels=self.levels,
         )
 
 
@@ -88,7 +97,9 @@ class CurriculumFigure:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         history = read_curriculum(learning / self.run)
         if history is None:
-            raise FileNotFoundError(f"{learning / self.run} holds no curriculum (publish the run with recipes/sweep.py --publish).")
+            raise FileNotFoundError(
+                f"{learning / self.run} holds no curriculum (publish the run with recipes/sweep.py --publish)."
+            )
         out.mkdir(parents=True, exist_ok=True)
         plots.plot_curriculum(history, out / f"{name}.png", title=self.what)
         table = history.summary_table()
@@ -114,8 +125,16 @@ class IndicatorTable:
 
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.md``; returns the table."""
-        return sweep.indicator_table([learning / r for r in self.roots], at=self.at, window=self.window, out=out, name=name,
-                                     labels=self.labels, seeds=self.seeds, goals=self.goals)
+        return sweep.indicator_table(
+            [learning / r for r in self.roots],
+            at=self.at,
+            window=self.window,
+            out=out,
+            name=name,
+            labels=self.labels,
+            seeds=self.seeds,
+            goals=self.goals,
+        )
 
 
 @dataclass(frozen=True)
@@ -138,46 +157,72 @@ class PaperTable:
         """Writes ``out/<name>.md`` and ``out/<name>.png``; returns the table."""
         published = [r for r in self.roots if any((learning / r).glob("*/config.yaml"))]
         pending = [r for r in self.roots if r not in published]
-        notes = [f"Not published yet (left out): {', '.join(f'`benchmarks/learning/{r}`' for r in pending)}."] if pending else []
-        return sweep.paper_table([learning / r for r in published], out=out, name=name, arms=self.arms, success=self.success,
-                                 levels=self.levels, notes=notes)
+        notes = (
+            [f"Not published yet (left out): {', '.join(f'`benchmarks/learning/{r}`' for r in pending)}."]
+            if pending
+            else []
+        )
+        return sweep.paper_table(
+            [learning / r for r in published],
+            out=out,
+            name=name,
+            arms=self.arms,
+            success=self.success,
+            levels=self.levels,
+            notes=notes,
+        )
 
 
 _INTERVAL_WORKERS = Figure(("push-interval-workers",), "HER (2 seeds) and unpaced HERDT, interval goals")
 _INTERVAL_CLIP = Figure(
-    ("push-interval-workers", "push-interval-levers", "push-paced"), "HER at clip 5 and 100, paced HERDT, interval goals",
-    goals=("interval",), labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
+    ("push-interval-workers", "push-interval-levers", "push-paced"),
+    "HER at clip 5 and 100, paced HERDT, interval goals",
+    goals=("interval",),
+    labels=("her-workers8", "her-workers8-clip100", _PACED_INTERVAL),
 )
 _MOVED = "moved_5cm", "the same, share of episodes moving the object >= 5 cm"
 _AUTHORS = "single-bufferfeed-xavier-bootclip-energy"  # the protocol name of preset=<Task> (the authors' settings)
 _LEVERS = Figure(
     ("push-standard-levers",),
     "lever study, FetchPush standard goals: the paper's single worker, with the authors' settings or some of them, the workers protocol (+ buffer feed)",
-    labels=("her-single", f"her-{_AUTHORS}", "her-single-bufferfeed-energy", "her-single-energy", "her-single-xavier",
-            "her-single-bufferfeed", "her-single-bootclip",
-            "her-workers8", "her-workers8-bufferfeed", "her-workers8-bufferfeed-xavier-bootclip-energy"),
+    labels=(
+        "her-single",
+        f"her-{_AUTHORS}",
+        "her-single-bufferfeed-energy",
+        "her-single-energy",
+        "her-single-xavier",
+        "her-single-bufferfeed",
+        "her-single-bootclip",
+        "her-workers8",
+        "her-workers8-bufferfeed",
+        "her-workers8-bufferfeed-xavier-bootclip-energy",
+    ),
     levels=(0.5, 0.8, 0.9),
 )
 _INTERVAL_REFERENCE = Figure(
     ("push-interval-reference", "push-interval-levers"),
     "HER, interval goals: the single-worker protocol with the authors' settings against the workers protocol at clip 100",
-    goals=("interval",), labels=("her-workers8-clip100", f"her-{_AUTHORS}"),
+    goals=("interval",),
+    labels=("her-workers8-clip100", f"her-{_AUTHORS}"),
 )
 
 _PUSH_REFERENCE = Figure(
-    ("push-interval-reference",), "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    ("push-interval-reference",),
+    "HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     levels=(0.5, 0.8, 0.9),  # both plateau at ~0.75-0.9 on 100 episodes: the first 0.9 is a touch of the line
 )
 
 _SLIDE_REFERENCE = Figure(
-    ("slide-interval-reference",), "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    ("slide-interval-reference",),
+    "FetchSlide, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     levels=(0.2, 0.3, 0.5),  # neither gets near 0.9 in the preset's 100 cycles
 )
 
 _PNP_REFERENCE = Figure(
-    ("pnp-interval-reference",), "FetchPickAndPlace, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+    ("pnp-interval-reference",),
+    "FetchPickAndPlace, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
     labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
 )
 
@@ -186,8 +231,10 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] 
     "push_standard_levers": _LEVERS,
     "push_standard_levers_moved": _LEVERS.showing(*_MOVED),
     "push_standard_levers_indicators": IndicatorTable(
-        _LEVERS.roots, "the lever study's leading indicators and test success at equal env steps",
-        at=(100_000, 150_000, 200_000, 300_000, 400_000, 500_000), labels=_LEVERS.labels,
+        _LEVERS.roots,
+        "the lever study's leading indicators and test success at equal env steps",
+        at=(100_000, 150_000, 200_000, 300_000, 400_000, 500_000),
+        labels=_LEVERS.labels,
     ),
     "push_standard_target60": Figure(
         ("wall-alone", "wall-alone-single"),
@@ -199,22 +246,36 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] 
     "push_interval_workers": _INTERVAL_WORKERS,
     "push_interval_workers_moved": _INTERVAL_WORKERS.showing(*_MOVED),
     "push_interval_clip": _INTERVAL_CLIP,
-    "push_interval_clip_towards": _INTERVAL_CLIP.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "push_interval_clip_towards": _INTERVAL_CLIP.showing(
+        "towards_goal_cm", "the same, the object's displacement towards the goal"
+    ),
     "push_interval_clip100_her_vs_herdt": Figure(
-        ("push-interval-levers", "push-interval-clip100"), "HER and paced HERDT at clip 100, workers protocol, interval goals",
-        goals=("interval",), labels=("her-workers8-clip100", "herdt-workers8-clip100"),
+        ("push-interval-levers", "push-interval-clip100"),
+        "HER and paced HERDT at clip 100, workers protocol, interval goals",
+        goals=("interval",),
+        labels=("her-workers8-clip100", "herdt-workers8-clip100"),
     ),
     "push_interval_reference": _INTERVAL_REFERENCE,
-    "push_interval_reference_towards": _INTERVAL_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "push_interval_reference_towards": _INTERVAL_REFERENCE.showing(
+        "towards_goal_cm", "the same, the object's displacement towards the goal"
+    ),
     "push_interval_reference_switches": Figure(
-        ("push-interval-reference",), "HER, interval goals, single worker, seed 0: the authors' four settings against some of them",
-        seeds=(0,), labels=(f"her-{_AUTHORS}", "her-single-bufferfeed-energy", "her-single-xavier-bootclip-energy",
-                           "her-single-bufferfeed"),
+        ("push-interval-reference",),
+        "HER, interval goals, single worker, seed 0: the authors' four settings against some of them",
+        seeds=(0,),
+        labels=(
+            f"her-{_AUTHORS}",
+            "her-single-bufferfeed-energy",
+            "her-single-xavier-bootclip-energy",
+            "her-single-bufferfeed",
+        ),
     ),
     # HER vs HERDT under the reference protocol (#12)
     "push_interval_reference_her_vs_herdt": _PUSH_REFERENCE,
     "push_interval_reference_her_vs_herdt_retest": replace(
-        _PUSH_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN,
+        _PUSH_REFERENCE,
+        metric=sweep.RETEST_COLUMN,
+        success=sweep.RETEST_COLUMN,
         what="the same, the cycles that tested >= 0.7 (HER seed 2: >= 0.5) on 20 episodes retested on 100 (recipes/retest.py)",
     ),
     "push_interval_reference_feedback": Figure(
@@ -224,29 +285,38 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] 
     ),
     "push_interval_reference_n": Figure(
         ("push-interval-reference", "push-interval-reference-n"),
-        "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings", seeds=(0, 1),
+        "Fig. 7 analogue: HERDT with n = 1, 2, 3 recursive goals, against HER, the authors' settings",
+        seeds=(0, 1),
         labels=(f"her-{_AUTHORS}", *(f"herdt-{_AUTHORS},herdt.n_recursive={n}" for n in (1, 2, 3))),
     ),
     "curriculum_push_interval_reference_nofeedback_seed0": CurriculumFigure(
         f"push-interval-reference-feedback/FetchPush-interval-herdt,feedback=False-{_AUTHORS}-seed0",
-        "FetchPush interval, HERDT without feedback (the authors' code's pace), the authors' settings, seed 0"),
+        "FetchPush interval, HERDT without feedback (the authors' code's pace), the authors' settings, seed 0",
+    ),
     "curriculum_push_interval_reference_seed0": CurriculumFigure(
         f"push-interval-reference/FetchPush-interval-herdt-{_AUTHORS}-seed0",
-        "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0"),
+        "FetchPush interval, HERDT (recipe defaults), the authors' settings, seed 0",
+    ),
     "slide_interval_reference_her_vs_herdt": _SLIDE_REFERENCE,
     "slide_interval_reference_her_vs_herdt_retest": replace(
-        _SLIDE_REFERENCE, metric=sweep.RETEST_COLUMN, success=sweep.RETEST_COLUMN,
+        _SLIDE_REFERENCE,
+        metric=sweep.RETEST_COLUMN,
+        success=sweep.RETEST_COLUMN,
         what="the same, the cycles that tested >= 0.3 on 20 episodes retested on 100 (recipes/retest.py)",
     ),
     "reach_interval_reference_her_vs_herdt": Figure(
-        ("reach-interval-reference",), "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
+        ("reach-interval-reference",),
+        "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",
         labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
     ),
     "pnp_interval_reference_her_vs_herdt": _PNP_REFERENCE,
-    "pnp_interval_reference_towards": _PNP_REFERENCE.showing("towards_goal_cm", "the same, the object's displacement towards the goal"),
+    "pnp_interval_reference_towards": _PNP_REFERENCE.showing(
+        "towards_goal_cm", "the same, the object's displacement towards the goal"
+    ),
     "curriculum_pnp_interval_reference_seed0": CurriculumFigure(
         f"pnp-interval-reference/FetchPickAndPlace-interval-herdt-{_AUTHORS}-seed0",
-        "FetchPickAndPlace interval, HERDT (recipe defaults), the authors' settings, seed 0"),
+        "FetchPickAndPlace interval, HERDT (recipe defaults), the authors' settings, seed 0",
+    ),
     # Fig. 6 analogue: every task run under the authors' settings, a panel per task
     "fig6_reference": Figure(
         ("reach-interval-reference", "push-interval-reference", "slide-interval-reference", "pnp-interval-reference"),
@@ -255,47 +325,69 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] 
     ),
     # the paper's table at the paper's scale: 10 seeds of Push and Reach (seeds 3-9 in paper-table), the ablations
     "paper_table": PaperTable(
-        ("push-interval-reference", "reach-interval-reference", "paper-table", "slide-interval-reference",
-         "pnp-interval-reference", "push-interval-reference-feedback", "push-interval-reference-n"),
+        (
+            "push-interval-reference",
+            "reach-interval-reference",
+            "paper-table",
+            "slide-interval-reference",
+            "pnp-interval-reference",
+            "push-interval-reference-feedback",
+            "push-interval-reference-n",
+        ),
         "the paper's table per task over all seeds, the authors' settings, interval goals: levels, HER / HERDT and the "
         "ablations / HERDT with bootstrap intervals and verdicts, IQM; the Fig. 6 analogue",
-        arms=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}", f"herdt,feedback=False-{_AUTHORS}",
-              *(f"herdt,n_recursive={n}-{_AUTHORS}" for n in (2, 3))),
+        arms=(
+            f"her-{_AUTHORS}",
+            f"herdt-{_AUTHORS}",
+            f"herdt,feedback=False-{_AUTHORS}",
+            *(f"herdt,n_recursive={n}-{_AUTHORS}" for n in (2, 3)),
+        ),
     ),
     "curriculum_slide_interval_reference_seed0": CurriculumFigure(
         f"slide-interval-reference/FetchSlide-interval-herdt-{_AUTHORS}-seed0",
-        "FetchSlide interval, HERDT (recipe defaults), the authors' settings, seed 0"),
+        "FetchSlide interval, HERDT (recipe defaults), the authors' settings, seed 0",
+    ),
     # HER vs HERDT under the workers protocol (#12)
     "push_standard_her_vs_herdt": Figure(
-        ("wall-alone", "push-standard-workers-herdt", "push-paced"), "HER (3 seeds) against the HERDT variants, standard goals",
+        ("wall-alone", "push-standard-workers-herdt", "push-paced"),
+        "HER (3 seeds) against the HERDT variants, standard goals",
         goals=("standard",),
     ),
     "push_workers_her_vs_herdt": Figure(
         ("wall-alone", "push-standard-workers-herdt", "push-interval-workers", "push-paced"),
         "HER and HERDT on both goal distributions (clip 5)",
     ),
-    "reach_interval_workers": Figure(("reach-interval-workers",), "FetchReach, interval goals: HER vs paced HERDT, 3 seeds"),
+    "reach_interval_workers": Figure(
+        ("reach-interval-workers",), "FetchReach, interval goals: HER vs paced HERDT, 3 seeds"
+    ),
     # Fig. 3 analogues: one HERDT run's curriculum goals each, and the table of its pace
     "curriculum_push_interval_workers_seed0": CurriculumFigure(
         "push-interval-workers/FetchPush-interval-herdt-workers8-seed0",
-        "FetchPush interval, HERDT (q_scale 50), workers protocol, seed 0"),
+        "FetchPush interval, HERDT (q_scale 50), workers protocol, seed 0",
+    ),
     "curriculum_push_interval_paced_seed0": CurriculumFigure(
         "push-paced/FetchPush-interval-herdt,q_scale=10.0,anchor=episode-workers8-seed0",
-        "FetchPush interval, paced HERDT (q_scale 10, anchor episode), seed 0"),
+        "FetchPush interval, paced HERDT (q_scale 10, anchor episode), seed 0",
+    ),
     "curriculum_push_interval_clip100_seed0": CurriculumFigure(
         "push-interval-clip100/FetchPush-interval-herdt,q_scale=10.0,anchor=episode-workers8-clip100-seed0",
-        "FetchPush interval, paced HERDT, clip 100, seed 0"),
+        "FetchPush interval, paced HERDT, clip 100, seed 0",
+    ),
     "curriculum_push_standard_paced_seed0": CurriculumFigure(
         "push-paced/FetchPush-standard-herdt,q_scale=10.0-workers8-seed0",
-        "FetchPush standard, paced HERDT (q_scale 10), seed 0"),
+        "FetchPush standard, paced HERDT (q_scale 10), seed 0",
+    ),
     "curriculum_reach_interval_workers_seed0": CurriculumFigure(
         "reach-interval-workers/FetchReach-interval-herdt,q_scale=10.0-workers8-seed0",
-        "FetchReach interval, paced HERDT (q_scale 10), seed 0"),
+        "FetchReach interval, paced HERDT (q_scale 10), seed 0",
+    ),
     # where the rounds are played (scale-out)
-    "push_collectors": Figure(("wall-alone", "collectors"), "FetchPush: single, multiprocess and async collection",
-                              tasks=("FetchPush",)),
-    "reach_collectors": Figure(("collectors",), "FetchReach: single, multiprocess, distributed and async collection",
-                               tasks=("FetchReach",)),
+    "push_collectors": Figure(
+        ("wall-alone", "collectors"), "FetchPush: single, multiprocess and async collection", tasks=("FetchPush",)
+    ),
+    "reach_collectors": Figure(
+        ("collectors",), "FetchReach: single, multiprocess, distributed and async collection", tasks=("FetchReach",)
+    ),
 }
 
 

@@ -14,6 +14,7 @@ Usage::
 
     python benchmarks/normalizer_clip_share.py RUN_DIR [RUN_DIR ...] [--clip 5] [--cycles 0 10 40 90 150 210]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,7 +23,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere: recipes/ is a package there
+sys.path.insert(
+    0, str(Path(__file__).resolve().parents[1])
+)  # run as a script from anywhere: recipes/ is a package there
 
 from recipes.run_folder import saved_transitions  # noqa: E402
 from torchrl_herdt.envs.tasks import get_task  # noqa: E402
@@ -47,8 +50,14 @@ def clip_report(run_dir: Path, clip: float, cycles: list[int]) -> list[dict]:
         normalizer.update(x[fed:seen])
         fed = seen
         beyond = normalizer.beyond_clip(upcoming)
-        rows.append({"cycle": cycle, "scale_cm": (100 * normalizer.scale).tolist(),
-                     "clipped_y": beyond[:, 1].float().mean().item(), "clipped_any": beyond.any(-1).float().mean().item()})
+        rows.append(
+            {
+                "cycle": cycle,
+                "scale_cm": (100 * normalizer.scale).tolist(),
+                "clipped_y": beyond[:, 1].float().mean().item(),
+                "clipped_any": beyond.any(-1).float().mean().item(),
+            }
+        )
     return rows
 
 
@@ -59,7 +68,9 @@ def main(argv=None) -> None:
     parser.add_argument("--cycles", nargs="+", type=int, default=[0, 10, 40, 90, 150, 210])
     args = parser.parse_args(argv)
     for run in args.runs:
-        print(f"{run.name}\n| after cycle | object scale x / y / z (cm) | next cycle: y beyond clip | any beyond |\n|---|---|---|---|")
+        print(
+            f"{run.name}\n| after cycle | object scale x / y / z (cm) | next cycle: y beyond clip | any beyond |\n|---|---|---|---|"
+        )
         for r in clip_report(run, args.clip, args.cycles):
             x, y, z = r["scale_cm"]
             print(f"| {r['cycle']} | {x:.1f} / {y:.1f} / {z:.1f} | {r['clipped_y']:.3f} | {r['clipped_any']:.3f} |")

@@ -6,6 +6,7 @@ loop over individuals and steps with numpy for the Q-tables -- the style of the 
 code. Kept only as the peer of the speed comparison in ``bench_warmup.py``; it uses its own
 random stream, so its trees differ from the vectorised ones.
 """
+
 from __future__ import annotations
 
 import math
@@ -107,8 +108,22 @@ def greedy_return(tree, q, start, target, horizon, cells=20):
     return -math.inf
 
 
-def evolve_pair(start, target, best_possible, *, seed, population=50, generations=40, episodes=50,
-                horizon=100, length=100, codon_max=40000, cx=0.5, mut=0.5, mut_codon=0.1):
+def evolve_pair(
+    start,
+    target,
+    best_possible,
+    *,
+    seed,
+    population=50,
+    generations=40,
+    episodes=50,
+    horizon=100,
+    length=100,
+    codon_max=40000,
+    cx=0.5,
+    mut=0.5,
+    mut_codon=0.1,
+):
     """Evolve one tree for one pair; returns (best fitness, generations run, solved)."""
     rng = np.random.default_rng(seed)
     dim = len(start)

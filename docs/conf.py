@@ -6,6 +6,7 @@ under ``docs/tutorials/`` at build time (a cell that raises fails the build), an
 autosummary build the API reference from the packages' ``__all__`` (a public name left out of
 ``docs/api/`` fails the build too, see :func:`check_public_names_documented`).
 """
+
 from __future__ import annotations
 
 import importlib

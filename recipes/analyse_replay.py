@@ -17,6 +17,7 @@ Usage::
     python recipes/analyse_replay.py benchmarks/runs/push-interval/FetchPush-her-seed0 \
         benchmarks/runs/push-interval/FetchPush-herdt-seed0
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,9 +60,7 @@ def episode_table(
     lifted = (ag_next[..., 2].amax(dim=1) - start[:, 2]) > MOVED_DISTANCE if ag.shape[-1] == 3 else None
     # block 0 = warm-up episodes, block c = training cycle c
     warm_eps = warmup_steps // episode_len
-    block = torch.where(
-        torch.arange(n_ep) < warm_eps, 0, (torch.arange(n_ep) - warm_eps) // episodes_per_cycle + 1
-    )
+    block = torch.where(torch.arange(n_ep) < warm_eps, 0, (torch.arange(n_ep) - warm_eps) // episodes_per_cycle + 1)
     rows = []
     for b in block.unique().tolist():
         m = block == b

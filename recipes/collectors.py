@@ -1,6 +1,7 @@
 """The training loop's collection: TorchRL's collectors for each ``collector=`` back-end
 (``single``, ``multiprocess``, ``distributed``, ``ray``) and ``collection=async``, the
 workers' envs, and one round of whole episodes from whichever collector."""
+
 from __future__ import annotations
 
 import functools
@@ -31,7 +32,6 @@ def make_worker_env(task: GoalTask, goal_distribution: str, num_envs: int, seed:
     return env
 
 
-
 def make_collector(
     cfg: Config, train_env: EnvBase | None, policy, *, frames_per_batch: int, init_random_frames: int, seed: int, device
 ):
@@ -56,8 +56,13 @@ def make_collector(
         # learner's weight updates reach it through shared memory while it plays
         env = functools.partial(make_worker_env, get_task(cfg.task), cfg.goal_distribution, cfg.num_envs, seed)
         return AsyncCollector(
-            env, policy, total_frames=-1, device="cpu", auto_register_policy_transforms=False,
-            num_threads=cfg.threads, **common,
+            env,
+            policy,
+            total_frames=-1,
+            device="cpu",
+            auto_register_policy_transforms=False,
+            num_threads=cfg.threads,
+            **common,
         )
     if cfg.collector == "single":
         return Collector(
@@ -82,9 +87,15 @@ def make_collector(
         from torchrl.collectors import MultiSyncCollector
 
         return MultiSyncCollector(
-            envs, policy, total_frames=-1, cat_results="stack", device="cpu", auto_register_policy_transforms=False,
+            envs,
+            policy,
+            total_frames=-1,
+            cat_results="stack",
+            device="cpu",
+            auto_register_policy_transforms=False,
             # the learner keeps its threads (TorchRL would give it those the workers leave)
-            num_threads=cfg.threads, **common,
+            num_threads=cfg.threads,
+            **common,
         )
     if cfg.collector == "ray":
         return make_ray_collector(cfg, envs, policy, **common)
@@ -134,8 +145,11 @@ def make_ray_collector(cfg: Config, envs: list, policy, **common):
     else:
         # a local instance: its actors import the env factory from `recipes`, as this process does
         repo = str(Path(__file__).resolve().parents[1])
-        ray_init = {"num_cpus": cfg.collector_workers, "include_dashboard": False,
-                    "runtime_env": {"env_vars": {"PYTHONPATH": repo}}}
+        ray_init = {
+            "num_cpus": cfg.collector_workers,
+            "include_dashboard": False,
+            "runtime_env": {"env_vars": {"PYTHONPATH": repo}},
+        }
     collector = RayCollector(
         envs,
         policy,

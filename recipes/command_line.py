@@ -7,6 +7,7 @@ gymnasium goal env offering the goal distribution) and the run folder
 (:func:`check_run_folder`: writable, and a resume finds an intact checkpoint of a run the
 command line continues, or is told which preset would).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -22,13 +23,42 @@ from typing import Any, Optional, Sequence
 from omegaconf import OmegaConf
 
 from recipes.config import (
-    PRESETS, Config, _check_keys, _either, _setting_differences, default_out_dir, exit_with_error, help_text,
-    parse_config, saved_config,
+    PRESETS,
+    Config,
+    _check_keys,
+    _either,
+    _setting_differences,
+    default_out_dir,
+    exit_with_error,
+    help_text,
+    parse_config,
+    saved_config,
 )
 
-_HYDRA_FLAGS_WITH_VALUE = ("--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn",
-                           "--config-dir", "-cd", "--experimental-rerun")
-_HYDRA_FLAGS = ("-m", "--multirun", "--hydra-help", "--info", "-i", "--resolve", "--shell-completion", "-sc", "--version")
+_HYDRA_FLAGS_WITH_VALUE = (
+    "--cfg",
+    "-c",
+    "--package",
+    "-p",
+    "--config-path",
+    "-cp",
+    "--config-name",
+    "-cn",
+    "--config-dir",
+    "-cd",
+    "--experimental-rerun",
+)
+_HYDRA_FLAGS = (
+    "-m",
+    "--multirun",
+    "--hydra-help",
+    "--info",
+    "-i",
+    "--resolve",
+    "--shell-completion",
+    "-sc",
+    "--version",
+)
 # those with which hydra prints the config or its own help and runs nothing
 _HYDRA_FLAGS_THAT_DO_NOT_RUN = ("--cfg", "-c", "--hydra-help", "--info", "-i", "--shell-completion", "-sc", "--version")
 
@@ -89,7 +119,10 @@ def cli_config(argv: Sequence[str]) -> Config | None:
 #: goal distributions). The registry imports torch, so the command line is checked against
 #: this copy; the tests check it against the registry.
 BUILTIN_TASKS: dict[str, tuple[Optional[str], tuple[str, ...]]] = {
-    **{name: (f"{name}-v4", ("standard", "interval")) for name in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")},
+    **{
+        name: (f"{name}-v4", ("standard", "interval"))
+        for name in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")
+    },
     "Point2D": (None, ("standard", "interval")),
     "Point3D": (None, ("standard", "interval")),
     "PointMaze_UMaze-v3": ("PointMaze_UMaze-v3", ("standard",)),
@@ -156,8 +189,10 @@ def check_task(task: str, goal_distribution: str) -> None:
     facts = BUILTIN_TASKS.get(task) or next((f for f in BUILTIN_TASKS.values() if f[0] == task), None)
     if facts is not None:
         gym_id, offered = facts
-        if goal_distribution in offered and gym_id is not None and any(
-            importlib.util.find_spec(m) is None for m in ("gymnasium", "gymnasium_robotics", "mujoco")
+        if (
+            goal_distribution in offered
+            and gym_id is not None
+            and any(importlib.util.find_spec(m) is None for m in ("gymnasium", "gymnasium_robotics", "mujoco"))
         ):
             raise ValueError(f"task={task} needs gymnasium-robotics and MuJoCo: pip install -e '.[fetch]'.")
     else:
@@ -188,7 +223,9 @@ def _check_folder_usable(folder: Path) -> None:
         while not existing.exists():
             existing = existing.parent
     except OSError as err:
-        raise ValueError(f"out_dir {folder} cannot be used: {err.strerror} ({err.filename}); pick another out_dir.") from err
+        raise ValueError(
+            f"out_dir {folder} cannot be used: {err.strerror} ({err.filename}); pick another out_dir."
+        ) from err
     if not existing.is_dir():
         raise ValueError(f"out_dir {folder} cannot be made: {existing} is a file, not a folder; pick another out_dir.")
     if existing == folder:  # the run's own folder: left untouched
@@ -255,7 +292,9 @@ def presets_explaining(saved: dict[str, Any], cfg: Config, explicit: Sequence[st
         cfg (Config): the command line's config.
         explicit (sequence of str): the keys the command line set itself (they keep ``cfg``'s values).
     """
-    return [name for name in (None, *PRESETS) if not _setting_differences(saved, _with_preset(name, cfg, set(explicit)))]
+    return [
+        name for name in (None, *PRESETS) if not _setting_differences(saved, _with_preset(name, cfg, set(explicit)))
+    ]
 
 
 def _check_same_run(cfg: Config, folder: Path, overrides: Sequence[str]) -> None:

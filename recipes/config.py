@@ -14,6 +14,7 @@ a "did you mean"; the command line's checks of its task and run folder are
 :mod:`recipes.command_line`'s), ``--help`` listing every setting with its choices, and
 :func:`parse_config`, the same composition for programmatic callers (the tests).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -27,7 +28,6 @@ from dataclasses import dataclass, field
 from typing import Any, NoReturn, Optional, Sequence
 
 from omegaconf import OmegaConf
-
 
 
 def setting(default: Any, help: str, *, choices: Optional[tuple] = None):
@@ -54,34 +54,43 @@ class HERDTConfig:
     # "authors": cell = ceil(10 x) (10 cm cells in world coordinates, the authors' mapping);
     # "fit": grid_cells cells over the start/target box, widened by grid_padding of its extent
     grid: Optional[str] = setting(
-        None, "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)", choices=("authors", "fit")
+        None,
+        "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)",
+        choices=("authors", "fit"),
     )
     grid_cells: int = setting(20, "cells per axis of a fit grid")
     grid_padding: float = setting(0.1, "a fit grid's margin, as a share of the start/target box")
     # -||s - g|| is what the authors' code uses without obstacles; it evolves trees that
     # reach far more targets than Eq. 5 (benchmarks/studies/warm-up.md)
     grid_reward: str = setting(
-        "negative_distance", "grid reward during evolution: -||s - g|| or Eq. 5",
+        "negative_distance",
+        "grid reward during evolution: -||s - g|| or Eq. 5",
         choices=("negative_distance", "inverse_distance"),
     )
     # with the authors' 10 cm cells most tracks circle their target forever under "distance"
     handover: str = setting(
-        "cell", "a track is done when its point is in the target's cell (cell) or within the threshold (distance)",
+        "cell",
+        "a track is done when its point is in the target's cell (cell) or within the threshold (distance)",
         choices=("cell", "distance"),
     )
     anchor: str = setting(
-        "track", "hand out the track's point (track) or its progress added to the episode's start (episode)",
+        "track",
+        "hand out the track's point (track) or its progress added to the episode's start (episode)",
         choices=("track", "episode"),
     )
     tree: str = setting(
-        "per_pair", "one tree per track (per_pair, the paper's) or one goal-conditioned tree for every track (goal_conditioned)",
+        "per_pair",
+        "one tree per track (per_pair, the paper's) or one goal-conditioned tree for every track (goal_conditioned)",
         choices=("per_pair", "goal_conditioned"),
     )
     population: int = setting(50, "grammatical-evolution population per track")
     # beyond the paper (all random, stop at the maximum return): measured in benchmarks/studies/warm-up.md
-    bracket_share: float = setting(0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)")
+    bracket_share: float = setting(
+        0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)"
+    )
     early_stop: str = setting(
-        "shortest", "a track's evolution stops once a tree walks a shortest path (shortest) or attains the maximum return (greedy)",
+        "shortest",
+        "a track's evolution stops once a tree walks a shortest path (shortest) or attains the maximum return (greedy)",
         choices=("shortest", "greedy", "fitness", "none"),
     )
     generations: Optional[int] = setting(None, "generations (None: 40 for 2-D grids, 50 for 3-D)")
@@ -93,12 +102,17 @@ class Config:
     """Everything a run depends on; ``out_dir`` holds its logs, checkpoint and figures."""
 
     task: str = setting(
-        "FetchReach", "a registered task (FetchReach/Push/Slide/PickAndPlace, Point2D/3D, PointMaze_UMaze-v3, "
-        "AntMaze_UMaze-v5) or any gymnasium goal env id"
+        "FetchReach",
+        "a registered task (FetchReach/Push/Slide/PickAndPlace, Point2D/3D, PointMaze_UMaze-v3, "
+        "AntMaze_UMaze-v5) or any gymnasium goal env id",
     )
-    algo: str = setting("her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)", choices=("her", "herdt"))
+    algo: str = setting(
+        "her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)", choices=("her", "herdt")
+    )
     goal_distribution: str = setting(
-        "standard", "standard (the env's) or interval (the HGG protocol the paper uses)", choices=("standard", "interval")
+        "standard",
+        "standard (the env's) or interval (the HGG protocol the paper uses)",
+        choices=("standard", "interval"),
     )
     seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
     # a cycle (the paper's epoch) = episodes_per_cycle episodes, updates after each round
@@ -136,12 +150,19 @@ class Config:
         choices=("sync", "async"),
     )
     collector_launcher: str = setting(
-        "mp", "collector=distributed: mp (processes on this machine) or submitit (SLURM jobs)", choices=("mp", "submitit")
+        "mp",
+        "collector=distributed: mp (processes on this machine) or submitit (SLURM jobs)",
+        choices=("mp", "submitit"),
     )
-    collector_slurm_partition: str = setting("cpu", "collector_launcher=submitit: the SLURM partition of the collector jobs")
-    collector_slurm_timeout_min: int = setting(720, "collector_launcher=submitit: the collector jobs' time limit (minutes)")
+    collector_slurm_partition: str = setting(
+        "cpu", "collector_launcher=submitit: the SLURM partition of the collector jobs"
+    )
+    collector_slurm_timeout_min: int = setting(
+        720, "collector_launcher=submitit: the collector jobs' time limit (minutes)"
+    )
     collector_ray_address: Optional[str] = setting(
-        None, "collector=ray: the Ray cluster to join (auto: the one this node belongs to; None: start a local instance)"
+        None,
+        "collector=ray: the Ray cluster to join (auto: the one this node belongs to; None: start a local instance)",
     )
     # the learner; a run that predates this setting read as ddpg (what every run did then)
     loss: str = setting(
@@ -164,20 +185,26 @@ class Config:
     her_ratio: float = setting(0.8, "share of sampled transitions whose goal is relabelled")
     her_strategy: str = setting("future", "HER relabelling", choices=("future", "final", "episode"))
     replay_priority: str = setting(
-        "uniform", "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
+        "uniform",
+        "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
         choices=("uniform", "energy"),
     )
     # The reference-faithful switches: the authors' HGG-based code does the second of each, and every
     # Fetch task preset sets it (AUTHORS_SETTINGS)
     normalizer_feed: str = setting(
-        "episode", "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
+        "episode",
+        "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
         choices=("episode", "buffer"),
     )
     init: str = setting(
-        "torch", "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)", choices=("torch", "xavier")
+        "torch",
+        "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)",
+        choices=("torch", "xavier"),
     )
     clip_placement: str = setting(
-        "target", "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)", choices=("target", "bootstrap")
+        "target",
+        "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)",
+        choices=("target", "bootstrap"),
     )
     # 5 hides every push beyond ~5 cm while the object's scale is at its floor: interval FetchPush
     # learns only at 100 (benchmarks/studies/interval-push-levers.md)
@@ -189,31 +216,39 @@ class Config:
     device: str = setting("cpu", "torch device of the networks and the buffer")
     threads: int = setting(1, "torch threads")
     compile: bool = setting(
-        False, "torch.compile the DDPG loss (its forward and backward), as TorchRL's sota recipes' compile option; "
-        "the first update runs eager, the second compiles (minutes on a CPU)"
+        False,
+        "torch.compile the DDPG loss (its forward and backward), as TorchRL's sota recipes' compile option; "
+        "the first update runs eager, the second compiles (minutes on a CPU)",
     )
     compile_backend: str = setting(
-        "inductor", "compile=true: torch.compile's backend: inductor (generated kernels; a C++ compiler on a CPU) or "
+        "inductor",
+        "compile=true: torch.compile's backend: inductor (generated kernels; a C++ compiler on a CPU) or "
         "aot_eager (traced forward and backward run by eager kernels: compiles in seconds, for checks)",
         choices=("inductor", "aot_eager"),
     )
     logger: str = setting(
-        "none", "TorchRL's logger the metrics rows also go to (metrics.csv is always written): none, csv (TorchRL's "
+        "none",
+        "TorchRL's logger the metrics rows also go to (metrics.csv is always written): none, csv (TorchRL's "
         "CSVLogger, a file per metric under logs/), tensorboard or wandb (pip install 'torchrl_herdt[tensorboard]' / "
-        "'[wandb]'; WANDB_MODE=offline needs no account)", choices=("none", "csv", "tensorboard", "wandb"),
+        "'[wandb]'; WANDB_MODE=offline needs no account)",
+        choices=("none", "csv", "tensorboard", "wandb"),
     )
-    wandb_project: str = setting("torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)")
+    wandb_project: str = setting(
+        "torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)"
+    )
     out_dir: Optional[str] = setting(
         None, "run folder (None: runs/<task>-<algo>-<goal_distribution>-seed<seed>); with --multirun the sweep's folder"
     )
     # Any: hydra parses `true` as a bool and `auto` as a string; validate_config checks the value
     resume: Any = setting(
-        False, "continue the run in out_dir from its checkpoint (true), or continue it if it has one and start it "
-        "otherwise (auto: resubmitting a sweep) {false|true|auto}"
+        False,
+        "continue the run in out_dir from its checkpoint (true), or continue it if it has one and start it "
+        "otherwise (auto: resubmitting a sweep) {false|true|auto}",
     )
     checkpoint_buffer: bool = setting(True, "save the replay buffer with each checkpoint (exact resume)")
     keep_policies: bool = setting(
-        False, "keep each tested cycle's policy weights under policies/ (recipes/retest.py tests them again with more episodes)"
+        False,
+        "keep each tested cycle's policy weights under policies/ (recipes/retest.py tests them again with more episodes)",
     )
     progress: bool = setting(True, "show a progress bar")
     herdt: HERDTConfig = setting(HERDTConfig, "curriculum settings")
@@ -261,7 +296,10 @@ def setting_names() -> list[str]:
 # the defaults stay at 0.0 for 80 cycles). Config's own defaults stay the plain ones because the
 # energy score assumes a goal in metres with a height axis, which a goal env in general has not.
 AUTHORS_SETTINGS: dict[str, Any] = {
-    "replay_priority": "energy", "normalizer_feed": "buffer", "init": "xavier", "clip_placement": "bootstrap",
+    "replay_priority": "energy",
+    "normalizer_feed": "buffer",
+    "init": "xavier",
+    "clip_placement": "bootstrap",
 }
 
 # Per-task presets: the paper's protocol (its cycle counts and the goal distribution its
@@ -271,7 +309,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "FetchReach": {"task": "FetchReach", "cycles": 15, **AUTHORS_SETTINGS},
     "FetchPush": {"task": "FetchPush", "goal_distribution": "interval", "cycles": 80, **AUTHORS_SETTINGS},
     "FetchSlide": {"task": "FetchSlide", "goal_distribution": "interval", "cycles": 100, **AUTHORS_SETTINGS},
-    "FetchPickAndPlace": {"task": "FetchPickAndPlace", "goal_distribution": "interval", "cycles": 100, **AUTHORS_SETTINGS},
+    "FetchPickAndPlace": {
+        "task": "FetchPickAndPlace",
+        "goal_distribution": "interval",
+        "cycles": 100,
+        **AUTHORS_SETTINGS,
+    },
     "demo": {
         "task": "FetchReach",
         "algo": "herdt",
@@ -297,7 +340,10 @@ WORKERS = 8
 _WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
 _WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
 PRESETS.update(
-    {f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles} for task, cycles in _WORKERS_CYCLES.items()}
+    {
+        f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles}
+        for task, cycles in _WORKERS_CYCLES.items()
+    }
 )
 
 
@@ -364,7 +410,10 @@ def register_hydra_configs() -> None:
             "defaults": ["train_schema", {"preset": None}, {"override hydra/job_logging": "none"}, "_self_"],
             "hydra": {
                 "run": {"dir": "${herdt_run_dir:${out_dir},%s}" % default_dir},
-                "sweep": {"dir": "${herdt_run_dir:${out_dir},%s}" % SWEEP_DIR, "subdir": "${herdt_job_dir:${hydra.job.override_dirname}}"},
+                "sweep": {
+                    "dir": "${herdt_run_dir:${out_dir},%s}" % SWEEP_DIR,
+                    "subdir": "${herdt_job_dir:${hydra.job.override_dirname}}",
+                },
                 "job": {"chdir": False, "config": {"override_dirname": {"exclude_keys": list(_RESUMABLE)}}},
                 "output_subdir": None,
             },
@@ -422,7 +471,9 @@ def _check_keys(overrides: Sequence[str]) -> None:
     valid = setting_names()
     unknown = [k for k in keys if k not in valid and k != "herdt"]
     if unknown:
-        hints = [f"{k!r} (did you mean {_either(close)}?)" if (close := closest_settings(k)) else repr(k) for k in unknown]
+        hints = [
+            f"{k!r} (did you mean {_either(close)}?)" if (close := closest_settings(k)) else repr(k) for k in unknown
+        ]
         raise ValueError(f"unknown setting {', '.join(hints)}; python recipes/train.py --help lists every setting.")
     # a --multirun sweeps presets as it sweeps values: preset=FetchReach,FetchPush
     presets = [p for a in overrides if a.startswith("preset=") for p in a.split("=", 1)[1].split(",")]
@@ -470,7 +521,9 @@ def saved_config(saved: dict[str, Any]) -> Config:
 
 def config_from_hydra(composed) -> Config:
     """The validated :class:`Config` of a config hydra composed (the ``hydra`` node dropped)."""
-    composed = OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]) if "hydra" in composed else composed
+    composed = (
+        OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]) if "hydra" in composed else composed
+    )
     config: Config = OmegaConf.to_object(composed)
     validate_config(config)
     return config
@@ -534,7 +587,18 @@ def validate_config(cfg: Config) -> None:
     for name, choices, value in _option_fields(cfg):
         if value not in choices and not (value is None and _default_of(name) is None):
             raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}.")
-    positive = ("cycles", "episodes_per_cycle", "batch_size", "test_rollouts", "test_every", "num_envs", "buffer_size", "hidden_size", "threads", "normalizer_clip")
+    positive = (
+        "cycles",
+        "episodes_per_cycle",
+        "batch_size",
+        "test_rollouts",
+        "test_every",
+        "num_envs",
+        "buffer_size",
+        "hidden_size",
+        "threads",
+        "normalizer_clip",
+    )
     for name in positive:
         if getattr(cfg, name) <= 0:
             raise ValueError(f"{name} must be positive, got {getattr(cfg, name)}.")
@@ -549,9 +613,13 @@ def validate_config(cfg: Config) -> None:
     if not 0.0 <= cfg.polyak < 1.0:
         raise ValueError(f"polyak must lie in [0, 1), got {cfg.polyak}.")
     if cfg.episodes_per_cycle % cfg.num_envs:
-        raise ValueError(f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs}).")
+        raise ValueError(
+            f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs})."
+        )
     if cfg.collection == "async" and cfg.collector != "single":
-        raise ValueError(f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}.")
+        raise ValueError(
+            f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}."
+        )
     if cfg.algo == "herdt" and not envs_in_learner(cfg):
         # the tracks' positions and the critic behind the feedback live in the learner
         where = f"collector={cfg.collector}" if cfg.collector != "single" else f"collection={cfg.collection}"
@@ -565,7 +633,11 @@ def validate_config(cfg: Config) -> None:
                 f"collector={cfg.collector} splits num_envs ({cfg.num_envs}) evenly among collector_workers "
                 f"({cfg.collector_workers}): make num_envs a multiple of it."
             )
-        if cfg.collector == "distributed" and cfg.collector_launcher == "submitit" and importlib.util.find_spec("submitit") is None:
+        if (
+            cfg.collector == "distributed"
+            and cfg.collector_launcher == "submitit"
+            and importlib.util.find_spec("submitit") is None
+        ):
             raise ValueError("collector_launcher=submitit needs the submitit package: pip install -e '.[launchers]'.")
         if cfg.collector == "ray" and importlib.util.find_spec("ray") is None:
             raise ValueError("collector=ray needs the ray package: pip install -e '.[ray]'.")
@@ -588,13 +660,27 @@ def envs_in_learner(cfg: Config) -> bool:
     nodes build and step their own)."""
     return cfg.collector == "single" and cfg.collection == "sync"
 
+
 # Settings that may change between a run and its resumption without changing its results.
 _RESUMABLE = (
-    "resume", "progress", "cycles", "out_dir", "logger", "wandb_project", "device", "threads", "compile", "compile_backend",
+    "resume",
+    "progress",
+    "cycles",
+    "out_dir",
+    "logger",
+    "wandb_project",
+    "device",
+    "threads",
+    "compile",
+    "compile_backend",
     # where the test episodes are played, not what they measure; which cycles' weights are kept for a retest
-    "evaluation", "keep_policies",
+    "evaluation",
+    "keep_policies",
     # where the distributed or Ray collector's workers run, not what they play
-    "collector_launcher", "collector_slurm_partition", "collector_slurm_timeout_min", "collector_ray_address",
+    "collector_launcher",
+    "collector_slurm_partition",
+    "collector_slurm_timeout_min",
+    "collector_ray_address",
 )
 
 

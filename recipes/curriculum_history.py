@@ -6,6 +6,7 @@ tracks' starts and targets). Publishing a run (``recipes/sweep.py --publish``) k
 one small ``curriculum.npz``, so the Fig. 3 analogue and its table redraw from the committed data
 (``benchmarks/figures.py``). :func:`read_curriculum` reads either form.
 """
+
 from __future__ import annotations
 
 import math
@@ -81,7 +82,9 @@ class CurriculumHistory:
             cells = [_mean_or_dash(a[on_curriculum], d) for a, d in ((self.q, 2), (self.factor, 2), (to_target, 1))]
             share = on_curriculum.sum() / max(here.sum(), 1)
             cycles = f"{first}-{last}" if last > first else f"{first}"
-            lines.append(f"| {cycles} | {int(here.sum())} | {share:.2f} | {handed} of {len(self.starts)} | {' | '.join(cells)} |")
+            lines.append(
+                f"| {cycles} | {int(here.sum())} | {share:.2f} | {handed} of {len(self.starts)} | {' | '.join(cells)} |"
+            )
         return "\n".join(lines) + "\n"
 
 
@@ -95,7 +98,9 @@ def _unrecorded_points(run_dir: Path):
     (2026-12-18): as their goals, which they were unless the run anchored its goals to the
     episodes (then they are unknown: NaN, and the table says "-")."""
     config = run_dir / "config.yaml"
-    anchored = config.is_file() and saved_config(OmegaConf.to_container(OmegaConf.load(config))).herdt.anchor == "episode"
+    anchored = (
+        config.is_file() and saved_config(OmegaConf.to_container(OmegaConf.load(config))).herdt.anchor == "episode"
+    )
     return (lambda goal: np.full_like(goal, np.nan)) if anchored else (lambda goal: goal)
 
 
@@ -129,5 +134,10 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
         for rows in per_cycle:
             rows.setdefault("point", torch.from_numpy(unrecorded(rows["goal"].numpy())))
     cycle = [np.full(len(rows["track"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
-    column = {key: torch.cat([rows[key] for rows in per_cycle]).numpy() for key in ("track", "goal", "point", "q", "factor", "handover")}
-    return CurriculumHistory(cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy())
+    column = {
+        key: torch.cat([rows[key] for rows in per_cycle]).numpy()
+        for key in ("track", "goal", "point", "q", "factor", "handover")
+    }
+    return CurriculumHistory(
+        cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy()
+    )

@@ -13,6 +13,7 @@ Usage::
 
     python recipes/inspect_policy.py benchmarks/runs/push-standard/FetchPush-her-seed0 --episodes 20 --seed 123
 """
+
 from __future__ import annotations
 
 import argparse

@@ -1,5 +1,6 @@
 """Ctrl-C in a training run: held back while a cycle's files are written, and answered with
 the command that resumes the run from its last checkpoint."""
+
 from __future__ import annotations
 
 import contextlib
@@ -55,4 +56,3 @@ def report_interrupt(cfg: Config, argv: list[str]) -> None:
         f"Resume with:\n  python recipes/train.py {' '.join(args)}",
         file=sys.stderr,
     )
-

@@ -8,6 +8,7 @@ analogue (mean line and inter-quartile band over seeds).
 ``python recipes/sweep.py --root ROOT [ROOT ...] --paper-table --out DIR`` writes it;
 ``python benchmarks/figures.py paper_table`` draws it from the committed runs.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,8 +21,16 @@ from recipes import plots, seed_statistics
 from recipes.config import Config, HERDTConfig
 from recipes.run_folder import RETEST_COLUMN, read_metrics
 from recipes.run_index import (
-    METRIC_LABELS, PAPER_CYCLES, algo_name, as_roots, check_levels, out_folder, panel_name, protocol_name,
-    run_settings, select_runs,
+    METRIC_LABELS,
+    PAPER_CYCLES,
+    algo_name,
+    as_roots,
+    check_levels,
+    out_folder,
+    panel_name,
+    protocol_name,
+    run_settings,
+    select_runs,
 )
 
 #: The test-success levels the paper table reports, and those its verdict reads a claim at: the
@@ -34,8 +43,10 @@ VERDICT_LEVELS = (0.9, 0.5)
 #: ``None``: the paper gives none to test).
 PAPER_ABLATIONS = {
     "feedback": {None: (1, "Fig. 8: the feedback speeds learning up")},
-    "n_recursive": {"FetchPush": (0, "Fig. 7: n does not significantly affect FetchPush"),
-                    None: (None, "Fig. 7: n = 1 dwindles late, larger n start lower")},
+    "n_recursive": {
+        "FetchPush": (0, "Fig. 7: n does not significantly affect FetchPush"),
+        None: (None, "Fig. 7: n = 1 dwindles late, larger n start lower"),
+    },
 }
 
 
@@ -133,7 +144,9 @@ def paper_table(
     levels = check_levels(levels)
     verdict_levels = tuple(float(level) for level in verdict_levels)
     if not verdict_levels or set(verdict_levels) - set(levels):
-        raise ValueError(f"verdict_levels must be some of the table's levels {list(levels)}; got {list(verdict_levels)}.")
+        raise ValueError(
+            f"verdict_levels must be some of the table's levels {list(levels)}; got {list(verdict_levels)}."
+        )
     if final_cycles < 1:
         raise ValueError(f"final_cycles must be at least 1; got {final_cycles}.")
     roots = as_roots(root)
@@ -141,23 +154,45 @@ def paper_table(
     panels = _paper_arms(roots, arms, success)
     out.mkdir(parents=True, exist_ok=True)
     # the Fig. 6 analogue: HER and HERDT (the recipe's defaults) of each panel
-    curves = {panel: {arm.name: arm.success for arm in panel_arms.values() if algo_name(arm.settings) in ("her", "herdt")}
-              for panel, panel_arms in panels.items()}
+    curves = {
+        panel: {arm.name: arm.success for arm in panel_arms.values() if algo_name(arm.settings) in ("her", "herdt")}
+        for panel, panel_arms in panels.items()
+    }
     steps = {panel: {arm.name: arm.env_steps[0] for arm in panel_arms.values()} for panel, panel_arms in panels.items()}
     curves = {panel: drawn for panel, drawn in curves.items() if drawn}
     if curves:
-        plots.plot_success_bands(curves, out / f"{name}.png", steps=steps,
-                                 title=f"Fig. 6 analogue: mean test success over seeds (line), inter-quartile range (band); {success}")
+        plots.plot_success_bands(
+            curves,
+            out / f"{name}.png",
+            steps=steps,
+            title=f"Fig. 6 analogue: mean test success over seeds (line), inter-quartile range (band); {success}",
+        )
     interval = f"{100 * seed_statistics.CONFIDENCE:g}%"
-    lines = ["# The paper's table: HER vs HERDT per task, over seeds", "", *notes, *([""] if notes else []),
-             (f"Test success from `{success}`: the retest's on the cycles a run retested (recipes/retest.py), the "
-              "training's test on the others and in the runs without retests." if success == RETEST_COLUMN
-              else f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."),
-             f"Intervals: {interval}, percentile bootstrap over {reps} replicates (seed {seed}), each arm's seeds "
-             "resampled on their own.", ""]
+    lines = [
+        "# The paper's table: HER vs HERDT per task, over seeds",
+        "",
+        *notes,
+        *([""] if notes else []),
+        (
+            f"Test success from `{success}`: the retest's on the cycles a run retested (recipes/retest.py), the "
+            "training's test on the others and in the runs without retests."
+            if success == RETEST_COLUMN
+            else f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."
+        ),
+        f"Intervals: {interval}, percentile bootstrap over {reps} replicates (seed {seed}), each arm's seeds "
+        "resampled on their own.",
+        "",
+    ]
     for panel, panel_arms in panels.items():
-        lines += _paper_panel(panel, panel_arms, levels=levels, verdict_levels=verdict_levels, final_cycles=final_cycles,
-                              reps=reps, seed=seed)
+        lines += _paper_panel(
+            panel,
+            panel_arms,
+            levels=levels,
+            verdict_levels=verdict_levels,
+            final_cycles=final_cycles,
+            reps=reps,
+            seed=seed,
+        )
     lines += _paper_table_legend(final_cycles, interval, verdict_levels)
     table = "\n".join(lines) + "\n"
     (out / f"{name}.md").write_text(table)
@@ -179,7 +214,9 @@ def _paper_arms(roots: list[Path], arms: Sequence[str] | None, success: str) -> 
             if column != RETEST_COLUMN:
                 raise ValueError(f"{run['out_dir']} logs no {column!r}; its metrics.csv has {sorted(rows[0])}.")
             column = "success_rate"  # a run without retests: its training's tests
-        arm = panels.setdefault(panel_name(run["task"], settings), {}).setdefault(arm_name, _PaperArm(arm_name, settings))
+        arm = panels.setdefault(panel_name(run["task"], settings), {}).setdefault(
+            arm_name, _PaperArm(arm_name, settings)
+        )
         arm.seeds.append(run["seed"])
         arm.cycles.append(np.array([r["cycle"] for r in rows]))
         arm.success.append(np.array([r[column] for r in rows]))
@@ -190,7 +227,10 @@ def _paper_arms(roots: list[Path], arms: Sequence[str] | None, success: str) -> 
         unknown = set(arms) - {name for panel_arms in panels.values() for name in panel_arms}
         if unknown:
             raise ValueError(f"{', '.join(map(str, roots))} has no runs of the arms {sorted(unknown)}.")
-        panels = {panel: {name: panel_arms[name] for name in arms if name in panel_arms} for panel, panel_arms in panels.items()}
+        panels = {
+            panel: {name: panel_arms[name] for name in arms if name in panel_arms}
+            for panel, panel_arms in panels.items()
+        }
     # the paper's order of the tasks (Sect. 4), then the others
     order = {task: i for i, task in enumerate(PAPER_CYCLES)}
 
@@ -222,7 +262,9 @@ def _paper_claims(panel_arms: dict[str, _PaperArm]) -> list[tuple[_PaperArm, _Pa
                 continue
             known = _in_paper(s)
             herdt_cycles, her_cycles = PAPER_CYCLES.get(s.task, (None, None))
-            paper = f"HER {her_cycles} / HERDT {herdt_cycles} cycles = {her_cycles / herdt_cycles:.2f}" if known else "-"
+            paper = (
+                f"HER {her_cycles} / HERDT {herdt_cycles} cycles = {her_cycles / herdt_cycles:.2f}" if known else "-"
+            )
             claims.append((her, arm, "HER / HERDT", paper, 1 if known else None))
             continue
         herdt = by_algo.get(("herdt", protocol))
@@ -237,15 +279,18 @@ def _paper_claims(panel_arms: dict[str, _PaperArm]) -> list[tuple[_PaperArm, _Pa
     return claims
 
 
-def _paper_panel(panel: str, panel_arms: dict[str, _PaperArm], *, levels, verdict_levels, final_cycles: int, reps: int,
-                 seed: int) -> list[str]:
+def _paper_panel(
+    panel: str, panel_arms: dict[str, _PaperArm], *, levels, verdict_levels, final_cycles: int, reps: int, seed: int
+) -> list[str]:
     """The paper table's section of one panel: the arms, the claims, the IQM over cycles."""
     cycles = len(next(iter(panel_arms.values())).success[0])
     final_cycles = min(final_cycles, cycles)
     lines = [f"## {panel}", "", f"Every run cut to {cycles} cycles (the panel's shortest run).", ""]
-    header = (["variant", "seeds", "test episodes", f"final success, last {final_cycles} cycles (median [IQR])"]
-              + [f"{what} to {level:g} (median [IQR])" for what in ("cycles", "env steps") for level in levels]
-              + ["paper: cycles to converge"])
+    header = (
+        ["variant", "seeds", "test episodes", f"final success, last {final_cycles} cycles (median [IQR])"]
+        + [f"{what} to {level:g} (median [IQR])" for what in ("cycles", "env steps") for level in levels]
+        + ["paper: cycles to converge"]
+    )
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     paper_index = {"her": 1, "herdt": 0}  # in PAPER_CYCLES' (HERDT, HER)
     for arm in panel_arms.values():
@@ -256,13 +301,20 @@ def _paper_panel(panel: str, panel_arms: dict[str, _PaperArm], *, levels, verdic
         rollouts = " / ".join(str(n) for n in sorted(arm.test_rollouts))
         tests = f"{rollouts}; retests on {arm.retested} of {len(arm.seeds)}" if arm.retested else rollouts
         which = paper_index.get(algo_name(arm.settings))
-        paper_cell = str(PAPER_CYCLES[arm.settings.task][which]) if _in_paper(arm.settings) and which is not None else "-"
-        lines.append(f"| {arm.name} | {len(arm.seeds)} ({_seed_list(arm.seeds)}) | {tests} | {final_cell} | "
-                     f"{' | '.join(cells)} | {paper_cell} |")
+        paper_cell = (
+            str(PAPER_CYCLES[arm.settings.task][which]) if _in_paper(arm.settings) and which is not None else "-"
+        )
+        lines.append(
+            f"| {arm.name} | {len(arm.seeds)} ({_seed_list(arm.seeds)}) | {tests} | {final_cell} | "
+            f"{' | '.join(cells)} | {paper_cell} |"
+        )
     claims = _paper_claims(panel_arms)
     if claims:
-        header = (["A / B", "seeds (A / B)"] + [f"env steps to {level:g}, A / B [CI]" for level in levels]
-                  + ["paper", "P(B > A), final success [CI]", "verdict"])
+        header = (
+            ["A / B", "seeds (A / B)"]
+            + [f"env steps to {level:g}, A / B [CI]" for level in levels]
+            + ["paper", "P(B > A), final success [CI]", "verdict"]
+        )
         lines += ["", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for a, b, what, paper_cell, direction in claims:
             ratios = {}
@@ -270,16 +322,26 @@ def _paper_panel(panel: str, panel_arms: dict[str, _PaperArm], *, levels, verdic
                 _, a_steps, a_censored = a.to_level(level)
                 _, b_steps, b_censored = b.to_level(level)
                 ratios[level] = seed_statistics.ratio_of_medians(
-                    a_steps, b_steps, numerator_censored=a_censored, denominator_censored=b_censored, reps=reps, seed=seed)
+                    a_steps,
+                    b_steps,
+                    numerator_censored=a_censored,
+                    denominator_censored=b_censored,
+                    reps=reps,
+                    seed=seed,
+                )
             a_final, b_final = a.final(final_cycles), b.final(final_cycles)
             if np.isnan(a_final).any() or np.isnan(b_final).any():
                 improvement = "-"
             else:
-                p, low, high = seed_statistics.probability_of_improvement(b_final[:, None], a_final[:, None], reps=reps, seed=seed)
+                p, low, high = seed_statistics.probability_of_improvement(
+                    b_final[:, None], a_final[:, None], reps=reps, seed=seed
+                )
                 improvement = f"{p:.2f} [{low:.2f}, {high:.2f}]"
-            lines.append(f"| {what} | {len(a.seeds)} / {len(b.seeds)} | "
-                         f"{' | '.join(ratios[level].format() for level in levels)} | {paper_cell} | {improvement} | "
-                         f"{_claim_verdict(ratios, verdict_levels, direction)} |")
+            lines.append(
+                f"| {what} | {len(a.seeds)} / {len(b.seeds)} | "
+                f"{' | '.join(ratios[level].format() for level in levels)} | {paper_cell} | {improvement} | "
+                f"{_claim_verdict(ratios, verdict_levels, direction)} |"
+            )
     lines += ["", *_iqm_rows(panel_arms, cycles, final_cycles, reps=reps, seed=seed), ""]
     return lines
 
@@ -299,8 +361,11 @@ def _iqm_rows(panel_arms: dict[str, _PaperArm], cycles: int, final_cycles: int, 
     the last ``final_cycles``, with stratified-bootstrap intervals."""
     edges = np.linspace(0, cycles, 5).round().astype(int)
     blocks = [(lo, hi) for lo, hi in zip(edges[:-1], edges[1:]) if hi > lo] + [(cycles - final_cycles, cycles)]
-    header = (["variant, IQM of test success [CI]"] + [f"cycles {lo + 1}-{hi}" for lo, hi in blocks[:-1]]
-              + [f"last {final_cycles} cycles"])
+    header = (
+        ["variant, IQM of test success [CI]"]
+        + [f"cycles {lo + 1}-{hi}" for lo, hi in blocks[:-1]]
+        + [f"last {final_cycles} cycles"]
+    )
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for arm in panel_arms.values():
         success = np.stack(arm.success)
@@ -365,5 +430,3 @@ def _paper_table_legend(final_cycles: int, interval: str, verdict_levels: Sequen
         "- *IQM*: the interquartile mean over seeds of each seed's mean test success in the block of cycles, with its "
         "stratified-bootstrap interval (rliable); with fewer than 4 seeds it is the mean.",
     ]
-
-

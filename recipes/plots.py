@@ -1,5 +1,6 @@
 """Figures of the recipes: training curves, the curriculum (Fig. 3), GE convergence (Fig. 4),
 success bands over seeds (Figs. 6-8)."""
+
 from __future__ import annotations
 
 import math
@@ -79,11 +80,27 @@ def _curriculum_projection(ax, history, pair: tuple[int, int]):
     ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
     ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
     cur = ~handover
-    sc = ax.scatter(points[cur, 0], points[cur, 1], c=cycles[cur], cmap="coolwarm_r", s=8, alpha=0.8,
-                    vmin=1, vmax=max(history.cycles, 2), label="curriculum goals")
+    sc = ax.scatter(
+        points[cur, 0],
+        points[cur, 1],
+        c=cycles[cur],
+        cmap="coolwarm_r",
+        s=8,
+        alpha=0.8,
+        vmin=1,
+        vmax=max(history.cycles, 2),
+        label="curriculum goals",
+    )
     if handover.any():
-        ax.scatter(points[handover, 0], points[handover, 1], facecolors="none", edgecolors="0.4", s=14,
-                   linewidths=0.6, label="env goals (after hand-over)")
+        ax.scatter(
+            points[handover, 0],
+            points[handover, 1],
+            facecolors="none",
+            edgecolors="0.4",
+            s=14,
+            linewidths=0.6,
+            label="env goals (after hand-over)",
+        )
     names = "xyz"
     ax.set_xlabel(f"{names[pair[0]]} (m)")
     ax.set_ylabel(f"{names[pair[1]]} (m)")
@@ -144,12 +161,21 @@ def warmup_convergence_figure(history, *, reached=None, stopped_at=None, track: 
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     many = len(rows) > 1
     for i, k in enumerate(rows):
-        ax.plot(x, history[k], color="tab:blue", marker="o", markersize=4 if many else 5,
-                alpha=0.3 if many else 1.0, label="a track" if i == 0 and many else None)
+        ax.plot(
+            x,
+            history[k],
+            color="tab:blue",
+            marker="o",
+            markersize=4 if many else 5,
+            alpha=0.3 if many else 1.0,
+            label="a track" if i == 0 and many else None,
+        )
     if many:
         ax.plot(x, np.nanmean(history, 0), color="tab:blue", lw=2, marker="o", markersize=5, label="mean over tracks")
     if stopped_at is not None:
-        stops = [(int(stopped_at[k]), history[k, int(stopped_at[k])]) for k in rows if 0 <= stopped_at[k] <= generations]
+        stops = [
+            (int(stopped_at[k]), history[k, int(stopped_at[k])]) for k in rows if 0 <= stopped_at[k] <= generations
+        ]
         if stops:
             ax.scatter(*zip(*stops), marker="*", s=110, color="tab:red", zorder=3, label="track stopped (early stop)")
     if ax.get_legend_handles_labels()[0]:
@@ -168,7 +194,9 @@ def warmup_convergence_figure(history, *, reached=None, stopped_at=None, track: 
         ax.set_ylim(float(finite[0]) - pad, float(finite[0]) + pad)
     ax.grid(alpha=0.3)
     what = "best fitness per track" if track is None else f"best fitness of track {track}"
-    ax.set_title(textwrap.fill(f"Warm-up: {what}; {_warmup_outcome(history, rows, reached, stopped_at)}", 64), fontsize=9)
+    ax.set_title(
+        textwrap.fill(f"Warm-up: {what}; {_warmup_outcome(history, rows, reached, stopped_at)}", 64), fontsize=9
+    )
     fig.tight_layout()
     return fig
 
@@ -190,14 +218,23 @@ def _warmup_outcome(history: np.ndarray, rows: list[int], reached, stopped_at) -
     else:
         at = stopped_at[rows]
         stopped = at[at >= 0]
-        span = f"generation {stopped.min()}" if stopped.size and stopped.min() == stopped.max() else (
-            f"generations {stopped.min()}-{stopped.max()}" if stopped.size else "")
+        span = (
+            f"generation {stopped.min()}"
+            if stopped.size and stopped.min() == stopped.max()
+            else (f"generations {stopped.min()}-{stopped.max()}" if stopped.size else "")
+        )
         if stopped.size == n:
             stops = f"{tracks} stopped at {span}" if n > 1 else f"stopped at {span}"
         elif stopped.size:
-            stops = f"{stopped.size} of {tracks} stopped at {span}, {n - stopped.size} ran all {generations} generations"
+            stops = (
+                f"{stopped.size} of {tracks} stopped at {span}, {n - stopped.size} ran all {generations} generations"
+            )
         else:
-            stops = f"no track stopped early, all ran {generations} generations" if n > 1 else f"ran all {generations} generations"
+            stops = (
+                f"no track stopped early, all ran {generations} generations"
+                if n > 1
+                else f"ran all {generations} generations"
+            )
     if reached is None:
         return stops
     if len(reached) != len(history):  # a goal-conditioned tree: one row, scored on every pair

@@ -27,6 +27,7 @@ Usage::
     python recipes/render.py benchmarks/runs/push/FetchPush-her-seed0
     python recipes/render.py RUN_DIR --cycle 40 --episodes 2 --every 2 --size 240 --zoom 1.6 --out push.gif
 """
+
 from __future__ import annotations
 
 import argparse
@@ -103,7 +104,9 @@ def load_policy(run_dir: Path, cycle: int | None) -> tuple[Config, dict, int]:
         raise RenderError(f"{run_dir} is not a run folder: it has no {CONFIG_FILE}.")
     cfg = read_config(run_dir)
     kept = sorted(kept_cycles(run_dir))
-    kept_note = f"it keeps cycles {_ranges(kept)}" if kept else "it keeps none: train or resume it with keep_policies=true"
+    kept_note = (
+        f"it keeps cycles {_ranges(kept)}" if kept else "it keeps none: train or resume it with keep_policies=true"
+    )
     if cycle is not None:
         if cycle not in kept:
             raise RenderError(f"{run_dir} keeps no policy of cycle {cycle} ({kept_note}).")
@@ -140,7 +143,10 @@ def find_gl_backend() -> str | None:
         if library is not None and ctypes.util.find_library(library) is None:
             continue
         probe = subprocess.run(
-            [sys.executable, "-c", _GL_PROBE], env={**os.environ, "MUJOCO_GL": backend}, capture_output=True, timeout=120
+            [sys.executable, "-c", _GL_PROBE],
+            env={**os.environ, "MUJOCO_GL": backend},
+            capture_output=True,
+            timeout=120,
         )
         if probe.returncode == 0:
             return backend
@@ -164,7 +170,9 @@ class GymScene:
         spec = env.gym_env.spec
         modes = env.gym_env.metadata.get("render_modes", [])
         if spec is None or "rgb_array" not in modes:
-            raise RenderError(f"{spec.id if spec else type(env.gym_env.unwrapped).__name__} cannot be rendered: it has no rgb_array mode.")
+            raise RenderError(
+                f"{spec.id if spec else type(env.gym_env.unwrapped).__name__} cannot be rendered: it has no rgb_array mode."
+            )
         self.size = size
         try:
             twin = gymnasium.make(spec, render_mode="rgb_array", width=size, height=size)
@@ -177,7 +185,9 @@ class GymScene:
             twin.close()
             raise
         self._gym = twin
-        self.env = GymGoalEnv(twin, success_key=env.success_key, success_threshold=env.success_threshold, device=env.device)
+        self.env = GymGoalEnv(
+            twin, success_key=env.success_key, success_threshold=env.success_threshold, device=env.device
+        )
 
     @staticmethod
     def _set_up_camera(twin, env_id: str, zoom: float) -> None:
@@ -274,8 +284,13 @@ class PointScene:
             # the success ball as a sphere's wireframe
             u, v = np.mgrid[0 : 2 * np.pi : 16j, 0 : np.pi : 8j]
             r = env.threshold
-            ax.plot_wireframe(goal[0] + r * np.cos(u) * np.sin(v), goal[1] + r * np.sin(u) * np.sin(v),
-                              goal[2] + r * np.cos(v), color="tab:green", linewidth=0.5)
+            ax.plot_wireframe(
+                goal[0] + r * np.cos(u) * np.sin(v),
+                goal[1] + r * np.sin(u) * np.sin(v),
+                goal[2] + r * np.cos(v),
+                color="tab:green",
+                linewidth=0.5,
+            )
         else:
             ax.set_aspect("equal")
             from matplotlib.patches import Circle
@@ -414,8 +429,14 @@ def render_policy(
         >>> rendering.path.name
         'render-cycle-00050.gif'
     """
-    for name, value in (("episodes", episodes), ("steps", steps), ("every", every), ("size", size),
-                        ("zoom", zoom), ("fps", fps)):
+    for name, value in (
+        ("episodes", episodes),
+        ("steps", steps),
+        ("every", every),
+        ("size", size),
+        ("zoom", zoom),
+        ("fps", fps),
+    ):
         if value is not None and not value > 0:
             raise ValueError(f"{name} must be positive, got {value}.")
     if hold < 0:
@@ -472,10 +493,14 @@ def play_episode(scene, actor, steps: int) -> tuple[list[np.ndarray], bool]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run", type=Path, help="a run folder of recipes/train.py")
-    parser.add_argument("--cycle", type=int, help="play the policy kept after this cycle (default: the last checkpoint's actor)")
+    parser.add_argument(
+        "--cycle", type=int, help="play the policy kept after this cycle (default: the last checkpoint's actor)"
+    )
     parser.add_argument("--episodes", type=int, default=3, help="episodes (default 3)")
     parser.add_argument("--steps", type=int, help="steps per episode (default: the task's episode length)")
-    parser.add_argument("--every", type=int, default=1, help="keep every k-th frame and each episode's last (default 1)")
+    parser.add_argument(
+        "--every", type=int, default=1, help="keep every k-th frame and each episode's last (default 1)"
+    )
     parser.add_argument("--size", type=int, default=240, help="frame width and height in pixels (default 240)")
     parser.add_argument("--zoom", type=float, default=1.0, help="MuJoCo camera distance divided by this (default 1)")
     parser.add_argument("--fps", type=float, help="frames per second (default: real time)")
@@ -485,15 +510,26 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     try:
         rendering = render_policy(
-            args.run, cycle=args.cycle, episodes=args.episodes, steps=args.steps, every=args.every, size=args.size,
-            zoom=args.zoom, fps=args.fps, hold=args.hold, seed=args.seed, out=args.out,
+            args.run,
+            cycle=args.cycle,
+            episodes=args.episodes,
+            steps=args.steps,
+            every=args.every,
+            size=args.size,
+            zoom=args.zoom,
+            fps=args.fps,
+            hold=args.hold,
+            seed=args.seed,
+            out=args.out,
         )
     except (RenderError, ValueError) as err:
         print(f"render.py: {err}", file=sys.stderr)
         raise SystemExit(2) from None
     wins = sum(rendering.successes)
-    print(f"{rendering.path}: cycle {rendering.cycle}, {len(rendering.successes)} episodes ({wins} succeeded), "
-          f"{rendering.frames} frames")
+    print(
+        f"{rendering.path}: cycle {rendering.cycle}, {len(rendering.successes)} episodes ({wins} succeeded), "
+        f"{rendering.frames} frames"
+    )
 
 
 if __name__ == "__main__":

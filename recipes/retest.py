@@ -23,6 +23,7 @@ test elsewhere)::
     python recipes/retest.py benchmarks/runs/push/FetchPush-her-seed0 --rollouts 100
     python recipes/sweep.py --root benchmarks/runs/push --success success_rate_retest
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,12 +42,18 @@ from torchrl_herdt.envs.tasks import get_task  # noqa: E402
 from torchrl_herdt.evaluation import success_rate  # noqa: E402
 
 
-def cycles_to_retest(metrics: list[dict], kept: set[int], done: dict[int, dict], *, level: float, rollouts: int) -> list[int]:
+def cycles_to_retest(
+    metrics: list[dict], kept: set[int], done: dict[int, dict], *, level: float, rollouts: int
+) -> list[int]:
     """The kept cycles whose training test reached ``level`` and that ``done`` does not hold
     at ``rollouts`` episodes or more."""
-    return [int(row["cycle"]) for row in metrics
-            if row["success_rate"] >= level and int(row["cycle"]) in kept
-            and done.get(int(row["cycle"]), {}).get("rollouts", 0) < rollouts]
+    return [
+        int(row["cycle"])
+        for row in metrics
+        if row["success_rate"] >= level
+        and int(row["cycle"]) in kept
+        and done.get(int(row["cycle"]), {}).get("rollouts", 0) < rollouts
+    ]
 
 
 def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: int = 1) -> dict[int, dict]:
@@ -90,8 +97,13 @@ def retest(out_dir: Path, *, rollouts: int = 100, level: float = 0.7, threads: i
         actor.load_state_dict(kept_policy["weights"])
         seed = episode_seed(cfg, cycle - 1, RETEST_STREAM)
         rate = success_rate(env, actor, rollouts, task.episode_length, seed=seed)
-        rows[cycle] = {"cycle": cycle, "env_steps": kept_policy["env_steps"], "rollouts": rollouts,
-                       "success_rate": round(rate, 4), "seed": seed}
+        rows[cycle] = {
+            "cycle": cycle,
+            "env_steps": kept_policy["env_steps"],
+            "rollouts": rollouts,
+            "success_rate": round(rate, 4),
+            "seed": seed,
+        }
         write_retest(out_dir, rows)
         print(f"cycle {cycle}: {rate:.2f} on {rollouts} episodes")
     env.close()
@@ -102,8 +114,13 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", type=Path, nargs="+", help="run folders trained with keep_policies=true")
     parser.add_argument("--rollouts", type=int, default=100, help="test episodes per retested cycle (default 100)")
-    parser.add_argument("--from", dest="level", type=float, default=0.7,
-                        help="retest the cycles whose training test reached this success (default 0.7)")
+    parser.add_argument(
+        "--from",
+        dest="level",
+        type=float,
+        default=0.7,
+        help="retest the cycles whose training test reached this success (default 0.7)",
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     args = parser.parse_args(argv)
     for run in args.runs:

@@ -14,6 +14,7 @@ A run folder (``out_dir``) holds:
 ``recipes/train.py`` writes it; ``retest.py``, ``sweep.py``, ``inspect_policy.py`` and
 ``analyse_replay.py`` read it through this module, so none of them imports another script.
 """
+
 from __future__ import annotations
 
 import csv
@@ -62,7 +63,9 @@ def repository_relative(path: Path) -> str:
     for root in (path, *path.parents):
         if (root / ".git").exists():
             return path.relative_to(root).as_posix()
-    raise ValueError(f"{path} lies in no git repository: publish runs made inside the repository (out_dir=benchmarks/runs/...).")
+    raise ValueError(
+        f"{path} lies in no git repository: publish runs made inside the repository (out_dir=benchmarks/runs/...)."
+    )
 
 
 def relative_config_yaml(out_dir: Path) -> str:
@@ -132,10 +135,16 @@ def read_retest(out_dir: Path) -> dict[int, dict]:
         return {}
     with open(path) as f:
         # files written before the seed column: their episodes are not known (None)
-        return {int(row["cycle"]): {"cycle": int(row["cycle"]), "env_steps": int(row["env_steps"]),
-                                    "rollouts": int(row["rollouts"]), "success_rate": float(row["success_rate"]),
-                                    "seed": int(row["seed"]) if row.get("seed") not in (None, "") else None}
-                for row in csv.DictReader(f)}
+        return {
+            int(row["cycle"]): {
+                "cycle": int(row["cycle"]),
+                "env_steps": int(row["env_steps"]),
+                "rollouts": int(row["rollouts"]),
+                "success_rate": float(row["success_rate"]),
+                "seed": int(row["seed"]) if row.get("seed") not in (None, "") else None,
+            }
+            for row in csv.DictReader(f)
+        }
 
 
 def write_retest(out_dir: Path, rows: dict[int, dict]) -> None:
@@ -163,7 +172,9 @@ def open_run(cfg: Config) -> tuple[Path, dict | None]:
     has_checkpoint = path.exists()
     resuming = cfg.resume is True or (cfg.resume == "auto" and has_checkpoint)
     if not resuming and has_checkpoint:
-        raise FileExistsError(f"{out_dir} already holds a run; pass resume=true to continue it or pick another out_dir.")
+        raise FileExistsError(
+            f"{out_dir} already holds a run; pass resume=true to continue it or pick another out_dir."
+        )
     ckpt = load_checkpoint(path) if resuming else None
     if ckpt is not None:
         if not isinstance(ckpt.get("config"), dict):
@@ -216,7 +227,9 @@ def saved_transitions(run_dir: Path):
 
     td = TensorDict.load_memmap(dumps[-1] / "storage")
     if written > td.shape[0]:
-        raise ValueError(f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone.")
+        raise ValueError(
+            f"{run_dir}: the buffer wrapped ({written} > {td.shape[0]} transitions); early cycles are gone."
+        )
     return td[:written]
 
 
@@ -234,11 +247,18 @@ def save_curriculum_goals(out_dir: Path, cycle: int, goals) -> None:
 def save_warmup(out_dir: Path, summary: dict, grid, trees, starts, targets, result) -> None:
     (out_dir / "warmup_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     torch.save(
-        {"starts": starts, "targets": targets, "grid_low": grid.low, "grid_cell_size": grid.cell_size, "grid_cells": grid.cells,
-         "grid_rounding": grid.rounding,
-         "history": result.history, "reached": result.reached,
-         # the generation each track's evolution stopped at (the goal-conditioned tree: none)
-         "stopped_at": getattr(result, "stopped_at", None)},
+        {
+            "starts": starts,
+            "targets": targets,
+            "grid_low": grid.low,
+            "grid_cell_size": grid.cell_size,
+            "grid_cells": grid.cells,
+            "grid_rounding": grid.rounding,
+            "history": result.history,
+            "reached": result.reached,
+            # the generation each track's evolution stopped at (the goal-conditioned tree: none)
+            "stopped_at": getattr(result, "stopped_at", None),
+        },
         out_dir / "warmup.pt",
     )
     trees.save(out_dir / "trees.pt")
@@ -253,7 +273,9 @@ def load_warmup(out_dir: Path):
     try:
         trees = DecisionTree.load(out_dir / "trees.pt")
     except (OSError, ValueError) as err:
-        raise CheckpointError(f"the run's evolved trees cannot be read ({err}); restore trees.pt or start a new run.") from err
+        raise CheckpointError(
+            f"the run's evolved trees cannot be read ({err}); restore trees.pt or start a new run."
+        ) from err
     saved = load_checkpoint(out_dir / "warmup.pt")  # a clear CheckpointError if it is missing or corrupt
     grid = GoalGrid(saved["grid_low"], saved["grid_cell_size"], saved["grid_cells"], rounding=saved["grid_rounding"])
     return grid, trees, saved["starts"], saved["targets"]
@@ -267,7 +289,9 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
         return
     curriculum = read_curriculum(out_dir)
     if curriculum is not None:
-        plots.plot_curriculum(curriculum, out_dir / "curriculum.png", title=f"{cfg.task} curriculum goals, seed {cfg.seed}")
+        plots.plot_curriculum(
+            curriculum, out_dir / "curriculum.png", title=f"{cfg.task} curriculum goals, seed {cfg.seed}"
+        )
     grid, trees = load_warmup(out_dir)[:2]
     cells = f"thresholds count {grid.describe_cells()}"
     if cfg.herdt.tree == "goal_conditioned":  # one tree for every track, over relative cells

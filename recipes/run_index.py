@@ -7,6 +7,7 @@ its seed; :func:`run_name` joins them into the folder its data is committed unde
 :func:`discover_runs` labels the runs of a root the way a figure compares them.
 :mod:`recipes.sweep` and :mod:`recipes.paper_table` read runs through this module.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -109,8 +110,17 @@ def run_name(settings) -> str:
 # label's "<algo>-<protocol>" stem or the panel name already says, and test_every: it sets which
 # cycles are tested, not what is learned (the test episodes draw nothing from the training's
 # random streams), so two seeds tested every 2nd and every 5th cycle are one arm's seeds
-_NOT_IN_LABELS = {"seed", "task", "algo", "goal_distribution", "num_envs", "replay_priority", "test_every", "normalizer_clip",
-                  *(key for key, _ in _LEVER_WORDS)}
+_NOT_IN_LABELS = {
+    "seed",
+    "task",
+    "algo",
+    "goal_distribution",
+    "num_envs",
+    "replay_priority",
+    "test_every",
+    "normalizer_clip",
+    *(key for key, _ in _LEVER_WORDS),
+}
 
 
 def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
@@ -144,8 +154,15 @@ def discover_runs(root: Path | Sequence[Path]) -> list[dict]:
             varying = [k for k in keys if len({repr(flat[k]) for _, _, flat in arm_items if k in flat}) > 1]
             for folder, s, flat in arm_items:
                 label = arm + "".join(f",{k}={flat[k]}" for k in varying if k in flat)
-                runs.append({"task": s.task, "goals": s.get("goal_distribution", "standard"), "label": label,
-                             "seed": int(s.seed), "out_dir": str(folder)})
+                runs.append(
+                    {
+                        "task": s.task,
+                        "goals": s.get("goal_distribution", "standard"),
+                        "label": label,
+                        "seed": int(s.seed),
+                        "out_dir": str(folder),
+                    }
+                )
     return runs
 
 

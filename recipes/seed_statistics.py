@@ -17,6 +17,7 @@ call and restore it afterwards, so that a table regenerates digit for digit and 
 stream is left as it was. Arrays in, arrays or floats out: no torch, no run folders
 (``recipes/sweep.py`` reads those).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -144,7 +145,10 @@ def ratio_of_medians(
     if not 0.0 < confidence < 1.0 or reps < 1:
         raise ValueError(f"need 0 < confidence < 1 and reps >= 1; got confidence={confidence}, reps={reps}.")
     arms = []
-    for name, values, censored in (("numerator", numerator, numerator_censored), ("denominator", denominator, denominator_censored)):
+    for name, values, censored in (
+        ("numerator", numerator, numerator_censored),
+        ("denominator", denominator, denominator_censored),
+    ):
         values = np.asarray(values, dtype=float)
         if values.ndim != 1 or values.size == 0 or not (values > 0).all():
             raise ValueError(f"{name} must be a non-empty 1-D array of positive env steps; got {values!r}.")
@@ -156,7 +160,8 @@ def ratio_of_medians(
     num_median, num_flag = (a[0] for a in censored_quantiles(num, num_censored, [50.0]))
     den_median, den_flag = (a[0] for a in censored_quantiles(den, den_censored, [50.0]))
     bound = {(False, False): "exact", (True, False): "lower", (False, True): "upper", (True, True): "none"}[
-        (bool(num_flag), bool(den_flag))]
+        (bool(num_flag), bool(den_flag))
+    ]
     rng = np.random.default_rng(seed)
     num_medians = np.median(num[rng.integers(0, num.size, (reps, num.size))], axis=1)
     den_medians = np.median(den[rng.integers(0, den.size, (reps, den.size))], axis=1)
@@ -280,7 +285,8 @@ def iqm_interval(
 
     with _numpy_global_seed(seed):
         points, intervals = rly.get_interval_estimates(
-            {"scores": scores}, statistic, reps=reps, confidence_interval_size=confidence)
+            {"scores": scores}, statistic, reps=reps, confidence_interval_size=confidence
+        )
     shape = scores.shape[2:]
     return points["scores"].reshape(shape), intervals["scores"][0].reshape(shape), intervals["scores"][1].reshape(shape)
 
@@ -317,6 +323,7 @@ def probability_of_improvement(
         raise ValueError(f"x and y must be [runs, tasks] over the same tasks; got shapes {x.shape} and {y.shape}.")
     with _numpy_global_seed(seed):
         points, intervals = rly.get_interval_estimates(
-            {"pair": [x, y]}, rly_metrics.probability_of_improvement, reps=reps, confidence_interval_size=confidence)
+            {"pair": [x, y]}, rly_metrics.probability_of_improvement, reps=reps, confidence_interval_size=confidence
+        )
     low, high = np.ravel(intervals["pair"])
     return float(points["pair"]), float(low), float(high)

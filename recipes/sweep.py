@@ -27,6 +27,7 @@ committed ``benchmarks/learning``)::
     python recipes/sweep.py --root benchmarks/learning --publish runs/push/algo=her,preset=FetchPush,seed=0
     python recipes/sweep.py --root benchmarks/learning --tasks FetchPush --out benchmarks/figures --name push
 """
+
 from __future__ import annotations
 
 import argparse
@@ -45,20 +46,57 @@ from recipes import plots  # noqa: E402
 from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum  # noqa: E402
 from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table  # noqa: E402
 from recipes.run_folder import (  # noqa: E402
-    CONFIG_FILE, METRICS_FILE, RETEST_COLUMN, RETEST_FILE, read_metrics, relative_config_yaml,
+    CONFIG_FILE,
+    METRICS_FILE,
+    RETEST_COLUMN,
+    RETEST_FILE,
+    read_metrics,
+    relative_config_yaml,
 )
 from recipes.run_index import (  # noqa: E402
-    LEVELS, METRIC_LABELS, PAPER_CYCLES, algo_name, as_roots, check_levels, defining_settings, discover_runs,
-    first_cycle_at, out_folder, panel_name, protocol_name, run_name, run_settings, select_runs,
+    LEVELS,
+    METRIC_LABELS,
+    PAPER_CYCLES,
+    algo_name,
+    as_roots,
+    check_levels,
+    defining_settings,
+    discover_runs,
+    first_cycle_at,
+    out_folder,
+    panel_name,
+    protocol_name,
+    run_name,
+    run_settings,
+    select_runs,
 )
 
 #: what scripts and the figures read through this module (the runs' names and selection live in
 #: recipes.run_index, the paper's table in recipes.paper_table)
 __all__ = [
-    "LEVELS", "METRIC_LABELS", "PAPER_CYCLES", "PAPER_TABLE_LEVELS", "RETEST_COLUMN", "VERDICT_LEVELS", "aggregate",
-    "algo_name", "defining_settings", "discover_runs", "first_cycle_at", "indicator_table", "main", "panel_name",
-    "paper_table", "protocol_name", "publish", "read_metrics", "run_name", "run_settings", "select_runs",
+    "LEVELS",
+    "METRIC_LABELS",
+    "PAPER_CYCLES",
+    "PAPER_TABLE_LEVELS",
+    "RETEST_COLUMN",
+    "VERDICT_LEVELS",
+    "aggregate",
+    "algo_name",
+    "defining_settings",
+    "discover_runs",
+    "first_cycle_at",
+    "indicator_table",
+    "main",
+    "panel_name",
+    "paper_table",
+    "protocol_name",
+    "publish",
+    "read_metrics",
+    "run_name",
+    "run_settings",
+    "select_runs",
 ]
+
 
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     """Copies each run's ``metrics.csv`` and ``config.yaml`` (and ``retest.csv`` where it has one)
@@ -134,12 +172,16 @@ def aggregate(
             settings = run_settings(run)
             panel = panel_name(run["task"], settings)
             # the paper's numbers are for interval goals (DESIGN 4.2): next to other rows they mislead
-            known = run["task"] in PAPER_CYCLES and (settings is None or settings.get("goal_distribution") != "standard")
+            known = run["task"] in PAPER_CYCLES and (
+                settings is None or settings.get("goal_distribution") != "standard"
+            )
             paper[panel] = "{} / {}".format(*PAPER_CYCLES[run["task"]]) if known else "-"
             for column in (metric, success):
                 if column not in rows[0]:
                     hint = " (run recipes/retest.py on it)" if column == RETEST_COLUMN else ""
-                    raise ValueError(f"{run['out_dir']} logs no {column!r}{hint}; its metrics.csv has {sorted(rows[0])}.")
+                    raise ValueError(
+                        f"{run['out_dir']} logs no {column!r}{hint}; its metrics.csv has {sorted(rows[0])}."
+                    )
             curves.setdefault(panel, {}).setdefault(run["label"], []).append([r[metric] for r in rows])
             # the longest seed's schedule: every seed's cycles end at the same env steps
             label_steps = steps.setdefault(panel, {}).setdefault(run["label"], [])
@@ -151,26 +193,40 @@ def aggregate(
     out.mkdir(parents=True, exist_ok=True)
     if curves:
         rate = metric.endswith("success_rate")
-        plots.plot_success_bands(curves, out / f"{name or 'success'}.png", steps=steps, ylabel=METRIC_LABELS.get(metric, metric),
-                                 ylim=(-0.02, 1.02) if rate else None)
+        plots.plot_success_bands(
+            curves,
+            out / f"{name or 'success'}.png",
+            steps=steps,
+            ylabel=METRIC_LABELS.get(metric, metric),
+            ylim=(-0.02, 1.02) if rate else None,
+        )
     to = " / ".join(f"{level:g}" for level in levels)
-    header = (["task", "variant", "seeds", "cycles run", "final success (mean)"]
-              + [f"{what} to {level:g} (median [range])" for what in ("cycles", "env steps") for level in levels]
-              + [f"wall min to {to} (median)", f"HER / this, env steps to {to}", "paper HERDT / HER"])
+    header = (
+        ["task", "variant", "seeds", "cycles run", "final success (mean)"]
+        + [f"{what} to {level:g} (median [range])" for what in ("cycles", "env steps") for level in levels]
+        + [f"wall min to {to} (median)", f"HER / this, env steps to {to}", "paper HERDT / HER"]
+    )
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    hits = {key: {level: [first_cycle_at(r, level, success) for r in seed_rows] for level in levels}
-            for key, seed_rows in results.items()}
+    hits = {
+        key: {level: [first_cycle_at(r, level, success) for r in seed_rows] for level in levels}
+        for key, seed_rows in results.items()
+    }
     budgets = {key: float(min(rows[-1]["env_steps"] for rows in seed_rows)) for key, seed_rows in results.items()}
     for (task, label), seed_rows in results.items():
         n_cycles = min(len(r) for r in seed_rows)
         final = np.mean([_last_tested(r[:n_cycles], success) for r in seed_rows])
         run_hits = hits[(task, label)]
         # cycles to each level, then env steps to each level
-        cells = [_median_or_miss(run_hits[level], index, n_cycles) + _spread(run_hits[level], index)
-                 for index in (0, 1) for level in levels]
+        cells = [
+            _median_or_miss(run_hits[level], index, n_cycles) + _spread(run_hits[level], index)
+            for index in (0, 1)
+            for level in levels
+        ]
         walls = " / ".join(_median_or_miss(run_hits[level], 2, n_cycles, digits=0) for level in levels)
         ratio = _her_ratio(task, label, arms, hits, budgets, levels)
-        lines.append(f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |")
+        lines.append(
+            f"| {task} | {label} | {len(seed_rows)} | {n_cycles} | {final:.2f} | {' | '.join(cells)} | {walls} | {ratio} | {paper[task]} |"
+        )
     if success != "success_rate":
         lines += ["", f"Test success from `{success}`: {METRIC_LABELS.get(success, success)}."]
     table = "\n".join(lines) + "\n"
@@ -270,7 +326,9 @@ def indicator_table(
     """
     at = sorted(int(step) for step in at)
     if not at or at[0] <= 0 or window <= 0 or len(set(at)) != len(at):
-        raise ValueError(f"indicator steps must be distinct positive env-step counts and window positive; got {at}, {window}.")
+        raise ValueError(
+            f"indicator steps must be distinct positive env-step counts and window positive; got {at}, {window}."
+        )
     roots = as_roots(root)
     out = out_folder(roots, out, "the table")
     arms: dict[tuple[str, str], list[list[dict]]] = {}
@@ -312,8 +370,13 @@ def _indicator_cell(column: str, value: float) -> str:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--root", type=Path, nargs="+", required=True,
-                        help="folders of run folders (a multirun's out_dir, benchmarks/learning, ...)")
+    parser.add_argument(
+        "--root",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="folders of run folders (a multirun's out_dir, benchmarks/learning, ...)",
+    )
     parser.add_argument("--tasks", nargs="+", default=None, help="only these tasks (default all)")
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="only these seeds (default all)")
     parser.add_argument("--goals", nargs="+", default=None, help="only these goal distributions (default all)")
@@ -321,25 +384,61 @@ def main(argv=None) -> None:
     parser.add_argument("--labels", nargs="+", default=None, help="only these variants, in this order")
     parser.add_argument("--name", default=None, help="figure and table file stem (default success / table)")
     parser.add_argument("--max-cycles", type=int, default=None, help="cut runs to their first cycles")
-    parser.add_argument("--metric", default="success_rate",
-                        help="the metrics.csv column to plot (the table stays on test success)")
-    parser.add_argument("--success", default="success_rate", choices=("success_rate", RETEST_COLUMN),
-                        help="the table's test success: the training's tests, or the retest's where recipes/retest.py ran")
-    parser.add_argument("--levels", nargs="+", type=float, default=list(LEVELS),
-                        help="the test-success rates the table gives cycles and env steps to (default 0.5 0.9)")
-    parser.add_argument("--indicators-at", nargs="+", type=int, default=None, metavar="ENV_STEPS",
-                        help="instead of the figure: the leading indicators and test success at these env steps, "
-                             "averaged over the --window env steps before each")
-    parser.add_argument("--window", type=int, default=50_000, help="env steps the indicators average over (default 50000)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="folder for the figure and the table (default: the root; required for several roots)")
-    parser.add_argument("--publish", type=Path, nargs="+", default=None, metavar="RUN_DIR",
-                        help="copy these runs' metrics.csv and config.yaml to <root>/<task>-<goals>-<algo>-<protocol>-seed<k>/")
-    parser.add_argument("--paper-table", action="store_true",
-                        help="instead of the figure: the paper's table over seeds per task (paper_table: cycles and env "
-                             "steps to --levels, ratios with bootstrap intervals and verdicts, IQM), and its Fig. 6 analogue")
-    parser.add_argument("--arms", nargs="+", default=None, metavar="ARM",
-                        help="with --paper-table: only these arms (<algo>-<protocol>, as in the run folders' names), in this order")
+    parser.add_argument(
+        "--metric", default="success_rate", help="the metrics.csv column to plot (the table stays on test success)"
+    )
+    parser.add_argument(
+        "--success",
+        default="success_rate",
+        choices=("success_rate", RETEST_COLUMN),
+        help="the table's test success: the training's tests, or the retest's where recipes/retest.py ran",
+    )
+    parser.add_argument(
+        "--levels",
+        nargs="+",
+        type=float,
+        default=list(LEVELS),
+        help="the test-success rates the table gives cycles and env steps to (default 0.5 0.9)",
+    )
+    parser.add_argument(
+        "--indicators-at",
+        nargs="+",
+        type=int,
+        default=None,
+        metavar="ENV_STEPS",
+        help="instead of the figure: the leading indicators and test success at these env steps, "
+        "averaged over the --window env steps before each",
+    )
+    parser.add_argument(
+        "--window", type=int, default=50_000, help="env steps the indicators average over (default 50000)"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="folder for the figure and the table (default: the root; required for several roots)",
+    )
+    parser.add_argument(
+        "--publish",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="RUN_DIR",
+        help="copy these runs' metrics.csv and config.yaml to <root>/<task>-<goals>-<algo>-<protocol>-seed<k>/",
+    )
+    parser.add_argument(
+        "--paper-table",
+        action="store_true",
+        help="instead of the figure: the paper's table over seeds per task (paper_table: cycles and env "
+        "steps to --levels, ratios with bootstrap intervals and verdicts, IQM), and its Fig. 6 analogue",
+    )
+    parser.add_argument(
+        "--arms",
+        nargs="+",
+        default=None,
+        metavar="ARM",
+        help="with --paper-table: only these arms (<algo>-<protocol>, as in the run folders' names), in this order",
+    )
     args = parser.parse_args(argv)
     if args.publish:
         try:
@@ -351,17 +450,49 @@ def main(argv=None) -> None:
     if len(args.root) > 1 and args.out is None:
         parser.error("aggregating several roots needs --out, the folder for the figure and the table.")
     if args.indicators_at:
-        print(indicator_table(args.root, at=args.indicators_at, window=args.window, out=args.out, name=args.name,
-                              labels=args.labels, seeds=args.seeds, tasks=args.tasks, goals=args.goals))
+        print(
+            indicator_table(
+                args.root,
+                at=args.indicators_at,
+                window=args.window,
+                out=args.out,
+                name=args.name,
+                labels=args.labels,
+                seeds=args.seeds,
+                tasks=args.tasks,
+                goals=args.goals,
+            )
+        )
         return
     if args.paper_table:
         verdict_levels = [level for level in VERDICT_LEVELS if level in args.levels] or [max(args.levels)]
-        print(paper_table(args.root, out=args.out, name=args.name or "paper_table", arms=args.arms, success=args.success,
-                          levels=args.levels, verdict_levels=verdict_levels))
+        print(
+            paper_table(
+                args.root,
+                out=args.out,
+                name=args.name or "paper_table",
+                arms=args.arms,
+                success=args.success,
+                levels=args.levels,
+                verdict_levels=verdict_levels,
+            )
+        )
         return
-    print(aggregate(args.root, out=args.out, labels=args.labels, name=args.name, max_cycles=args.max_cycles,
-                    metric=args.metric, success=args.success, seeds=args.seeds, tasks=args.tasks, goals=args.goals,
-                    levels=args.levels))
+    print(
+        aggregate(
+            args.root,
+            out=args.out,
+            labels=args.labels,
+            name=args.name,
+            max_cycles=args.max_cycles,
+            metric=args.metric,
+            success=args.success,
+            seeds=args.seeds,
+            tasks=args.tasks,
+            goals=args.goals,
+            levels=args.levels,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ every cycle; ``resume=true`` continues from it exactly), the replay buffer, the 
 the figures; with ``keep_policies=true`` each tested cycle's policy under ``policies/``, for
 ``recipes/retest.py`` to test again on more episodes.
 """
+
 from __future__ import annotations
 
 import os
@@ -48,9 +49,28 @@ from recipes.collectors import make_collector, next_round
 from recipes.config import Config, config_hash, envs_in_learner, exit_with_error
 from recipes.interrupts import caused_by_interrupt, interrupts_deferred, report_interrupt
 from recipes.utils import (
-    TEST_BATCH, TEST_STREAM, TRAIN_STREAM, CycleMetrics, episode_seed, make_base_env, make_curriculum, make_exploration,
-    make_logger, make_loss, make_networks, make_optimizers, make_replay_buffer, make_train_env, make_update, record_tests,
-    rng_state, run_warmup, saved_weights_success, seed_everything, set_rng_state, store,
+    TEST_BATCH,
+    TEST_STREAM,
+    TRAIN_STREAM,
+    CycleMetrics,
+    episode_seed,
+    make_base_env,
+    make_curriculum,
+    make_exploration,
+    make_logger,
+    make_loss,
+    make_networks,
+    make_optimizers,
+    make_replay_buffer,
+    make_train_env,
+    make_update,
+    record_tests,
+    rng_state,
+    run_warmup,
+    saved_weights_success,
+    seed_everything,
+    set_rng_state,
+    store,
 )
 from torchrl_herdt.checkpoint import CheckpointError
 from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
@@ -111,8 +131,13 @@ def train(cfg: Config) -> dict:
         curriculum.freeze()
     exploration = make_exploration(cfg, actor)
     collector = make_collector(
-        cfg, train_env, exploration, frames_per_batch=cfg.num_envs * task.episode_length,
-        init_random_frames=warmup_left, seed=train_seed, device=device,
+        cfg,
+        train_env,
+        exploration,
+        frames_per_batch=cfg.num_envs * task.episode_length,
+        init_random_frames=warmup_left,
+        seed=train_seed,
+        device=device,
     )
     collected = iter(collector)
     run_hash = config_hash(cfg)
@@ -143,7 +168,11 @@ def train(cfg: Config) -> dict:
     evaluator = None
     if cfg.evaluation == "async":
         evaluator = ProcessEvaluator(
-            make_test_env, actor, num_rollouts=cfg.test_rollouts, episode_length=task.episode_length, num_threads=cfg.threads
+            make_test_env,
+            actor,
+            num_rollouts=cfg.test_rollouts,
+            episode_length=task.episode_length,
+            num_threads=cfg.threads,
         )
     for test_cycle, test in sorted((ckpt.get("pending_tests", {}) if ckpt else {}).items()):
         if evaluator is not None:
@@ -183,8 +212,12 @@ def train(cfg: Config) -> dict:
             if cfg.keep_policies:
                 run_folder.save_policy(out_dir, cycle + 1, env_steps, actor)
         row = {
-            "cycle": cycle + 1, "env_steps": env_steps, "success_rate": round(success, 4), **metrics.row(),
-            "train_time_s": round(train_time, 2), "cycle_time_s": round(time.perf_counter() - t0, 2),
+            "cycle": cycle + 1,
+            "env_steps": env_steps,
+            "success_rate": round(success, 4),
+            **metrics.row(),
+            "train_time_s": round(train_time, 2),
+            "cycle_time_s": round(time.perf_counter() - t0, 2),
             "wall_s": round(time.perf_counter() - wall_start, 1),
         }
         if curriculum is not None:
@@ -203,9 +236,15 @@ def train(cfg: Config) -> dict:
             # run's record is complete
             record_tests(history, evaluator.results(wait=cycle + 1 == cfg.cycles), logger)
         state = {
-            "config_hash": run_hash, "config": dataclasses.asdict(cfg), "cycle": cycle + 1, "env_steps": env_steps,
-            "wall_s": row["wall_s"], **{key: component.state_dict() for key, component in stateful.items()},
-            "history": history, "rng": rng_state(), "pending_tests": dict(evaluator.pending) if evaluator is not None else {},
+            "config_hash": run_hash,
+            "config": dataclasses.asdict(cfg),
+            "cycle": cycle + 1,
+            "env_steps": env_steps,
+            "wall_s": row["wall_s"],
+            **{key: component.state_dict() for key, component in stateful.items()},
+            "history": history,
+            "rng": rng_state(),
+            "pending_tests": dict(evaluator.pending) if evaluator is not None else {},
         }
         with interrupts_deferred():  # Ctrl-C here waits until the cycle's files are all written
             run_folder.save_run(out_dir, cfg, state, rb)
@@ -220,12 +259,20 @@ def train(cfg: Config) -> dict:
         test_env.close()
     if start_cycle >= cfg.cycles:
         # a resume with nothing left to do: the figures are the finished run's already
-        print(f"{out_dir} is already complete ({start_cycle} of {cfg.cycles} cycles); pass a larger cycles= to continue it.")
+        print(
+            f"{out_dir} is already complete ({start_cycle} of {cfg.cycles} cycles); pass a larger cycles= to continue it."
+        )
     else:
         run_folder.write_figures(cfg, out_dir, history)
     return {
-        "history": history, "out_dir": str(out_dir), "actor": actor, "critic": critic, "loss": loss_module,
-        "optimizers": tuple(optimizers.values()), "replay_buffer": rb, "curriculum": curriculum,
+        "history": history,
+        "out_dir": str(out_dir),
+        "actor": actor,
+        "critic": critic,
+        "loss": loss_module,
+        "optimizers": tuple(optimizers.values()),
+        "replay_buffer": rb,
+        "curriculum": curriculum,
     }
 
 
@@ -234,7 +281,11 @@ def run_cli(cfg: Config) -> None:
     status 2, Ctrl-C says how to resume."""
     try:
         train(cfg)
-    except (CheckpointError, FileExistsError, UnknownTaskError) as err:  # a task or run folder that cannot be used as asked
+    except (
+        CheckpointError,
+        FileExistsError,
+        UnknownTaskError,
+    ) as err:  # a task or run folder that cannot be used as asked
         exit_with_error(err)
     except BaseException as err:
         if not caused_by_interrupt(err):

@@ -1,6 +1,7 @@
 """The training recipe's builders (``make_*``, as in TorchRL's sota-implementations) and the
 pieces of one cycle that ``recipes/train.py`` calls by name: the random streams of a run's
 episodes, storing a round in the buffer, a cycle's metrics, the warm-up."""
+
 from __future__ import annotations
 
 import copy
@@ -97,8 +98,12 @@ def make_networks(cfg: Config, env: EnvBase, device=None):
     :class:`~torchrl_herdt.objectives.HERTD3Loss`). ``loss=sac``: SAC's ``TanhNormal`` actor
     over the same normaliser, and the Q heads."""
     actor, critic, normalizer = make_ddpg_actor_critic(
-        env.observation_spec["observation"].shape[-1], env.observation_spec["desired_goal"].shape[-1],
-        env.action_spec.shape[-1], hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip,
+        env.observation_spec["observation"].shape[-1],
+        env.observation_spec["desired_goal"].shape[-1],
+        env.action_spec.shape[-1],
+        hidden_sizes=(cfg.hidden_size,) * 3,
+        init=cfg.init,
+        clip=cfg.normalizer_clip,
         device=device,
     )
     if cfg.loss == "ddpg":
@@ -229,8 +234,12 @@ def make_replay_buffer(cfg: Config, task: GoalTask, goal_dim: int, device):
     from torchrl_herdt.transforms.her import HERRelabelTransform
 
     her = HERRelabelTransform(SparseGoalReward(task.threshold), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
-    energy = EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
-    return make_her_replay_buffer(her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy)
+    energy = (
+        EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
+    )
+    return make_her_replay_buffer(
+        her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy
+    )
 
 
 def store(batch: TensorDictBase, rb, normalizer, feed: str) -> None:
@@ -272,7 +281,8 @@ class CycleMetrics:
         self.train_success.append(batch["next", "is_success"][..., -1].float().reshape(-1))
         if self.has_object:
             moved, towards = episode_progress(
-                batch["achieved_goal"][..., 0, :], batch["next", "achieved_goal"][..., -1, :],
+                batch["achieved_goal"][..., 0, :],
+                batch["next", "achieved_goal"][..., -1, :],
                 batch["desired_goal"][..., 0, :],
             )
             self.moved.append(moved.reshape(-1))
@@ -290,8 +300,12 @@ class CycleMetrics:
         if self.has_object:
             row["moved_5cm"] = round(float((torch.cat(self.moved) > MOVED_DISTANCE).float().mean()), 4)
             row["towards_goal_cm"] = round(100 * float(torch.cat(self.towards).mean()), 3)
-        return {**row, "clipped_share": round(float(torch.stack(self.clipped).mean()), 4),
-                "loss_actor": mean_loss("loss_actor"), "loss_value": mean_loss("loss_value")}
+        return {
+            **row,
+            "clipped_share": round(float(torch.stack(self.clipped).mean()), 4),
+            "loss_actor": mean_loss("loss_actor"),
+            "loss_value": mean_loss("loss_value"),
+        }
 
 
 # --------------------------------------------------------------------------- tests of a cycle's policy
@@ -322,8 +336,14 @@ def make_logger(cfg: Config, out_dir: Path, run_hash: str):
         from torchrl.record.loggers.wandb import WandbLogger
 
         # one W&B run per run folder and configuration: a resume appends to it
-        logger = WandbLogger(exp_name=out_dir.name, save_dir=str(out_dir), project=cfg.wandb_project,
-                             id=f"{out_dir.name}-{run_hash}", resume="allow", log_env_packages=False)
+        logger = WandbLogger(
+            exp_name=out_dir.name,
+            save_dir=str(out_dir),
+            project=cfg.wandb_project,
+            id=f"{out_dir.name}-{run_hash}",
+            resume="allow",
+            log_env_packages=False,
+        )
         logger.log_hparams(dataclasses.asdict(cfg))
         return logger
     return None
@@ -351,8 +371,12 @@ def run_warmup(cfg: Config, out_dir: Path):
     else:
         grid = grid_for_pairs(starts[:, :dims], targets[:, :dims], cells=h.grid_cells, pad=h.grid_padding)
     evo_cfg = EvolutionConfig(
-        population_size=h.population, generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
-        episodes=h.episodes_per_evaluation, reward=h.grid_reward, bracket_share=h.bracket_share, early_stop=h.early_stop,
+        population_size=h.population,
+        generations=h.generations,  # None: EvolutionConfig's 40 (2-D) / 50 (3-D)
+        episodes=h.episodes_per_evaluation,
+        reward=h.grid_reward,
+        bracket_share=h.bracket_share,
+        early_stop=h.early_stop,
         cells=grid.cells,  # both kinds of tree walk the grid the curriculum maps goals with
     )
     t0 = time.perf_counter()
@@ -360,8 +384,9 @@ def run_warmup(cfg: Config, out_dir: Path):
         # one tree over cells relative to the target, evolved on all tracks' pairs at once
         from torchrl_herdt.trees.goal_conditioned import evolve_goal_conditioned_tree
 
-        result = evolve_goal_conditioned_tree(grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]),
-                                              config=evo_cfg, seed=cfg.seed)
+        result = evolve_goal_conditioned_tree(
+            grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]), config=evo_cfg, seed=cfg.seed
+        )
         trees = result.tree
     else:
         result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
@@ -372,7 +397,9 @@ def run_warmup(cfg: Config, out_dir: Path):
     summary = {
         "trees": int(reached.numel()),
         "reach_rate": round(float(reached.float().mean()), 4),
-        "path_over_manhattan": round(float((result.path_length[reached] / manhattan[reached]).mean()), 3) if reached.any() else None,
+        "path_over_manhattan": round(float((result.path_length[reached] / manhattan[reached]).mean()), 3)
+        if reached.any()
+        else None,
         "seconds": round(time.perf_counter() - t0, 2),
     }
     print(f"warm-up: {summary['trees']} trees, {summary['reach_rate']:.0%} reach their targets, {summary['seconds']} s")

@@ -24,6 +24,8 @@ def _training_runs_are_marked_slow(request, monkeypatch):
         return
 
     def refuse(cfg):
-        raise AssertionError(f"{request.node.nodeid} trains a run ({cfg.task}, {cfg.cycles} cycles): mark it @pytest.mark.slow")
+        raise AssertionError(
+            f"{request.node.nodeid} trains a run ({cfg.task}, {cfg.cycles} cycles): mark it @pytest.mark.slow"
+        )
 
     monkeypatch.setattr(run_folder, "open_run", refuse)

@@ -1,4 +1,5 @@
 """Checkpoints: atomic writes, pickle-free reads, clear errors on damaged files."""
+
 import os
 
 import pytest

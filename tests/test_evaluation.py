@@ -1,4 +1,5 @@
 """Test rollouts: the success rate, played here or in the evaluator's process."""
+
 from __future__ import annotations
 
 import functools

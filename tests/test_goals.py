@@ -1,4 +1,5 @@
 """The sparse goal reward (paper Eq. 1), success and the leading indicators."""
+
 import numpy as np
 import pytest
 import torch

@@ -1,4 +1,5 @@
 """The package's public surface: re-exports, docstring examples, importability without MuJoCo."""
+
 import doctest
 import importlib
 import pkgutil
@@ -27,8 +28,12 @@ def test_public_names_resolve_to_the_packages_own_objects():
     assert len(set(torchrl_herdt.__all__)) == len(torchrl_herdt.__all__)
     missing = [name for name in torchrl_herdt.__all__ if not hasattr(torchrl_herdt, name)]
     assert not missing, f"__all__ names what the package does not define: {missing}"
-    foreign = [name for name in torchrl_herdt.__all__ if callable(obj := getattr(torchrl_herdt, name))
-               and not getattr(obj, "__module__", "").startswith("torchrl_herdt")]
+    foreign = [
+        name
+        for name in torchrl_herdt.__all__
+        if callable(obj := getattr(torchrl_herdt, name))
+        and not getattr(obj, "__module__", "").startswith("torchrl_herdt")
+    ]
     assert not foreign, f"__all__ re-exports objects of other libraries: {foreign}"
 
 
@@ -94,8 +99,13 @@ def test_readme_examples_run_alone(tmp_path):
     failed = []
     for i, block in enumerate(blocks, start=1):
         try:
-            out = subprocess.run([sys.executable, "-c", block], cwd=tmp_path, capture_output=True, text=True,
-                                 timeout=README_EXAMPLE_TIMEOUT_S)
+            out = subprocess.run(
+                [sys.executable, "-c", block],
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=README_EXAMPLE_TIMEOUT_S,
+            )
         except subprocess.TimeoutExpired:
             failed.append(f"block {i} ({block.splitlines()[0]!r}...) ran past {README_EXAMPLE_TIMEOUT_S} s")
             continue

@@ -1,5 +1,6 @@
 """torchrl_herdt: HERDT (hindsight experience replay with curriculum goals from evolved
 decision trees) as TorchRL components."""
+
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.data import ProportionalSampler, make_her_replay_buffer
 from torchrl_herdt.envs import FETCH_TASKS, PointGoalEnv, make_fetch_env

@@ -1,4 +1,5 @@
 """Atomic, pickle-free checkpoints for training runs."""
+
 from __future__ import annotations
 
 import os
@@ -50,9 +51,7 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
 
 #: What to do with a damaged checkpoint: :func:`save_checkpoint` replaces the file in place, so
 #: there is no earlier one to fall back on.
-_DAMAGED_ADVICE = (
-    "no earlier checkpoint is kept to resume from: restore this file from a copy, or start the run over in another out_dir"
-)
+_DAMAGED_ADVICE = "no earlier checkpoint is kept to resume from: restore this file from a copy, or start the run over in another out_dir"
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

@@ -4,6 +4,7 @@ A replay buffer stores transitions as flat rows; these helpers find the episodes
 batch (by trajectory id when several envs wrote interleaved rows, by done flags otherwise),
 vectorised, with no Python loop over rows or episodes.
 """
+
 from __future__ import annotations
 
 import torch
@@ -24,7 +25,9 @@ def next_key(key: NestedKey) -> tuple[str, ...]:
     key = unravel_key(key)
     parts = key if isinstance(key, tuple) else (key,)
     if parts[0] == "next":
-        raise ValueError(f"name the entry under 'next' ({parts[1:] if len(parts) > 2 else parts[-1]!r}), not the full key {key!r}.")
+        raise ValueError(
+            f"name the entry under 'next' ({parts[1:] if len(parts) > 2 else parts[-1]!r}), not the full key {key!r}."
+        )
     return ("next",) + parts
 
 

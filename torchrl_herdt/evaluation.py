@@ -7,6 +7,7 @@ weights while training goes on, so that on two cores the test episodes leave the
 critical path; :func:`success_rate` is the same test played here, and both give the same
 number for the same weights and seed.
 """
+
 from __future__ import annotations
 
 import copy

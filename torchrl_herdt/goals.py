@@ -1,4 +1,5 @@
 """Sparse goal reward and success (paper Eq. 1), vectorised over any batch shape."""
+
 from __future__ import annotations
 
 import torch

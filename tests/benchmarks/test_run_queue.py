@@ -64,4 +64,6 @@ def test_a_job_past_its_limit_is_stopped_and_the_next_one_runs(tmp_path):
 def test_a_script_line_runs_that_script_with_its_own_arguments(tmp_path):
     run_queue(tmp_path, ["60 retest recipes/retest.py runs/x --rollouts 100", "60 train seed=3"])
     assert (tmp_path / "logs" / "retest.log").read_text().strip() == "ARGS recipes/retest.py runs/x --rollouts 100"
-    assert (tmp_path / "logs" / "train.log").read_text().strip() == "ARGS recipes/train.py seed=3 progress=false resume=auto"
+    assert (
+        tmp_path / "logs" / "train.log"
+    ).read_text().strip() == "ARGS recipes/train.py seed=3 progress=false resume=auto"

@@ -1,4 +1,5 @@
 """ProportionalSampler: draws in proportion to priorities, survives dumps/loads, rejects bad priorities."""
+
 from __future__ import annotations
 
 import pytest
@@ -10,8 +11,9 @@ from torchrl_herdt.data import ProportionalSampler
 
 
 def _buffer(capacity=8):
-    return TensorDictReplayBuffer(storage=LazyTensorStorage(capacity), sampler=ProportionalSampler(capacity),
-                                  priority_key="priority")
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(capacity), sampler=ProportionalSampler(capacity), priority_key="priority"
+    )
 
 
 def test_frequencies_follow_priorities():
@@ -63,8 +65,14 @@ def test_dumps_loads_and_state_dict_round_trip(tmp_path):
         ProportionalSampler(8).loads(tmp_path / "nowhere")
 
 
-@pytest.mark.parametrize("priority, match", [(torch.tensor([-1.0, 1.0]), ">= 0"), (torch.tensor([float("nan"), 1.0]), "finite"),
-                                             (torch.ones(3), "3 priorities for 2 rows")])
+@pytest.mark.parametrize(
+    "priority, match",
+    [
+        (torch.tensor([-1.0, 1.0]), ">= 0"),
+        (torch.tensor([float("nan"), 1.0]), "finite"),
+        (torch.ones(3), "3 priorities for 2 rows"),
+    ],
+)
 def test_bad_priorities_are_rejected(priority, match):
     with pytest.raises(ValueError, match=match):
         ProportionalSampler(4).update_priority(torch.tensor([0, 1]), priority)

@@ -93,13 +93,9 @@ def test_specs_keys_and_truncation(envs, task, dist):
     assert truncated.nonzero().squeeze(-1).tolist() == [49]
     assert not td["next", "terminated"].any()
     # the reward is the sparse goal reward of the env's own goal
-    dist_to_goal = torch.linalg.vector_norm(
-        td["next", "achieved_goal"] - td["next", "desired_goal"], dim=-1
-    )
+    dist_to_goal = torch.linalg.vector_norm(td["next", "achieved_goal"] - td["next", "desired_goal"], dim=-1)
     expected = -(dist_to_goal > 0.05).float()
-    mismatch = (td["next", "reward"].squeeze(-1) != expected) & (
-        (dist_to_goal - 0.05).abs() > 1e-5
-    )
+    mismatch = (td["next", "reward"].squeeze(-1) != expected) & ((dist_to_goal - 0.05).abs() > 1e-5)
     assert not mismatch.any()
 
 
@@ -176,8 +172,7 @@ def test_interval_reach():
     fetch, grip, goal, _ = _interval_samples("FetchReach")
     g0, tr = fetch.initial_gripper_xpos, fetch.target_range
     _spans(goal[:, 0], g0[0] - tr, g0[0] + tr)
-    np.testing.assert_allclose(goal[:, 1:], np.broadcast_to(g0[1:] + tr, (len(goal), 2)),
-                               atol=1e-12)
+    np.testing.assert_allclose(goal[:, 1:], np.broadcast_to(g0[1:] + tr, (len(goal), 2)), atol=1e-12)
     np.testing.assert_allclose(grip, np.broadcast_to(g0, grip.shape), atol=1e-4)
 
 
@@ -196,9 +191,7 @@ def test_interval_through_torchrl_matches_formula(envs):
     td = env.reset()
     g0 = torch.as_tensor(fetch.initial_gripper_xpos, dtype=torch.float32)
     torch.testing.assert_close(td["desired_goal"][1], g0[1] + fetch.target_range)
-    torch.testing.assert_close(
-        td["desired_goal"][2], torch.tensor(fetch.height_offset + 0.45, dtype=torch.float32)
-    )
+    torch.testing.assert_close(td["desired_goal"][2], torch.tensor(fetch.height_offset + 0.45, dtype=torch.float32))
     torch.testing.assert_close(td["achieved_goal"][1], g0[1] - fetch.obj_range)
 
 

@@ -1,4 +1,5 @@
 """GymGoalEnv: the lean gymnasium goal-env wrapper gives exactly what GymEnv + DoubleToFloat give."""
+
 import numpy as np
 import pytest
 import torch

@@ -32,9 +32,7 @@ def test_check_env_specs(batch_size, goal_dim):
 
 
 def test_dynamics_clip_and_velocity():
-    env = PointGoalEnv(
-        2, max_step=0.1, start_low=0.95, start_high=0.95, goal_low=-1.0, goal_high=-1.0, seed=0
-    )
+    env = PointGoalEnv(2, max_step=0.1, start_low=0.95, start_high=0.95, goal_low=-1.0, goal_high=-1.0, seed=0)
     td = env.reset()
     torch.testing.assert_close(td["achieved_goal"], torch.tensor([0.95, 0.95]))
     torch.testing.assert_close(td["observation"][2:], torch.zeros(2))
@@ -53,9 +51,7 @@ def test_reward_and_success_match_sparse_goal_reward():
     nxt = td["next"]
     expected = reward_fn(nxt["achieved_goal"], nxt["desired_goal"]).unsqueeze(-1)
     torch.testing.assert_close(nxt["reward"], expected)
-    torch.testing.assert_close(
-        nxt["is_success"], reward_fn.success(nxt["achieved_goal"], nxt["desired_goal"]).float()
-    )
+    torch.testing.assert_close(nxt["is_success"], reward_fn.success(nxt["achieved_goal"], nxt["desired_goal"]).float())
     # Both outcomes occur, so the check is not vacuous.
     assert (nxt["reward"] == 0).any() and (nxt["reward"] == -1).any()
 
@@ -195,12 +191,16 @@ def test_bad_arguments(kwargs, match):
 def test_repr_and_buffers():
     env = PointGoalEnv(3, batch_size=(2,), episode_length=10, max_step=0.1, seed=0)
     text = repr(env)
-    for part in ("PointGoalEnv(", "goal_dim=3", "episode_length=10", "max_step=0.1",
-                 "threshold=0.05", "batch_size=torch.Size([2])"):
+    for part in (
+        "PointGoalEnv(",
+        "goal_dim=3",
+        "episode_length=10",
+        "max_step=0.1",
+        "threshold=0.05",
+        "batch_size=torch.Size([2])",
+    ):
         assert part in text
-    assert {"start_low", "start_high", "goal_low", "goal_high", "_position"} <= set(
-        dict(env.named_buffers())
-    )
+    assert {"start_low", "start_high", "goal_low", "goal_high", "_position"} <= set(dict(env.named_buffers()))
 
 
 def test_rollout_with_policy_module():

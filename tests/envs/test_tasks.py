@@ -1,4 +1,5 @@
 """The task registry: one entry per task, every per-task fact in it."""
+
 import numpy as np
 import pytest
 import torch
@@ -12,7 +13,10 @@ def test_fetch_entries_read_the_fetch_facts():
         task = get_task(name)
         assert get_task(info.env_id) is task
         assert (task.threshold, task.episode_length, task.grid_dims, task.curriculum_step) == (
-            info.threshold, info.max_episode_steps, info.grid_dims, info.curriculum_step
+            info.threshold,
+            info.max_episode_steps,
+            info.grid_dims,
+            info.curriculum_step,
         )
         assert task.grid == "authors" and task.goal_distributions == ("standard", "interval")
 
@@ -54,7 +58,13 @@ class _PlainGoalEnv(gym.Env):
 
     def step(self, action):
         self.pos = self.pos + 0.1 * np.asarray(action)
-        return {"observation": self.pos, "achieved_goal": self.pos, "desired_goal": np.full(3, 0.2)}, 0.0, False, False, {}
+        return (
+            {"observation": self.pos, "achieved_goal": self.pos, "desired_goal": np.full(3, 0.2)},
+            0.0,
+            False,
+            False,
+            {},
+        )
 
 
 def test_any_gymnasium_goal_env_becomes_a_task():
@@ -94,7 +104,9 @@ class _RewardingGoalEnv(_PlainGoalEnv):
             self.distance_threshold = reach
 
     def compute_reward(self, achieved_goal, desired_goal, info):
-        return -(np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1) > self.reach).astype(np.float32)
+        return -(np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1) > self.reach).astype(
+            np.float32
+        )
 
 
 def _register(env_id, **kwargs):
@@ -137,7 +149,10 @@ def test_a_hand_env_trains_against_its_own_1_cm_threshold():
 
 def test_tasks_say_whether_their_goal_is_an_object():
     assert [get_task(name).has_object for name in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")] == [
-        False, True, True, True
+        False,
+        True,
+        True,
+        True,
     ]
     assert not get_task("Point2D").has_object and not get_task("PointMaze_UMaze-v3").has_object
     assert not gym_goal_task(_register("torchrl_herdt_test/NoObjectGoal-v0"), threshold=0.1).has_object

@@ -128,9 +128,7 @@ def test_works_as_collector_policy():
         out_keys=["action"],
     )
     policy = HERExploration(actor, low=-1.0, high=1.0)
-    collector = Collector(
-        env, policy, frames_per_batch=20, total_frames=20, auto_register_policy_transforms=False
-    )
+    collector = Collector(env, policy, frames_per_batch=20, total_frames=20, auto_register_policy_transforms=False)
     for batch in collector:
         assert batch["action"].shape == (20, 1)
         assert batch["action"].abs().max() <= 1.0

@@ -15,10 +15,7 @@ def _numpy_stats(x: np.ndarray, eps: float):
 def test_statistics_match_numpy_over_many_uneven_batches():
     rng = np.random.default_rng(0)
     norm = RunningNormalizer(3, eps=1e-2)
-    chunks = [
-        rng.normal(loc=[1.0, -2.0, 0.0], scale=[0.5, 3.0, 1e-4], size=(n, 3))
-        for n in (1, 7, 250, 3, 64)
-    ]
+    chunks = [rng.normal(loc=[1.0, -2.0, 0.0], scale=[0.5, 3.0, 1e-4], size=(n, 3)) for n in (1, 7, 250, 3, 64)]
     for c in chunks:
         norm.update(torch.as_tensor(c, dtype=torch.float32))
     data = np.concatenate(chunks).astype(np.float32).astype(np.float64)
@@ -169,7 +166,12 @@ def test_the_clipped_share_counts_the_rows_the_clip_flattens():
     norm.update_tensors(torch.zeros(100, 2), torch.zeros(100, 1))
     pushed = torch.tensor([[0.0, 0.0], [0.03, 0.0], [0.06, 0.0], [0.0, -0.2]])
     goal = torch.zeros(4, 1)
-    assert norm.observation.beyond_clip(pushed).tolist() == [[False, False], [False, False], [True, False], [False, True]]
+    assert norm.observation.beyond_clip(pushed).tolist() == [
+        [False, False],
+        [False, False],
+        [True, False],
+        [False, True],
+    ]
     assert norm.clipped_share(pushed, goal) == 0.5
     # a goal beyond the clip counts too; a wider clip sees every push
     assert norm.clipped_share(torch.zeros(4, 2), torch.tensor([[0.0], [0.0], [0.0], [1.0]])) == 0.25

@@ -12,9 +12,14 @@ def _tree(num_tracks=1, dim=2):
     # if x < 9: +x else +y  (track k: threshold 9 + k)
     k = num_tracks
     return DecisionTree(
-        torch.zeros(k, 1, dtype=torch.long), torch.zeros(k, 1, dtype=torch.long),
-        (9 + torch.arange(k))[:, None], torch.full((k, 1), -1), torch.full((k, 1), -2),
-        torch.tensor([[0, 2]]).expand(k, 2), torch.ones(k, dtype=torch.long), input_dim=dim,
+        torch.zeros(k, 1, dtype=torch.long),
+        torch.zeros(k, 1, dtype=torch.long),
+        (9 + torch.arange(k))[:, None],
+        torch.full((k, 1), -1),
+        torch.full((k, 1), -2),
+        torch.tensor([[0, 2]]).expand(k, 2),
+        torch.ones(k, dtype=torch.long),
+        input_dim=dim,
     )
 
 
@@ -71,8 +76,9 @@ def test_inside_collector_with_weight_sync():
     grid = GoalGrid([-1.0, -1.0], 0.1)
     policy = TreePolicy(_tree(), grid)
     # The tree policy is stateless: no InitTracker or primer for the collector to add.
-    collector = Collector(_point_env, _actor(policy), frames_per_batch=20, total_frames=40,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        _point_env, _actor(policy), frames_per_batch=20, total_frames=40, auto_register_policy_transforms=False
+    )
     batches = list(collector)
     assert len(batches) == 2 and batches[0].numel() == 20
     got, _ = policy.act(batches[0]["achieved_goal"])

@@ -45,9 +45,7 @@ def _nets(hidden=(8,), spread=30.0):
     return actor, critic, normalizer
 
 
-def _hand_losses(
-    actor_net, critic_net, target_actor, target_critic, td, *, gamma, action_l2, clip, placement="target"
-):
+def _hand_losses(actor_net, critic_net, target_actor, target_critic, td, *, gamma, action_l2, clip, placement="target"):
     obs, goal, act = td["observation"], td["desired_goal"], td["action"]
     nobs, ngoal = td["next", "observation"], td["next", "desired_goal"]
     r = td["next", "reward"].squeeze(-1)
@@ -89,8 +87,14 @@ def test_loss_matches_hand_computation(clip, action_l2):
     # targets = online nets at construction time
     target_actor, target_critic = copy.deepcopy(actor.module), copy.deepcopy(critic.module)
     exp_actor, exp_value, exp_y = _hand_losses(
-        actor.module, critic.module, target_actor, target_critic, td,
-        gamma=gamma, action_l2=action_l2, clip=clip,
+        actor.module,
+        critic.module,
+        target_actor,
+        target_critic,
+        td,
+        gamma=gamma,
+        action_l2=action_l2,
+        clip=clip,
     )
     out = loss(td)
     torch.testing.assert_close(out["target_value"], exp_y)
@@ -111,8 +115,15 @@ def test_bootstrap_clip_placement_clips_only_the_bootstrapped_value():
     target_actor, target_critic = copy.deepcopy(actor.module), copy.deepcopy(critic.module)
     loss = _loss(actor, critic, gamma=gamma, clip_placement="bootstrap")
     _, exp_value, exp_y = _hand_losses(
-        actor.module, critic.module, target_actor, target_critic, td,
-        gamma=gamma, action_l2=1.0, clip=True, placement="bootstrap",
+        actor.module,
+        critic.module,
+        target_actor,
+        target_critic,
+        td,
+        gamma=gamma,
+        action_l2=1.0,
+        clip=True,
+        placement="bootstrap",
     )
     out = loss(td.clone())
     torch.testing.assert_close(out["target_value"], exp_y)
@@ -163,9 +174,7 @@ def test_defaults_and_tau_convention():
         loss.value_network_params.get(key).add_(1.0)
     online = loss.value_network_params.get(key).detach().clone()
     updater.step()
-    torch.testing.assert_close(
-        loss.target_value_network_params.get(key), 0.95 * old_target + 0.05 * online
-    )
+    torch.testing.assert_close(loss.target_value_network_params.get(key), 0.95 * old_target + 0.05 * online)
 
 
 def test_target_nets_share_normaliser_statistics():
@@ -190,8 +199,14 @@ def test_target_nets_share_normaliser_statistics():
     # the target value uses the current statistics: compare with frozen copies of the nets
     td = _batch(8)
     _, _, exp_y = _hand_losses(
-        actor.module, critic.module, copy.deepcopy(actor.module), copy.deepcopy(critic.module), td,
-        gamma=0.9, action_l2=1.0, clip=True,
+        actor.module,
+        critic.module,
+        copy.deepcopy(actor.module),
+        copy.deepcopy(critic.module),
+        td,
+        gamma=0.9,
+        action_l2=1.0,
+        clip=True,
     )
     torch.testing.assert_close(loss(td)["target_value"], exp_y)
 

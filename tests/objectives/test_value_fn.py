@@ -1,5 +1,6 @@
 """The Q-values TD3 and SAC train, read back for HERDT's curriculum, and the normaliser
 statistics every copy of their networks reads."""
+
 from __future__ import annotations
 
 import copy
@@ -33,13 +34,21 @@ def _build(kind, **kwargs):
 def _batch(n=32, scale=1.0):
     g = torch.Generator().manual_seed(n)
     r = lambda *s: torch.randn(*s, generator=g) * scale + (scale - 1.0)  # noqa: E731
-    return TensorDict({
-        "observation": r(n, 4), "desired_goal": r(n, 2), "achieved_goal": r(n, 2),
-        "action": torch.rand(n, 2, generator=g) * 2 - 1,
-        ("next", "observation"): r(n, 4), ("next", "desired_goal"): r(n, 2), ("next", "achieved_goal"): r(n, 2),
-        ("next", "reward"): -torch.ones(n, 1), ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
-        ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
-    }, batch_size=[n])
+    return TensorDict(
+        {
+            "observation": r(n, 4),
+            "desired_goal": r(n, 2),
+            "achieved_goal": r(n, 2),
+            "action": torch.rand(n, 2, generator=g) * 2 - 1,
+            ("next", "observation"): r(n, 4),
+            ("next", "desired_goal"): r(n, 2),
+            ("next", "achieved_goal"): r(n, 2),
+            ("next", "reward"): -torch.ones(n, 1),
+            ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+        },
+        batch_size=[n],
+    )
 
 
 def _heads_min(actor, heads, td):
@@ -60,10 +69,15 @@ def _optimiser_step(loss):
 
 def _curriculum(**networks):
     z = torch.zeros(1, 1, dtype=torch.long)  # one single-leaf tree: always +x
-    tree = DecisionTree(z, z, z, z - 1, z - 2, torch.zeros(1, 2, dtype=torch.long), torch.zeros(1, dtype=torch.long), input_dim=2)
+    tree = DecisionTree(
+        z, z, z, z - 1, z - 2, torch.zeros(1, 2, dtype=torch.long), torch.zeros(1, dtype=torch.long), input_dim=2
+    )
     return CurriculumGoalTransform(
-        TreePolicy(tree, GoalGrid([-1.0, -1.0], 0.1)), starts=torch.zeros(1, 2), targets=torch.tensor([[0.9, 0.0]]),
-        step=0.1, **networks,
+        TreePolicy(tree, GoalGrid([-1.0, -1.0], 0.1)),
+        starts=torch.zeros(1, 2),
+        targets=torch.tensor([[0.9, 0.0]]),
+        step=0.1,
+        **networks,
     )
 
 

@@ -1,4 +1,5 @@
 """recipes/analyse_replay.py reads a finished run's buffer back into per-cycle episode facts."""
+
 from __future__ import annotations
 
 import importlib.util

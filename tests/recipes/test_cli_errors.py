@@ -1,6 +1,7 @@
 """``python recipes/train.py`` on bad input: one line, exit status 2, before the heavy imports,
 and no run folder left behind (hydra makes the folder when the job starts, so every check that
 must leave none runs in ``recipes.command_line.cli_config`` first)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -63,10 +64,15 @@ needs_gymnasium = pytest.mark.skipif(importlib.util.find_spec("gymnasium") is No
     "args, says",
     [
         pytest.param(
-            ("task=CartPole-v1",), "task=CartPole-v1 is not a goal env: it observes a Box of shape (4,)", marks=needs_gymnasium
+            ("task=CartPole-v1",),
+            "task=CartPole-v1 is not a goal env: it observes a Box of shape (4,)",
+            marks=needs_gymnasium,
         ),
         (("task=FetchPsh",), "unknown task 'FetchPsh' (did you mean 'FetchPush'"),
-        (("task=PointMaze_UMaze-v3", "goal_distribution=interval"), "offers the goal distributions ['standard'], not 'interval'"),
+        (
+            ("task=PointMaze_UMaze-v3", "goal_distribution=interval"),
+            "offers the goal distributions ['standard'], not 'interval'",
+        ),
         (("seed=abc",), "error: seed=abc: seed takes an integer (got 'abc'); see python recipes/train.py --help"),
         (("herdt.step=far",), "herdt.step=far: herdt.step takes a number or null (got 'far')"),
     ],
@@ -78,7 +84,8 @@ def test_a_bad_task_or_value_is_one_line_and_makes_no_run_folder(tmp_path, args,
 
 def test_an_unknown_setting_names_the_likely_ones_not_every_setting(tmp_path):
     line = _assert_refused(
-        tmp_path, "learning_rate=0.01",
+        tmp_path,
+        "learning_rate=0.01",
         says="unknown setting 'learning_rate' (did you mean 'lr_actor' or 'lr_critic'?); python recipes/train.py --help",
     )
     assert len(line) < 150
@@ -88,17 +95,28 @@ def test_an_unusable_out_dir_is_refused_without_making_it(tmp_path):
     a_file = tmp_path / "notes.txt"
     a_file.write_text("not a run folder")
     _assert_refused(tmp_path, f"out_dir={a_file}", says=f"out_dir {a_file} is a file, not a folder")
-    _assert_refused(tmp_path, f"out_dir={a_file / 'run'}", says=f"out_dir {a_file / 'run'} cannot be made: {a_file} is a file")
+    _assert_refused(
+        tmp_path, f"out_dir={a_file / 'run'}", says=f"out_dir {a_file / 'run'} cannot be made: {a_file} is a file"
+    )
     # hydra's own run folder setting is checked as out_dir is
     _assert_refused(tmp_path, f"hydra.run.dir={a_file}", says=f"out_dir {a_file} is a file")
     if sys.platform == "linux":  # no folder can be made in /proc, not even by root (whom os.access lets through)
-        _assert_refused(tmp_path, "out_dir=/proc/forbidden", says="out_dir /proc/forbidden cannot be made: no folder can be made in /proc")
+        _assert_refused(
+            tmp_path,
+            "out_dir=/proc/forbidden",
+            says="out_dir /proc/forbidden cannot be made: no folder can be made in /proc",
+        )
         assert not os.path.exists("/proc/forbidden")
 
 
 def test_resume_true_without_a_checkpoint_points_to_resume_auto(tmp_path):
     run = tmp_path / "run"
-    _assert_refused(tmp_path, f"out_dir={run}", "resume=true", says=f"resume=true: {run} holds no checkpoint to continue; use resume=auto")
+    _assert_refused(
+        tmp_path,
+        f"out_dir={run}",
+        "resume=true",
+        says=f"resume=true: {run} holds no checkpoint to continue; use resume=auto",
+    )
     run.mkdir()  # a folder without a checkpoint is refused alike, and left empty
     _assert_refused(tmp_path, f"out_dir={run}", "resume=true", says="use resume=auto to start the run there")
 
@@ -114,22 +132,30 @@ def _demo_run(folder: Path) -> Config:
     cfg = parse_config(["preset=demo", f"out_dir={folder}"])
     folder.mkdir()
     (folder / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
-    save_checkpoint(folder / "checkpoint.pt", {"config": dataclasses.asdict(cfg), "cycle": 1, "history": [{"cycle": 1}] * 20})
+    save_checkpoint(
+        folder / "checkpoint.pt", {"config": dataclasses.asdict(cfg), "cycle": 1, "history": [{"cycle": 1}] * 20}
+    )
     return cfg
 
 
 def test_a_resume_without_its_preset_names_the_differences_and_the_preset(tmp_path):
     run = tmp_path / "demo"
     _demo_run(run)
-    line = _assert_refused(tmp_path, f"out_dir={run}", "resume=true", "cycles=6", says=f"{run} holds a run made with other settings: ")
+    line = _assert_refused(
+        tmp_path, f"out_dir={run}", "resume=true", "cycles=6", says=f"{run} holds a run made with other settings: "
+    )
     assert "algo (the run has 'herdt', this command 'her')" in line and "warmup_steps (the run has 1000" in line
     assert line.endswith("the run was made with preset=demo; add preset=demo to resume it.")
-    assert "no longer a setting" not in line and "herdt." not in line  # the curriculum settings of a HER command are no difference
+    assert (
+        "no longer a setting" not in line and "herdt." not in line
+    )  # the curriculum settings of a HER command are no difference
     # under another preset the list is cut short, and the preset to use named
     line = _assert_refused(tmp_path, f"out_dir={run}", "resume=true", "preset=FetchReach", says=" and 5 more; ")
     assert line.endswith("the run was made with preset=demo; use it instead of preset=FetchReach to resume it.")
     # a setting the preset does not explain is named alone, with no preset to suggest
-    line = _assert_refused(tmp_path, f"out_dir={run}", "resume=true", "preset=demo", "seed=3", says="seed (the run has 0, this command 3)")
+    line = _assert_refused(
+        tmp_path, f"out_dir={run}", "resume=true", "preset=demo", "seed=3", says="seed (the run has 0, this command 3)"
+    )
     assert line.endswith(f"use the settings of {run / 'config.yaml'} to resume it, or pick another out_dir.")
 
 
@@ -141,7 +167,10 @@ def test_a_truncated_checkpoint_says_to_restore_it_or_start_over(tmp_path):
     advice = "no earlier checkpoint is kept to resume from: restore this file from a copy, or start the run over in another out_dir"
     for resume in ("resume=true", "resume=auto"):
         _assert_refused(
-            tmp_path, f"out_dir={run}", resume, "preset=demo",
+            tmp_path,
+            f"out_dir={run}",
+            resume,
+            "preset=demo",
             says=f"checkpoint {checkpoint} is corrupt: truncated to 1000 bytes (the end of its archive is missing); {advice}.",
         )
     # a program's resume (recipes/train.py's train) reads it through load_checkpoint: the same advice
@@ -170,7 +199,9 @@ def test_gymnasium_ids_of_goal_envs_pass_the_task_check():
 
     check_task("FetchPush-v4", "interval")  # a registered task's id: nothing is made
     check_task("FetchPushDense-v4", "standard")  # any other goal env: made once, to read its observations
-    with pytest.raises(ValueError, match=r"FetchPushDense-v4 offers the goal distributions \['standard'\], not 'interval'"):
+    with pytest.raises(
+        ValueError, match=r"FetchPushDense-v4 offers the goal distributions \['standard'\], not 'interval'"
+    ):
         check_task("FetchPushDense-v4", "interval")
 
 
@@ -183,7 +214,9 @@ def test_config_differences_skip_curriculum_settings_a_her_command_does_not_use(
     ]
     # a stored key that is no setting any more is still named
     demo["herdt"]["retired"] = 1
-    assert config_differences(demo, parse_config(["preset=demo"])) == ["herdt.retired (no longer a setting; checkpoint has 1)"]
+    assert config_differences(demo, parse_config(["preset=demo"])) == [
+        "herdt.retired (no longer a setting; checkpoint has 1)"
+    ]
 
 
 def test_builtin_tasks_are_the_registrys():
@@ -201,7 +234,6 @@ def test_builtin_tasks_are_the_registrys():
     assert {name: (task.gym_id, task.goal_distributions) for name, task in fresh.GOAL_TASKS.items()} == BUILTIN_TASKS
 
 
-
 def test_a_run_made_without_a_preset_says_to_drop_the_one_given(tmp_path):
     import torch
     from omegaconf import OmegaConf
@@ -214,8 +246,11 @@ def test_a_run_made_without_a_preset_says_to_drop_the_one_given(tmp_path):
     (run / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(plain)))
     torch.save({"config": dataclasses.asdict(plain)}, run / "checkpoint.pt")
     overrides = ["preset=FetchReach", "resume=true"]
-    with pytest.raises(ValueError, match=r"replay_priority \(the run has 'uniform', this command 'energy'\).*"
-                                         r"the run was made without a preset; drop preset=FetchReach to resume it\.$"):
+    with pytest.raises(
+        ValueError,
+        match=r"replay_priority \(the run has 'uniform', this command 'energy'\).*"
+        r"the run was made without a preset; drop preset=FetchReach to resume it\.$",
+    ):
         check_run_folder(parse_config(overrides), run, overrides)
     check_run_folder(parse_config(["resume=true"]), run, ["resume=true"])  # and without it, it resumes
 
@@ -225,7 +260,9 @@ def test_a_fetch_task_without_mujoco_names_the_extra_to_install(monkeypatch):
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mujoco" else real(name, *a))
-    with pytest.raises(ValueError, match=r"task=FetchPush needs gymnasium-robotics and MuJoCo: pip install -e '\.\[fetch\]'"):
+    with pytest.raises(
+        ValueError, match=r"task=FetchPush needs gymnasium-robotics and MuJoCo: pip install -e '\.\[fetch\]'"
+    ):
         command_line.check_task("FetchPush", "interval")
     command_line.check_task("Point2D", "interval")  # the point mass is pure torch
 

@@ -1,6 +1,7 @@
 """Collection spread over worker processes (``collector=multiprocess|distributed|ray``): the rounds
 the learner receives are the single-process collector's; ``collection=async`` overlaps them with
 the updates."""
+
 from __future__ import annotations
 
 import subprocess
@@ -28,15 +29,26 @@ EPISODE = 50
 def _rounds(collector_kind, actor, normalizer, num_envs=4, launcher="mp", collection="sync"):
     """Two rounds of FetchReach episodes by a noiseless policy; between them the actor's
     weights and the normaliser's statistics change, as after a round's updates."""
-    cfg = parse_config(["task=FetchReach", f"num_envs={num_envs}", "episodes_per_cycle=48", f"collector={collector_kind}", "collector_workers=2",
-                       f"collector_launcher={launcher}", f"collection={collection}"])
+    cfg = parse_config(
+        [
+            "task=FetchReach",
+            f"num_envs={num_envs}",
+            "episodes_per_cycle=48",
+            f"collector={collector_kind}",
+            "collector_workers=2",
+            f"collector_launcher={launcher}",
+            f"collection={collection}",
+        ]
+    )
     seed = episode_seed(cfg, 0, 0)
     env = None
     if collector_kind == "single" and collection == "sync":
         env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=num_envs)
         env.set_seed(seed)
     policy = HERExploration(actor, random_action_prob=0.0, noise_std=0.0)
-    collector = make_collector(cfg, env, policy, frames_per_batch=num_envs * EPISODE, init_random_frames=0, seed=seed, device="cpu")
+    collector = make_collector(
+        cfg, env, policy, frames_per_batch=num_envs * EPISODE, init_random_frames=0, seed=seed, device="cpu"
+    )
     try:
         collected = iter(collector)
         first = next_round(collected, collector, cfg, EPISODE)
@@ -117,8 +129,13 @@ def test_a_run_on_ray_actors_trains_checkpoints_and_resumes(tmp_path):
     tiny = [a for a in TINY if not a.startswith("cycles=")]
     common = ["task=Point2D", "algo=her", "num_envs=2", "collector=ray", *tiny, f"out_dir={out}"]
     for cycles in ("cycles=1", "cycles=2"):
-        proc = subprocess.run([sys.executable, str(TRAIN), *common, cycles, "resume=auto"], cwd=tmp_path,
-                              capture_output=True, text=True, timeout=900)
+        proc = subprocess.run(
+            [sys.executable, str(TRAIN), *common, cycles, "resume=auto"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         if cycles == "cycles=1":
             first = read_rows(out)
@@ -152,4 +169,6 @@ def test_async_collection_plays_the_first_round_as_sync_and_keeps_the_layout(net
     for key in expected[0].keys(True, True):
         if key != ("collector", "traj_ids"):
             torch.testing.assert_close(got[0][key], expected[0][key], msg=lambda m: f"{key}: {m}")
-    assert got[1].batch_size == expected[1].batch_size and set(got[1].keys(True, True)) == set(expected[1].keys(True, True))
+    assert got[1].batch_size == expected[1].batch_size and set(got[1].keys(True, True)) == set(
+        expected[1].keys(True, True)
+    )

@@ -1,4 +1,5 @@
 """The recipe's settings: options, their checks and their agreement with the library."""
+
 from __future__ import annotations
 
 import pytest
@@ -83,7 +84,10 @@ def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
         preset = parse_config([f"preset={task}"])
         assert (preset.task, preset.num_envs) == (task, 1)
         assert tuple(getattr(preset, k) for k in switches) == ("energy", "buffer", "xavier", "bootstrap")
-    assert (parse_config(["preset=FetchPush"]).goal_distribution, parse_config(["preset=FetchPush"]).cycles) == ("interval", 80)
+    assert (parse_config(["preset=FetchPush"]).goal_distribution, parse_config(["preset=FetchPush"]).cycles) == (
+        "interval",
+        80,
+    )
     # the workers protocol's presets carry them too
     workers = parse_config(["preset=FetchPush-workers"])
     assert workers.num_envs == 8 and all(getattr(workers, k) == AUTHORS_SETTINGS[k] for k in switches)
@@ -108,8 +112,12 @@ def _documented_train_commands():
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    pages = [root / "README.md", root / "benchmarks" / "RESULTS.md", *sorted((root / "benchmarks" / "studies").glob("*.md")),
-             *sorted(p for p in (root / "docs").rglob("*.md") if "_build" not in p.parts)]
+    pages = [
+        root / "README.md",
+        root / "benchmarks" / "RESULTS.md",
+        *sorted((root / "benchmarks" / "studies").glob("*.md")),
+        *sorted(p for p in (root / "docs").rglob("*.md") if "_build" not in p.parts),
+    ]
     for page in pages:
         doc = str(page.relative_to(root))
         text = page.read_text().replace("\\\n", " ")
@@ -136,7 +144,11 @@ def test_every_documented_train_command_parses():
         args = [a.strip("[]") for a in args if not a.startswith(("$", "hydra/", "hydra.", "-m", "--multirun"))]
         # a sweep (seed=0,1), a placeholder (collector=$c, seed=S, out_dir=...), shared settings or an
         # optional extra's logger (not installed here): the keys and presets are checked
-        partial = shared or "--multirun" in command or any(re.search(r"=(.*[,$<]|S$|\.\.\.$)|^logger=(?!csv|none)", a) for a in args)
+        partial = (
+            shared
+            or "--multirun" in command
+            or any(re.search(r"=(.*[,$<]|S$|\.\.\.$)|^logger=(?!csv|none)", a) for a in args)
+        )
         try:
             _check_keys(args) if partial else parse_config(args)
         except Exception as error:  # noqa: BLE001 - reported with the command below

@@ -1,4 +1,5 @@
 """A HERDT run's curriculum goals: read from the run folder, published as one file, tabulated."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,8 +48,14 @@ def test_the_distance_to_target_is_the_track_points_not_the_goals():
 def test_a_run_that_predates_the_logged_points_reads_them_as_its_goals_or_unknown(tmp_path):
     import torch
 
-    rows = {"episode": torch.tensor([0, 1]), "track": torch.tensor([0, 1]), "goal": torch.tensor([[0.5, 0.0], [0.0, 0.5]]),
-            "q": torch.tensor([-1.0, -2.0]), "factor": torch.ones(2), "handover": torch.zeros(2, dtype=torch.bool)}
+    rows = {
+        "episode": torch.tensor([0, 1]),
+        "track": torch.tensor([0, 1]),
+        "goal": torch.tensor([[0.5, 0.0], [0.0, 0.5]]),
+        "q": torch.tensor([-1.0, -2.0]),
+        "factor": torch.ones(2),
+        "handover": torch.zeros(2, dtype=torch.bool),
+    }
     torch.save(rows, tmp_path / "curriculum-00001.pt")
     torch.save({"starts": torch.zeros(2, 2), "targets": torch.ones(2, 2)}, tmp_path / "warmup.pt")
     (tmp_path / "config.yaml").write_text("herdt:\n  anchor: track\n")
@@ -105,8 +112,14 @@ def test_a_stale_row_an_older_resume_logged_is_not_read(tmp_path):
 
     def rows(episodes):
         n = len(episodes)
-        return {"episode": torch.tensor(episodes), "track": torch.arange(n), "goal": torch.zeros(n, 2),
-                "q": torch.zeros(n), "factor": torch.ones(n), "handover": torch.zeros(n, dtype=torch.bool)}
+        return {
+            "episode": torch.tensor(episodes),
+            "track": torch.arange(n),
+            "goal": torch.zeros(n, 2),
+            "q": torch.zeros(n),
+            "factor": torch.ones(n),
+            "handover": torch.zeros(n, dtype=torch.bool),
+        }
 
     torch.save(rows([0, 1]), tmp_path / "curriculum-00001.pt")
     torch.save(rows([0, 2, 3]), tmp_path / "curriculum-00002.pt")
@@ -124,8 +137,12 @@ def test_the_fig3_plot_adds_the_height_where_the_goals_leave_the_table(tmp_path,
     flat = _history()
     lift = lambda a, z: np.concatenate([a, np.full((len(a), 1), z)], axis=1)  # noqa: E731
     start_z, target_z = heights
-    history = _history(goal=lift(flat.goal, start_z), point=lift(flat.point, start_z),
-                       starts=lift(flat.starts, start_z), targets=lift(flat.targets, target_z))
+    history = _history(
+        goal=lift(flat.goal, start_z),
+        point=lift(flat.point, start_z),
+        starts=lift(flat.starts, start_z),
+        targets=lift(flat.targets, target_z),
+    )
     plots.plot_curriculum(history, tmp_path / "curriculum.png")
     drawn = [ax for ax in figures[0].axes if ax.get_label() != "<colorbar>"]
     assert [ax.get_xlabel() for ax in drawn] == panels
@@ -137,8 +154,14 @@ def test_a_run_resumed_across_the_logged_points_keeps_the_points_it_has(tmp_path
 
     def rows(episodes, point=None):
         n = len(episodes)
-        out = {"episode": torch.tensor(episodes), "track": torch.arange(n), "goal": torch.full((n, 2), 0.5),
-               "q": torch.zeros(n), "factor": torch.ones(n), "handover": torch.zeros(n, dtype=torch.bool)}
+        out = {
+            "episode": torch.tensor(episodes),
+            "track": torch.arange(n),
+            "goal": torch.full((n, 2), 0.5),
+            "q": torch.zeros(n),
+            "factor": torch.ones(n),
+            "handover": torch.zeros(n, dtype=torch.bool),
+        }
         return out if point is None else {**out, "point": torch.full((n, 2), point)}
 
     torch.save(rows([0, 1]), tmp_path / "curriculum-00001.pt")  # recorded before the points were logged

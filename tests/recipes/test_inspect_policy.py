@@ -1,5 +1,6 @@
 """recipes/inspect_policy.py: what a trained policy does, with object statistics only where the
 task's achieved goal is an object."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -13,8 +14,12 @@ from torchrl_herdt.checkpoint import save_checkpoint
 from torchrl_herdt.envs.tasks import get_task
 
 OBJECT_STATISTICS = {
-    "object_moved", "gripper_object_start", "gripper_object_min", "gripper_object_end",
-    "random_gripper_object_min", "random_gripper_object_end",
+    "object_moved",
+    "gripper_object_start",
+    "gripper_object_min",
+    "gripper_object_end",
+    "random_gripper_object_min",
+    "random_gripper_object_end",
 }
 
 
@@ -27,8 +32,10 @@ def _run_folder(tmp_path, task, goal_distribution="standard"):
     env.close()
     run = tmp_path / task
     run.mkdir()
-    save_checkpoint(run / "checkpoint.pt", {"config": dataclasses.asdict(cfg), "cycle": 3,
-                                             "actor": actor.state_dict(), "critic": critic.state_dict()})
+    save_checkpoint(
+        run / "checkpoint.pt",
+        {"config": dataclasses.asdict(cfg), "cycle": 3, "actor": actor.state_dict(), "critic": critic.state_dict()},
+    )
     return run
 
 
@@ -38,7 +45,11 @@ def test_a_task_without_an_object_gets_no_object_statistics(tmp_path, capsys):
     header, *lines = capsys.readouterr().out.splitlines()
     assert header == f"run {run} (cycle 3), 3 episodes, seed 5"
     body = "\n".join(lines)
-    assert "distance from the achieved goal to the goal: start" in body and "success: " in body and "goal = where it starts" in body
+    assert (
+        "distance from the achieved goal to the goal: start" in body
+        and "success: " in body
+        and "goal = where it starts" in body
+    )
     assert "object" not in body and "gripper" not in body
 
 

@@ -38,7 +38,7 @@ def test_recipe_modules_have_no_import_circle():
 
     def visit(module: str) -> None:
         if module in path:
-            raise AssertionError("import circle: " + " -> ".join(path[path.index(module):] + [module]))
+            raise AssertionError("import circle: " + " -> ".join(path[path.index(module) :] + [module]))
         if module in done:
             return
         path.append(module)

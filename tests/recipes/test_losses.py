@@ -1,5 +1,6 @@
 """The recipe under each loss (``loss=ddpg|td3|sac``): tiny end-to-end runs, resumes, and the
 setting's reading of runs that predate it."""
+
 from __future__ import annotations
 
 import dataclasses

@@ -49,7 +49,9 @@ def _drawn_points(ax):
 def test_a_warm_up_that_stopped_at_generation_0_still_shows_its_tracks_and_says_so():
     # the quick start: every tree reached its target in the initial population, history [25, 1]
     fig = plots.warmup_convergence_figure(
-        torch.full((25, 1), -4.0), reached=torch.ones(25, dtype=torch.bool), stopped_at=torch.zeros(25, dtype=torch.long)
+        torch.full((25, 1), -4.0),
+        reached=torch.ones(25, dtype=torch.bool),
+        stopped_at=torch.zeros(25, dtype=torch.long),
     )
     ax = fig.axes[0]
     points = _drawn_points(ax)
@@ -65,7 +67,9 @@ def test_a_warm_up_that_stopped_at_generation_0_still_shows_its_tracks_and_says_
 
 def test_the_warm_up_figure_marks_where_each_track_stopped():
     history = torch.tensor([[-5.0, -3.0, -1.0, -1.0], [-6.0, -6.0, -6.0, -6.0]])
-    fig = plots.warmup_convergence_figure(history, reached=torch.tensor([True, False]), stopped_at=torch.tensor([2, -1]))
+    fig = plots.warmup_convergence_figure(
+        history, reached=torch.tensor([True, False]), stopped_at=torch.tensor([2, -1])
+    )
     ax = fig.axes[0]
     stars = [c for c in ax.collections if c.get_label() == "track stopped (early stop)"]
     assert [tuple(p) for p in stars[0].get_offsets()] == [(2.0, -1.0)]  # the track that never stopped has none
@@ -82,7 +86,10 @@ def test_the_warm_up_figure_is_drawn_from_the_runs_warmup_file(tmp_path, monkeyp
     plots.plot_warmup_convergence(tmp_path / "warmup.pt", tmp_path / "warmup_convergence.png")
     assert (tmp_path / "warmup_convergence.png").stat().st_size > 0
     title = " ".join(figures[0].axes[0].get_title().split())
-    assert title == "Warm-up: best fitness per track; 3 tracks, 0 generations after the initial population (2 of 3 reached their targets)"
+    assert (
+        title
+        == "Warm-up: best fitness per track; 3 tracks, 0 generations after the initial population (2 of 3 reached their targets)"
+    )
     assert _drawn_points(figures[0].axes[0])
 
 
@@ -92,8 +99,15 @@ def test_the_curriculum_colour_bar_ticks_whole_cycles(cycles):
     cycle = np.arange(1, cycles + 1)
     goal = np.stack([cycle / cycles, np.zeros(cycles)], 1)
     history = CurriculumHistory(
-        cycle=cycle, track=np.zeros(cycles, dtype=int), goal=goal, point=goal, q=np.zeros(cycles),
-        factor=np.ones(cycles), handover=np.zeros(cycles, dtype=bool), starts=np.zeros((1, 2)), targets=np.ones((1, 2)),
+        cycle=cycle,
+        track=np.zeros(cycles, dtype=int),
+        goal=goal,
+        point=goal,
+        q=np.zeros(cycles),
+        factor=np.ones(cycles),
+        handover=np.zeros(cycles, dtype=bool),
+        starts=np.zeros((1, 2)),
+        targets=np.ones((1, 2)),
     )
     fig = plots.curriculum_figure(history)
     (colour_bar,) = [ax for ax in fig.axes if ax.get_ylabel() == "cycle"]

@@ -1,5 +1,6 @@
 """Drawing a run's policy (``recipes/render.py``): one line and exit 2 for what the user must
 fix, and the animation of a tiny run's policy, frame by frame."""
+
 from __future__ import annotations
 
 import sys

@@ -20,10 +20,22 @@ from recipes.run_folder import read_config  # noqa: E402
 from recipes.train import train  # noqa: E402
 
 LEARNING = Path(__file__).resolve().parents[2] / "benchmarks" / "learning"
-COMMITTED = LEARNING / "push-interval-reference" / "FetchPush-interval-herdt-single-bufferfeed-xavier-bootclip-energy-seed0"
+COMMITTED = (
+    LEARNING / "push-interval-reference" / "FetchPush-interval-herdt-single-bufferfeed-xavier-bootclip-energy-seed0"
+)
 #: what the first cycle's row says that the random streams decide (times and wall clock do not replay)
-REPLAYED = ("env_steps", "success_rate", "train_success_rate", "moved_5cm", "towards_goal_cm", "clipped_share",
-            "loss_actor", "loss_value", "curriculum_done", "curriculum_q")
+REPLAYED = (
+    "env_steps",
+    "success_rate",
+    "train_success_rate",
+    "moved_5cm",
+    "towards_goal_cm",
+    "clipped_share",
+    "loss_actor",
+    "loss_value",
+    "curriculum_done",
+    "curriculum_q",
+)
 
 
 def first_row(run_dir: Path) -> dict:
@@ -34,8 +46,15 @@ def first_row(run_dir: Path) -> dict:
 @pytest.mark.slow
 @pytest.mark.fetch
 def test_a_committed_run_replays_its_first_cycle_to_the_last_digit(tmp_path):
-    cfg = dataclasses.replace(read_config(COMMITTED), out_dir=str(tmp_path / "replay"), cycles=1, resume=False,
-                              keep_policies=False, checkpoint_buffer=False, progress=False)
+    cfg = dataclasses.replace(
+        read_config(COMMITTED),
+        out_dir=str(tmp_path / "replay"),
+        cycles=1,
+        resume=False,
+        keep_policies=False,
+        checkpoint_buffer=False,
+        progress=False,
+    )
     train(cfg)
     replayed, committed = first_row(tmp_path / "replay"), first_row(COMMITTED)
     assert {k: replayed[k] for k in REPLAYED} == {k: committed[k] for k in REPLAYED}

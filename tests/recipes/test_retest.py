@@ -1,4 +1,5 @@
 """Kept policies and their retest on more episodes (``keep_policies=true``, ``recipes/retest.py``)."""
+
 from __future__ import annotations
 
 import math
@@ -20,7 +21,9 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
     register_wide_point()
     # two cycles without kept policies, then resumed with them: the setting does not define the run
     run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4")
-    result, run = run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4", "cycles=3", "resume=true", "keep_policies=true")
+    result, run = run_tiny(
+        tmp_path, "task=WidePoint", "test_rollouts=4", "cycles=3", "resume=true", "keep_policies=true"
+    )
     assert sorted(p.name for p in (run / run_folder.POLICIES_DIR).iterdir()) == ["cycle-00003.pt"]
     kept = load_checkpoint(run_folder.policy_path(run, 3))
     assert kept["env_steps"] == int(read_rows(run)[-1]["env_steps"])
@@ -66,7 +69,9 @@ def test_the_retest_plays_none_of_the_training_test_episodes():
         env.set_seed(episode_seed(cfg, 71, stream))
         td = env.reset()
         env.close()
-        placements[stream] = {tuple(row) for row in torch.cat([td["achieved_goal"], td["desired_goal"]], -1).round(decimals=4).tolist()}
+        placements[stream] = {
+            tuple(row) for row in torch.cat([td["achieved_goal"], td["desired_goal"]], -1).round(decimals=4).tolist()
+        }
         assert len(placements[stream]) == copies  # the copies' episodes differ from each other
     assert not placements[TEST_STREAM] & placements[RETEST_STREAM]
     # and no retest seed [seed, seed + copies) is a training or test seed, over seeds and long
@@ -105,8 +110,10 @@ def _run_with_retest(root, name, curve, retested):
     config = {"task": "FetchPush", "algo": "her", "seed": int(name[-1]), "goal_distribution": "interval", "num_envs": 1}
     (out / "config.yaml").write_text(yaml.safe_dump(config))
     if retested is not None:
-        run_folder.write_retest(out, {c: {"cycle": c, "env_steps": 2500 * c, "rollouts": 100, "success_rate": s}
-                                  for c, s in retested.items()})
+        run_folder.write_retest(
+            out,
+            {c: {"cycle": c, "env_steps": 2500 * c, "rollouts": 100, "success_rate": s} for c, s in retested.items()},
+        )
     return out
 
 

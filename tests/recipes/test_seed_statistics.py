@@ -1,5 +1,6 @@
 """The statistics of the paper table over seeds (recipes/seed_statistics.py), and the table itself
 (recipes/sweep.py paper_table, benchmarks/figures.py PaperTable) on hand-made run folders."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -53,8 +54,12 @@ def test_the_ratios_interval_covers_the_true_ratio_and_narrows_with_more_seeds()
     rng = np.random.default_rng(1)
     covered, widths = {}, {}
     for seeds in (10, 40):
-        estimates = [stats.ratio_of_medians(_lognormal_steps(rng, 200e3, seeds), _lognormal_steps(rng, 100e3, seeds),
-                                            reps=1000, seed=k) for k in range(200)]
+        estimates = [
+            stats.ratio_of_medians(
+                _lognormal_steps(rng, 200e3, seeds), _lognormal_steps(rng, 100e3, seeds), reps=1000, seed=k
+            )
+            for k in range(200)
+        ]
         covered[seeds] = np.mean([e.low <= 2.0 <= e.high for e in estimates])
         widths[seeds] = np.mean([e.high - e.low for e in estimates])
         assert all(e.bound == "exact" for e in estimates)
@@ -70,7 +75,9 @@ def test_the_ratio_is_reproducible_and_a_censored_median_makes_it_a_bound():
     assert str(estimate).startswith("2.12 [")
     never = [210_000.0] * 3  # HER's budget: no seed reached the level
     lower = stats.ratio_of_medians(never, herdt, numerator_censored=[True] * 3)
-    assert lower.bound == "lower" and lower.ratio == pytest.approx(210_000 / 85_000) and str(lower).startswith("≥ 2.47 [")
+    assert (
+        lower.bound == "lower" and lower.ratio == pytest.approx(210_000 / 85_000) and str(lower).startswith("≥ 2.47 [")
+    )
     upper = stats.ratio_of_medians(herdt, never, denominator_censored=[True] * 3)
     assert upper.bound == "upper" and str(upper).startswith("≤ 0.40 [")
     both = stats.ratio_of_medians(never, never, numerator_censored=[True] * 3, denominator_censored=[True] * 3)
@@ -156,7 +163,14 @@ def _run(root, name, *, algo, seed, curve, herdt=None, retest=None, task="FetchP
     out.mkdir(parents=True)
     lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
     (out / "metrics.csv").write_text("\n".join(lines) + "\n")
-    config = {"task": task, "algo": algo, "seed": seed, "goal_distribution": "interval", "num_envs": 1, "test_rollouts": 20}
+    config = {
+        "task": task,
+        "algo": algo,
+        "seed": seed,
+        "goal_distribution": "interval",
+        "num_envs": 1,
+        "test_rollouts": 20,
+    }
     if algo == "herdt":
         config["herdt"] = {"n_recursive": 1, "feedback": True, **(herdt or {})}
     (out / "config.yaml").write_text(yaml.safe_dump(config))
@@ -173,24 +187,43 @@ def _curve(first_at: dict[float, int]) -> list[float]:
 def _fake_push(root):
     # HER: 0.5 at cycles 6-9, never 0.8 or 0.9 in 20 cycles; HERDT: 0.5 at 3-4, 0.9 at 5-6; no feedback: 0.9 at 7-8
     for seed, at in enumerate([6, 7, 8, 9]):
-        _run(root / "a", f"her-{seed}", algo="her", seed=seed, curve=_curve({0.5: at}),
-             retest={at: 0.55} if seed == 0 else None)  # one retested run: the others enter with their tests
+        _run(
+            root / "a",
+            f"her-{seed}",
+            algo="her",
+            seed=seed,
+            curve=_curve({0.5: at}),
+            retest={at: 0.55} if seed == 0 else None,
+        )  # one retested run: the others enter with their tests
     for seed, (half, top) in enumerate([(3, 5), (3, 5), (4, 6), (4, 6)]):
         _run(root / "b", f"herdt-{seed}", algo="herdt", seed=seed, curve=_curve({0.5: half, 0.9: top}))
     for seed, top in enumerate([7, 8]):
-        _run(root / "b", f"nofeedback-{seed}", algo="herdt", seed=seed, curve=_curve({0.5: 4, 0.9: top}),
-             herdt={"feedback": False})
+        _run(
+            root / "b",
+            f"nofeedback-{seed}",
+            algo="herdt",
+            seed=seed,
+            curve=_curve({0.5: 4, 0.9: top}),
+            herdt={"feedback": False},
+        )
 
 
 def _rows(table: str, first_cell: str) -> list[list[str]]:
-    return [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines() if line.startswith(f"| {first_cell}")]
+    return [
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in table.splitlines()
+        if line.startswith(f"| {first_cell}")
+    ]
 
 
 def test_the_paper_table_reports_censored_levels_ratios_verdicts_and_the_iqm(tmp_path):
     _fake_push(tmp_path)
-    table = sweep.paper_table([tmp_path / "a", tmp_path / "b"], out=tmp_path / "out", success=sweep.RETEST_COLUMN, reps=200,
-                              notes=["a note"])
-    assert (tmp_path / "out" / "paper_table.md").read_text() == table and (tmp_path / "out" / "paper_table.png").is_file()
+    table = sweep.paper_table(
+        [tmp_path / "a", tmp_path / "b"], out=tmp_path / "out", success=sweep.RETEST_COLUMN, reps=200, notes=["a note"]
+    )
+    assert (tmp_path / "out" / "paper_table.md").read_text() == table and (
+        tmp_path / "out" / "paper_table.png"
+    ).is_file()
     assert "a note" in table and "## FetchPush (interval)" in table
     her, _ = _rows(table, "her-single")  # the arm's row, then its IQM row
     herdt, _ = _rows(table, "herdt-single")
@@ -209,7 +242,13 @@ def test_the_paper_table_reports_censored_levels_ratios_verdicts_and_the_iqm(tmp
     assert claim[7] == "reproduced (at 0.9)"
     (ablation,) = _rows(table, "feedback=False / HERDT")
     assert ablation[1] == "2 / 4" and ablation[5].startswith("Fig. 8") and ablation[7].endswith("(at 0.9)")
-    assert _rows(table, "variant, IQM")[0][1:] == ["cycles 1-5", "cycles 6-10", "cycles 11-15", "cycles 16-20", "last 10 cycles"]
+    assert _rows(table, "variant, IQM")[0][1:] == [
+        "cycles 1-5",
+        "cycles 6-10",
+        "cycles 11-15",
+        "cycles 16-20",
+        "last 10 cycles",
+    ]
     _, iqm = _rows(table, "herdt-single")  # the arm's row, then its IQM row
     # cycles 1-5: two seeds at mean 0.38 (0.5 from cycle 3, 0.9 from 5), two at 0.2 (0.5 from 4); the middle two
     assert iqm[1].startswith("0.29 [") and iqm[-1] == "0.90 [0.90, 0.90]"
@@ -218,7 +257,9 @@ def test_the_paper_table_reports_censored_levels_ratios_verdicts_and_the_iqm(tmp
 def test_the_paper_table_cuts_a_panel_to_its_shortest_run_and_names_missing_arms(tmp_path):
     _fake_push(tmp_path)
     _run(tmp_path / "b", "herdt-4", algo="herdt", seed=4, curve=_curve({0.5: 3, 0.9: 5})[:8])  # a run under way
-    table = sweep.paper_table([tmp_path / "a", tmp_path / "b"], out=tmp_path, arms=["herdt-single", "her-single"], reps=50)
+    table = sweep.paper_table(
+        [tmp_path / "a", tmp_path / "b"], out=tmp_path, arms=["herdt-single", "her-single"], reps=50
+    )
     assert "Every run cut to 8 cycles" in table
     assert [r[0] for r in _rows(table, "her")] == ["herdt-single", "her-single", "herdt-single", "her-single"]
     assert _rows(table, "her-single")[0][5] == "> 8 [> 8, > 8]"
@@ -240,7 +281,9 @@ def test_the_sweep_command_writes_the_paper_table(tmp_path, capsys):
 
 
 def _benchmark_figures():
-    spec = importlib.util.spec_from_file_location("benchmark_figures", Path(__file__).parents[2] / "benchmarks" / "figures.py")
+    spec = importlib.util.spec_from_file_location(
+        "benchmark_figures", Path(__file__).parents[2] / "benchmarks" / "figures.py"
+    )
     figures = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = figures  # its dataclass looks its module up there
     spec.loader.exec_module(figures)
@@ -251,7 +294,9 @@ def test_the_figures_entry_leaves_out_a_root_not_published_yet_and_says_so(tmp_p
     _fake_push(tmp_path / "learning")
     figures = _benchmark_figures()
     monkeypatch.setattr(sweep.plots, "plot_success_bands", lambda curves, path, **kw: None)
-    entry = figures.PaperTable(("a", "b", "rerun"), "a test", arms=("her-single", "herdt-single"), success="success_rate")
+    entry = figures.PaperTable(
+        ("a", "b", "rerun"), "a test", arms=("her-single", "herdt-single"), success="success_rate"
+    )
     table = entry.draw("paper", learning=tmp_path / "learning", out=tmp_path / "figures")
     assert "Not published yet (left out): `benchmarks/learning/rerun`." in table
     assert _rows(table, "HER / HERDT")[0][1] == "4 / 4"

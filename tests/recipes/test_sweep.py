@@ -1,4 +1,5 @@
 """Sweeps through hydra's launchers, and the aggregation of the runs they leave."""
+
 from __future__ import annotations
 
 import os
@@ -18,7 +19,10 @@ from tests.recipes.tiny_config import PLAIN, TINY, read_rows
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 # a Point2D run of a few seconds per job (the task's override as a sweep job sees it)
-SWEEP_TINY = [a for a in TINY if not a.startswith(("cycles=", "herdt."))] + ["task=Point2D", "goal_distribution=interval"]
+SWEEP_TINY = [a for a in TINY if not a.startswith(("cycles=", "herdt."))] + [
+    "task=Point2D",
+    "goal_distribution=interval",
+]
 
 
 def _cycles(out_dir):
@@ -30,8 +34,13 @@ def _rows(out_dir):
 
 
 def _multirun(*args, cwd, timeout=600):
-    proc = subprocess.run([sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc
 
@@ -43,11 +52,23 @@ def _jobs(root):
 @pytest.mark.slow
 def test_joblib_multirun_resumes_a_killed_sweep_and_aggregates(tmp_path, capsys):
     root = tmp_path / "sweep"
-    args = ["algo=her,herdt", "seed=0", "cycles=4", f"out_dir={root}", "resume=auto",
-            "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]
+    args = [
+        "algo=her,herdt",
+        "seed=0",
+        "cycles=4",
+        f"out_dir={root}",
+        "resume=auto",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+    ]
     # kill the whole sweep (launcher and both jobs) once a job has written its first checkpoint
-    proc = subprocess.Popen([sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args], cwd=tmp_path,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(TRAIN), "--multirun", *SWEEP_TINY, *args],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
     deadline = time.time() + 300
     while not list(root.glob("*/checkpoint.pt")) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
@@ -93,8 +114,13 @@ def test_submitit_local_multirun_runs_each_job_in_its_own_process_and_resubmits(
 
 
 def test_multirun_checks_the_keys_before_launching_anything(tmp_path):
-    proc = subprocess.run([sys.executable, str(TRAIN), "--multirun", "cycels=1,2"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, str(TRAIN), "--multirun", "cycels=1,2"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2 and "did you mean 'cycles'" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "runs").exists()
 
@@ -103,13 +129,23 @@ def _fake_runs(root, task, curves, **settings):
     """Run folders (one seed per label) with the given success curves; each label is a run
     whose config has ``algo`` = the label, or, for ``nK``, HERDT with ``herdt.n_recursive`` K."""
     for label, curve in curves.items():
-        algo, extra = (label, {}) if label in ("her", "herdt") else ("herdt", {"herdt": {"n_recursive": int(label[1:])}})
+        algo, extra = (
+            (label, {}) if label in ("her", "herdt") else ("herdt", {"herdt": {"n_recursive": int(label[1:])}})
+        )
         out = root / f"{task}-{label}-seed0"
         out.mkdir(parents=True)
         lines = ["cycle,env_steps,success_rate"] + [f"{c},{2500 * c},{s}" for c, s in enumerate(curve, 1)]
         (out / "metrics.csv").write_text("\n".join(lines) + "\n")
-        config = {"task": task, "algo": algo, "seed": 0, "goal_distribution": "interval", "num_envs": 1,
-                  "herdt": {"n_recursive": 1}, **settings, **extra}
+        config = {
+            "task": task,
+            "algo": algo,
+            "seed": 0,
+            "goal_distribution": "interval",
+            "num_envs": 1,
+            "herdt": {"n_recursive": 1},
+            **settings,
+            **extra,
+        }
         (out / "config.yaml").write_text(yaml.safe_dump(config))
 
 
@@ -127,8 +163,12 @@ def test_labels_compare_the_runs_of_a_panel_across_roots(tmp_path):
     _fake_runs(tmp_path / "b", "FetchPush", {"n2": [0.2]})
     _fake_runs(tmp_path / "c", "FetchReach", {"n3": [0.3]})
     labels = {(r["task"], r["label"]) for r in sweep.discover_runs([tmp_path / "a", tmp_path / "b", tmp_path / "c"])}
-    assert labels == {("FetchPush", "her-single"), ("FetchPush", "herdt-single,herdt.n_recursive=1"),
-                      ("FetchPush", "herdt-single,herdt.n_recursive=2"), ("FetchReach", "herdt-single")}
+    assert labels == {
+        ("FetchPush", "her-single"),
+        ("FetchPush", "herdt-single,herdt.n_recursive=1"),
+        ("FetchPush", "herdt-single,herdt.n_recursive=2"),
+        ("FetchReach", "herdt-single"),
+    }
 
 
 def test_runs_tested_at_another_cadence_are_seeds_of_one_arm(tmp_path):
@@ -140,7 +180,10 @@ def test_runs_tested_at_another_cadence_are_seeds_of_one_arm(tmp_path):
 
 
 def test_cycles_to_level_is_a_censored_median():
-    reached = [{"cycle": c, "env_steps": 100 * c, "success_rate": s, "wall_s": 60.0 * c} for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]]
+    reached = [
+        {"cycle": c, "env_steps": 100 * c, "success_rate": s, "wall_s": 60.0 * c}
+        for c, s in [(1, 0.2), (2, 0.6), (3, 0.95)]
+    ]
     never = [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0, "wall_s": 60.0 * c} for c in (1, 2, 3)]
     assert sweep.first_cycle_at(reached, 0.5) == (2, 200, 2.0)  # the third entry: wall minutes
     assert sweep.first_cycle_at(never, 0.5) is None
@@ -189,8 +232,12 @@ def test_the_table_gives_the_range_over_seeds_beside_the_median(tmp_path):
     table = sweep.aggregate([tmp_path / f"s{seed}" for seed in range(3)], out=tmp_path)
     row = [r.split(" | ") for r in table.splitlines() if r.startswith("| FetchPush")][0]
     assert row[2] == "3"
-    assert row[5:9] == ["2 [1-not reached]", "not reached in 3 [3-not reached]", "5000 [2500-not reached]",
-                        "not reached in 3 [7500-not reached]"]
+    assert row[5:9] == [
+        "2 [1-not reached]",
+        "not reached in 3 [3-not reached]",
+        "5000 [2500-not reached]",
+        "not reached in 3 [7500-not reached]",
+    ]
     # one seed: the median alone
     one = sweep.aggregate(tmp_path / "s0", name="one")
     assert [r.split(" | ") for r in one.splitlines() if r.startswith("| FetchPush")][0][5:7] == ["2", "3"]
@@ -202,7 +249,9 @@ def test_the_table_reports_the_levels_it_is_asked_for(tmp_path):
     table = sweep.aggregate(tmp_path, levels=[0.9, 0.5, 0.8])  # any order: the columns ascend
     header, _, *rows = table.splitlines()
     columns = header.split(" | ")
-    assert columns[5:11] == [f"{what} to {level} (median [range])" for what in ("cycles", "env steps") for level in (0.5, 0.8, 0.9)]
+    assert columns[5:11] == [
+        f"{what} to {level} (median [range])" for what in ("cycles", "env steps") for level in (0.5, 0.8, 0.9)
+    ]
     assert columns[11:13] == ["wall min to 0.5 / 0.8 / 0.9 (median)", "HER / this, env steps to 0.5 / 0.8 / 0.9"]
     cells = {r.split(" | ")[1]: r.split(" | ") for r in rows}
     assert cells["her-single"][5:8] == ["2", "3", "5"]
@@ -280,8 +329,12 @@ def test_aggregate_joins_several_roots_into_one_figure(tmp_path, capsys):
     out = tmp_path / "all"
     sweep.main(["--root", str(tmp_path / "push"), str(tmp_path / "reach"), "--out", str(out), "--name", "fig6"])
     rows = [r.split(" | ")[:2] for r in capsys.readouterr().out.splitlines() if r.startswith("| Fetch")]
-    assert rows == [["| FetchPush (interval)", "her-single"], ["| FetchPush (interval)", "herdt-single"],
-                    ["| FetchReach (interval)", "her-single"], ["| FetchReach (interval)", "herdt-single"]]
+    assert rows == [
+        ["| FetchPush (interval)", "her-single"],
+        ["| FetchPush (interval)", "herdt-single"],
+        ["| FetchReach (interval)", "her-single"],
+        ["| FetchReach (interval)", "herdt-single"],
+    ]
     assert (out / "fig6.png").stat().st_size > 0 and (out / "fig6.md").is_file()
     assert not (tmp_path / "push" / "fig6.md").exists()  # nothing written into the sweeps themselves
     with pytest.raises(ValueError, match="needs `out`"):
@@ -313,8 +366,15 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     assert sweep.protocol_name(settings("preset=FetchPush", *PLAIN)) == "single"
     assert sweep.protocol_name(settings("preset=FetchPush")) == "single-bufferfeed-xavier-bootclip-energy"
     assert sweep.protocol_name(settings("preset=FetchPush-workers", *PLAIN)) == "workers8"
-    levers = settings("preset=FetchPush-workers", "normalizer_feed=buffer", "init=xavier", "clip_placement=bootstrap",
-                      "replay_priority=energy", "seed=2", "goal_distribution=standard")
+    levers = settings(
+        "preset=FetchPush-workers",
+        "normalizer_feed=buffer",
+        "init=xavier",
+        "clip_placement=bootstrap",
+        "replay_priority=energy",
+        "seed=2",
+        "goal_distribution=standard",
+    )
     assert sweep.run_name(levers) == "FetchPush-standard-her-workers8-bufferfeed-xavier-bootclip-energy-seed2"
     assert sweep.run_name(settings("preset=FetchPush-workers", *PLAIN, "normalizer_clip=100")) == (
         "FetchPush-interval-her-workers8-clip100-seed0"
@@ -326,7 +386,9 @@ def test_herdt_variants_are_published_under_folders_of_their_own():
     from recipes.config import parse_config
 
     def name(*overrides):
-        cfg = OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=interval", *overrides]))
+        cfg = OmegaConf.structured(
+            parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=interval", *overrides])
+        )
         return sweep.run_name(cfg)
 
     assert name("algo=herdt") == "FetchPush-interval-herdt-workers8-seed0"
@@ -343,8 +405,18 @@ def test_published_runs_aggregate_from_the_committed_files_alone(tmp_path, capsy
     from recipes.train import train
 
     run = tmp_path / "runs" / "Point2D-her-seed0"
-    train(parse_config([*TINY, "task=Point2D", "goal_distribution=interval", "num_envs=2", "episodes_per_cycle=2",
-                        f"out_dir={run}"]))
+    train(
+        parse_config(
+            [
+                *TINY,
+                "task=Point2D",
+                "goal_distribution=interval",
+                "num_envs=2",
+                "episodes_per_cycle=2",
+                f"out_dir={run}",
+            ]
+        )
+    )
     learning = tmp_path / "learning"
     # a run outside any repository would commit a machine's path: refused, nothing written
     with pytest.raises(ValueError, match="lies in no git repository"):
@@ -357,8 +429,10 @@ def test_published_runs_aggregate_from_the_committed_files_alone(tmp_path, capsy
     assert published.joinpath("metrics.csv").read_text() == (run / "metrics.csv").read_text()
     # the copy names its run folder relative to the repository, and says the rest as the run did
     assert OmegaConf.load(published / "config.yaml").out_dir == "runs/Point2D-her-seed0"
-    assert published.joinpath("config.yaml").read_text().replace("out_dir: runs/", f"out_dir: {tmp_path}/runs/") == (
-        run / "config.yaml").read_text()
+    assert (
+        published.joinpath("config.yaml").read_text().replace("out_dir: runs/", f"out_dir: {tmp_path}/runs/")
+        == (run / "config.yaml").read_text()
+    )
     capsys.readouterr()
     table = sweep.aggregate(learning, out=tmp_path / "figures", name="point")
     rows = [r.split(" | ")[:3] for r in table.splitlines() if r.startswith("| Point2D")]
@@ -374,8 +448,10 @@ def _indicator_run(root, num_envs, seed, steps_per_cycle, rows):
     out = root / f"FetchPush-{num_envs}-seed{seed}"
     out.mkdir(parents=True)
     lines = ["cycle,env_steps,success_rate,train_success_rate,moved_5cm,towards_goal_cm"]
-    lines += [f"{c},{steps_per_cycle * c},{test},{train},{moved},{towards}"
-              for c, (moved, towards, train, test) in enumerate(rows, 1)]
+    lines += [
+        f"{c},{steps_per_cycle * c},{test},{train},{moved},{towards}"
+        for c, (moved, towards, train, test) in enumerate(rows, 1)
+    ]
     (out / "metrics.csv").write_text("\n".join(lines) + "\n")
     config = {"task": "FetchPush", "algo": "her", "seed": seed, "goal_distribution": "standard", "num_envs": num_envs}
     (out / "config.yaml").write_text(yaml.safe_dump(config))
@@ -430,7 +506,11 @@ def test_a_setting_a_config_predates_counts_at_its_default(tmp_path):
     _fake_runs(tmp_path / "old1", "FetchPush", {"her": [0.0]}, seed=1)
     _fake_runs(tmp_path / "new", "FetchPush", {"her": [0.5]}, normalizer_clip=100.0)
     runs = sweep.discover_runs([tmp_path / "old", tmp_path / "old1", tmp_path / "new"])
-    assert sorted((r["label"], r["seed"]) for r in runs) == [("her-single", 0), ("her-single", 1), ("her-single-clip100", 0)]
+    assert sorted((r["label"], r["seed"]) for r in runs) == [
+        ("her-single", 0),
+        ("her-single", 1),
+        ("her-single-clip100", 0),
+    ]
     # and the same run at the default clip is one of the old arm's
     _fake_runs(tmp_path / "default", "FetchPush", {"her": [0.0]}, normalizer_clip=5.0, seed=2)
     runs = sweep.discover_runs([tmp_path / "old", tmp_path / "default"])
@@ -444,15 +524,27 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
 
     from recipes.config import parse_config
 
-    spec = importlib.util.spec_from_file_location("bench_sb3_learning", Path(__file__).parents[2] / "benchmarks" / "bench_sb3_learning.py")
+    spec = importlib.util.spec_from_file_location(
+        "bench_sb3_learning", Path(__file__).parents[2] / "benchmarks" / "bench_sb3_learning.py"
+    )
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     args = bench.parse_args(["--out", str(tmp_path / "sb3"), "--seed", "1"])
-    config = {"algo": "sb3-ddpg-her", "tau": 0.05, "gamma": 0.98, "learning_rate": 1e-3, "net_arch": [256] * 3,
-              "n_sampled_goal": 4, "action_noise": 0.2, "versions": {"torch": "2"}}
+    config = {
+        "algo": "sb3-ddpg-her",
+        "tau": 0.05,
+        "gamma": 0.98,
+        "learning_rate": 1e-3,
+        "net_arch": [256] * 3,
+        "n_sampled_goal": 4,
+        "action_noise": 0.2,
+        "versions": {"torch": "2"},
+    }
     for name, settings in {
         "sb3": bench.sweep_config(args, config),
-        "her": OmegaConf.to_container(OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=standard"]))),
+        "her": OmegaConf.to_container(
+            OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=standard"]))
+        ),
     }.items():
         (tmp_path / name).mkdir(exist_ok=True)
         (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(settings))
@@ -467,7 +559,9 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
 def _benchmark_figures():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("benchmark_figures", Path(__file__).parents[2] / "benchmarks" / "figures.py")
+    spec = importlib.util.spec_from_file_location(
+        "benchmark_figures", Path(__file__).parents[2] / "benchmarks" / "figures.py"
+    )
     figures = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = figures  # its dataclass looks its module up there
     spec.loader.exec_module(figures)
@@ -502,5 +596,7 @@ def test_benchmark_figures_rejects_an_unknown_name(capsys):
 def test_committed_runs_name_their_folders_relative_to_the_repository():
     learning = Path(__file__).resolve().parents[2] / "benchmarks" / "learning"
     configs = sorted(learning.glob("*/*/config.yaml"))
-    absolute = [str(c.relative_to(learning)) for c in configs if Path(str(OmegaConf.load(c).get("out_dir") or "")).is_absolute()]
+    absolute = [
+        str(c.relative_to(learning)) for c in configs if Path(str(OmegaConf.load(c).get("out_dir") or "")).is_absolute()
+    ]
     assert configs and not absolute, f"machine paths in {absolute}"

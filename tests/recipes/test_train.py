@@ -1,4 +1,5 @@
 """End-to-end runs of the training recipe: tiny budgets, real components."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,6 @@ import torch
 from recipes.config import parse_config
 from tests.recipes.tiny_config import TINY, read_rows, register_wide_point, run_tiny
 from torchrl_herdt.checkpoint import CheckpointError
-
-
 
 
 @pytest.mark.slow
@@ -89,7 +88,9 @@ def test_a_resumed_herdt_run_hands_out_goals_from_its_restored_curriculum_only(t
     run_tiny(tmp_path, *common, "cycles=1")
     _, out = run_tiny(tmp_path, *common, "cycles=2", "resume=true")
     first, second = (torch.load(out / f"curriculum-{c:05d}.pt", weights_only=False) for c in (1, 2))
-    assert second["episode"].tolist() == list(range(first["episode"].max().item() + 1, first["episode"].max().item() + 3))
+    assert second["episode"].tolist() == list(
+        range(first["episode"].max().item() + 1, first["episode"].max().item() + 3)
+    )
 
 
 @pytest.mark.slow
@@ -104,7 +105,10 @@ def test_compiled_update_trains_as_the_eager_one(tmp_path):
     eager, compiled = read_rows(tmp_path / "eager"), read_rows(tmp_path / "compiled")
     for key in ("loss_actor", "loss_value"):
         torch.testing.assert_close(
-            torch.tensor([float(r[key]) for r in compiled]), torch.tensor([float(r[key]) for r in eager]), rtol=1e-3, atol=1e-4
+            torch.tensor([float(r[key]) for r in compiled]),
+            torch.tensor([float(r[key]) for r in eager]),
+            rtol=1e-3,
+            atol=1e-4,
         )
 
 
@@ -199,8 +203,9 @@ def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_pa
     # 2 episodes side by side per round, 4 tracks: every episode takes the next track, so a
     # cycle of 4 episodes serves each track once (the single-worker order), and the rounds
     # take distinct tracks side by side
-    _, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "num_envs=2",
-                  "episodes_per_cycle=4")
+    _, out = run_tiny(
+        tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "num_envs=2", "episodes_per_cycle=4"
+    )
     rows = read_rows(out)
     assert [int(r["env_steps"]) for r in rows] == [300, 500]
     for cycle in (1, 2):
@@ -215,8 +220,7 @@ def test_herdt_workers_protocol_serves_the_tracks_round_robin_per_episode(tmp_pa
 @pytest.mark.fetch
 def test_fetch_push_herdt_workers_run(tmp_path):
     pytest.importorskip("gymnasium_robotics")
-    _, out = run_tiny(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "num_envs=2",
-                  "cycles=1")
+    _, out = run_tiny(tmp_path, "task=FetchPush", "goal_distribution=interval", "algo=herdt", "num_envs=2", "cycles=1")
     assert int(read_rows(out)[0]["env_steps"]) == 200
     goals = torch.load(out / "curriculum-00001.pt", weights_only=True)
     assert sorted(goals["track"].tolist()) == [0, 1]
@@ -246,9 +250,14 @@ def test_config_differences_accepts_settings_added_later_at_their_default():
 def test_metrics_keep_columns_added_after_the_first_rows(tmp_path):
     from recipes.run_folder import write_metrics
 
-    write_metrics(tmp_path, [{"cycle": 1, "success_rate": 0.5}, {"cycle": 2, "success_rate": 0.7, "train_success_rate": 0.2}])
+    write_metrics(
+        tmp_path, [{"cycle": 1, "success_rate": 0.5}, {"cycle": 2, "success_rate": 0.7, "train_success_rate": 0.2}]
+    )
     rows = read_rows(tmp_path)
-    assert [r["train_success_rate"] for r in rows] == ["", "0.2"] and [r["success_rate"] for r in rows] == ["0.5", "0.7"]
+    assert [r["train_success_rate"] for r in rows] == ["", "0.2"] and [r["success_rate"] for r in rows] == [
+        "0.5",
+        "0.7",
+    ]
     from recipes.run_folder import read_metrics
 
     assert [r["success_rate"] for r in read_metrics(tmp_path)] == [0.5, 0.7]  # the sweep reads such a file
@@ -284,8 +293,15 @@ def test_cycle_metrics_read_the_objects_progress_off_the_achieved_goals():
     end[0, -1, 0] = 0.1
     goal = torch.zeros(2, 3, 3)
     goal[..., 0] = 0.2
-    batch = TensorDict({"achieved_goal": start, "desired_goal": goal, "observation": torch.zeros(2, 3, 4),
-                        "next": {"achieved_goal": end, "is_success": torch.tensor([[0, 0, 1], [0, 1, 0]]).bool()}}, [2, 3])
+    batch = TensorDict(
+        {
+            "achieved_goal": start,
+            "desired_goal": goal,
+            "observation": torch.zeros(2, 3, 4),
+            "next": {"achieved_goal": end, "is_success": torch.tensor([[0, 0, 1], [0, 1, 0]]).bool()},
+        },
+        [2, 3],
+    )
     metrics = CycleMetrics(has_object=True)
     metrics.add_round(batch, Normalizer())
     metrics.add_update(TensorDict({"loss_actor": torch.tensor(1.0), "loss_value": torch.tensor(3.0)}))
@@ -354,7 +370,9 @@ def test_normalizer_clip_reaches_the_networks_inputs(tmp_path):
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("normalizer_feed=all", "normalizer_feed"), ("init=orthogonal", "init"), ("clip_placement=none", "clip_placement"),
+        ("normalizer_feed=all", "normalizer_feed"),
+        ("init=orthogonal", "init"),
+        ("clip_placement=none", "clip_placement"),
         ("normalizer_clip=0", "normalizer_clip"),
     ],
 )
@@ -414,7 +432,13 @@ def test_point_maze_run_end_to_end(tmp_path, algo):
     pytest.importorskip("gymnasium_robotics")
     with pytest.warns(UserWarning, match="stored rewards differ"):  # the maze's own +1 / 0
         result, out = run_tiny(
-            tmp_path, "task=PointMaze_UMaze-v3", f"algo={algo}", "cycles=1", "episodes_per_cycle=1", "test_rollouts=1", "warmup_steps=300"
+            tmp_path,
+            "task=PointMaze_UMaze-v3",
+            f"algo={algo}",
+            "cycles=1",
+            "episodes_per_cycle=1",
+            "test_rollouts=1",
+            "warmup_steps=300",
         )
     rows = read_rows(out)
     assert [int(r["env_steps"]) for r in rows] == [600]  # 300-step episodes: 1 warm-up, 1 training
@@ -435,7 +459,6 @@ def test_unknown_task_is_named_when_the_run_starts(tmp_path):
         run_tiny(tmp_path, "task=FetchJump")
     with pytest.raises(UnknownTaskError, match="offers the goal distributions"):
         run_tiny(tmp_path, "task=PointMaze_UMaze-v3", "goal_distribution=interval")
-
 
 
 @pytest.mark.slow
@@ -474,8 +497,12 @@ def _interrupt_when(tmp_path, ready, *args):
     train_py = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
     # the child starts with Ctrl-C's default action even when the test runner ignores it (a
     # background job of a non-interactive shell does, and Python then raises no KeyboardInterrupt)
-    proc = subprocess.Popen([sys.executable, str(train_py), *args], stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, str(train_py), *args],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 120
     while not ready() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -497,7 +524,12 @@ def test_ctrl_c_keeps_the_last_checkpoint_and_says_how_to_resume(tmp_path):
     assert len(read_rows(out)) == cycle + 1
     # before the first checkpoint there is nothing to resume
     early = tmp_path / "early"
-    args = ["task=Point2D", "warmup_steps=1000000", *[a for a in TINY if not a.startswith("warmup_steps=")], f"out_dir={early}"]
+    args = [
+        "task=Point2D",
+        "warmup_steps=1000000",
+        *[a for a in TINY if not a.startswith("warmup_steps=")],
+        f"out_dir={early}",
+    ]
     code, err = _interrupt_when(tmp_path, lambda: (early / "config.yaml").is_file(), *args)
     assert code == 130 and "nothing to resume yet" in err, err
 
@@ -568,7 +600,9 @@ def test_wandb_logger_gets_the_rows_and_the_config_and_a_resume_continues_its_ru
 
 @pytest.mark.slow
 def test_herdt_with_one_goal_conditioned_tree_for_every_track(tmp_path):
-    result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned")
+    result, out = run_tiny(
+        tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "herdt.tree=goal_conditioned"
+    )
     from torchrl_herdt.trees.tree import DecisionTree
 
     assert DecisionTree.load(out / "trees.pt").num_tracks == 1

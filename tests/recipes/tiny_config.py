@@ -1,6 +1,7 @@
 """Tiny recipe runs for the tests: the budget (seconds per run, every component exercised), a
 helper that trains one into a folder and one that reads its metrics back; and the overrides
 that put the plain settings back under a task preset."""
+
 from __future__ import annotations
 
 import csv
@@ -55,6 +56,8 @@ def register_wide_point():
     from torchrl_herdt.envs.tasks import GoalTask, register_task
 
     register_task(
-        GoalTask(name="WidePoint", factory=_make_wide_point, goal_dim=2, grid_dims=2, curriculum_step=0.1, threshold=0.4),
+        GoalTask(
+            name="WidePoint", factory=_make_wide_point, goal_dim=2, grid_dims=2, curriculum_step=0.1, threshold=0.4
+        ),
         replace=True,
     )

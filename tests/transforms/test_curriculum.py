@@ -1,4 +1,5 @@
 """Tests of CurriculumGoalTransform (DESIGN 4.7, paper Sect. 3.2 / Eq. 7)."""
+
 from __future__ import annotations
 
 import io
@@ -214,8 +215,13 @@ def test_collector():
     actor, critic = fixed_critic(0.0)
     t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic, step=STEP)
     env = curriculum_env(t, batch_size=(2,))
-    collector = Collector(env, actor, frames_per_batch=2 * 2 * EP_LEN, total_frames=2 * 2 * 2 * EP_LEN,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=2 * 2 * EP_LEN,
+        total_frames=2 * 2 * 2 * EP_LEN,
+        auto_register_policy_transforms=False,
+    )
     batches = [b.clone() for b in collector]
     collector.shutdown()
     issued = t.pop_issued_goals()
@@ -268,10 +274,16 @@ def test_feedback_off_ignores_critic():
 def test_critic_sees_reset_observation_and_kappa():
     actor, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(16,))
     normalizer.update(
-        TensorDict(observation=torch.randn(64, 4), desired_goal=torch.randn(64, 2),
-                   achieved_goal=torch.randn(64, 2), batch_size=[64])
+        TensorDict(
+            observation=torch.randn(64, 4),
+            desired_goal=torch.randn(64, 2),
+            achieved_goal=torch.randn(64, 2),
+            batch_size=[64],
+        )
     )
-    t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic, step=STEP, q_scale=1e-3)
+    t = CurriculumGoalTransform(
+        hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic, step=STEP, q_scale=1e-3
+    )
     env = curriculum_env(t)
     td = env.reset()
     kappa = torch.tensor([STEP, 0.0])
@@ -332,8 +344,7 @@ def test_handover_rule_is_validated():
 
 def test_box_clip():
     # Tree keeps pushing +x past the target x: the goal is clipped to the start-target box.
-    t = make_transform(q=0.0, starts=torch.tensor([[0.0, 0.0]]), targets=torch.tensor([[0.15, -0.5]]),
-                       x_turn=(10.0,))
+    t = make_transform(q=0.0, starts=torch.tensor([[0.0, 0.0]]), targets=torch.tensor([[0.15, -0.5]]), x_turn=(10.0,))
     env = curriculum_env(t)
     g = [env.reset()["desired_goal"] for _ in range(3)]
     torch.testing.assert_close(torch.stack(g), torch.tensor([[0.1, 0.0], [0.15, 0.0], [0.15, 0.0]]))
@@ -341,13 +352,15 @@ def test_box_clip():
 
 def test_recursive_goals_mean():
     # n=3 from p=(0.1, 0): g1=(0.2,0); tree turns at 0.2: g2=(0.2,0.1), g3=(0.2,0.2).
-    t = make_transform(q=0.0, n_recursive=3, starts=torch.tensor([[0.1, 0.0]]),
-                       targets=torch.tensor([[0.5, 0.5]]), x_turn=(0.2,))
+    t = make_transform(
+        q=0.0, n_recursive=3, starts=torch.tensor([[0.1, 0.0]]), targets=torch.tensor([[0.5, 0.5]]), x_turn=(0.2,)
+    )
     env = curriculum_env(t)
     torch.testing.assert_close(env.reset()["desired_goal"], torch.tensor([0.2, 0.1]))
     # With feedback the mean is scaled as a whole: factor 0.5 halves the move from p.
-    t = make_transform(q=-25.0, n_recursive=3, starts=torch.tensor([[0.1, 0.0]]),
-                       targets=torch.tensor([[0.5, 0.5]]), x_turn=(0.2,))
+    t = make_transform(
+        q=-25.0, n_recursive=3, starts=torch.tensor([[0.1, 0.0]]), targets=torch.tensor([[0.5, 0.5]]), x_turn=(0.2,)
+    )
     torch.testing.assert_close(curriculum_env(t).reset()["desired_goal"], torch.tensor([0.15, 0.05]))
 
 
@@ -380,8 +393,9 @@ def test_fetch_push_3d_goal_2d_grid():
         critic.module.mlp[-1].bias.fill_(0.0)
     starts = torch.stack([start, start])
     targets = torch.stack([target, target + torch.tensor([0.1, 0.0, 0.0])])
-    t = CurriculumGoalTransform(tree, starts, targets, actor=actor, critic=critic, step=info.curriculum_step,
-                                threshold=info.threshold)
+    t = CurriculumGoalTransform(
+        tree, starts, targets, actor=actor, critic=critic, step=info.curriculum_step, threshold=info.threshold
+    )
     env = env.append_transform(t)  # a TransformedEnv around the Fetch env
     env.train()
     check_env_specs(env)
@@ -401,8 +415,7 @@ def test_fetch_push_3d_goal_2d_grid():
 
 def test_one_shared_tree_for_all_tracks():
     policy = TreePolicy(hand_tree([0.2]), GoalGrid([GRID_LOW] * 2, GRID_CELL))
-    t = CurriculumGoalTransform(policy, STARTS, torch.tensor([[0.5, 0.5], [0.5, 0.5]]), step=STEP,
-                                feedback=False)
+    t = CurriculumGoalTransform(policy, STARTS, torch.tensor([[0.5, 0.5], [0.5, 0.5]]), step=STEP, feedback=False)
     env = curriculum_env(t, batch_size=(2,))
     torch.testing.assert_close(env.reset()["desired_goal"], torch.tensor([[0.1, 0.0], [-0.4, 0.2]]))
 
@@ -419,8 +432,13 @@ def test_more_resets_than_tracks_chain_within_one_reset():
 
 
 def test_partial_reset_assigns_next_track_only_to_resetting_envs():
-    t = make_transform(q=0.0, track_key="track", targets=torch.tensor([[0.9, 0.9], [0.9, 0.9]]),
-                       starts=torch.zeros(2, 2), x_turn=(1.0, 1.0))
+    t = make_transform(
+        q=0.0,
+        track_key="track",
+        targets=torch.tensor([[0.9, 0.9], [0.9, 0.9]]),
+        starts=torch.zeros(2, 2),
+        x_turn=(1.0, 1.0),
+    )
     env = curriculum_env(t, batch_size=(3,))
     td = env.reset()  # tracks 0, 1, 0
     before = td["desired_goal"].clone()
@@ -531,11 +549,17 @@ def test_bad_hyperparameters(kwargs, match):
 def test_bad_tracks_and_trees():
     actor, critic = fixed_critic(0.0)
     with pytest.raises(ValueError, match=r"\[K, D\]"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0)), torch.zeros(2, 2), torch.zeros(2, 3), actor=actor, critic=critic)
+        CurriculumGoalTransform(
+            hand_policy((0.2, 0.0)), torch.zeros(2, 2), torch.zeros(2, 3), actor=actor, critic=critic
+        )
     with pytest.raises(ValueError, match="3 tracks"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0, 0.1)), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
+        CurriculumGoalTransform(
+            hand_policy((0.2, 0.0, 0.1)), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic
+        )
     with pytest.raises(ValueError, match="grid"):
-        CurriculumGoalTransform(hand_policy((0.2, 0.0), grid_dim=3), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
+        CurriculumGoalTransform(
+            hand_policy((0.2, 0.0), grid_dim=3), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic
+        )
     with pytest.raises(TypeError, match="TensorDictModule"):
         CurriculumGoalTransform(nn.Linear(2, 2), torch.zeros(2, 2), torch.zeros(2, 2), actor=actor, critic=critic)
     with pytest.raises(ValueError, match="actor and a critic"):
@@ -574,8 +598,9 @@ class _ConstCritic(nn.Module):
 @pytest.mark.parametrize("value, shape, match", [(float("nan"), (1,), "NaN"), (0.0, (2,), "shape")])
 def test_bad_critic_output(value, shape, match):
     actor, _ = fixed_critic(0.0)
-    critic = TensorDictModule(_ConstCritic(value, shape), ["observation", "desired_goal", "action"],
-                              ["state_action_value"])
+    critic = TensorDictModule(
+        _ConstCritic(value, shape), ["observation", "desired_goal", "action"], ["state_action_value"]
+    )
     t = CurriculumGoalTransform(hand_policy((0.2, 0.0)), STARTS, TARGETS, actor=actor, critic=critic)
     with pytest.raises(ValueError, match=match):
         curriculum_env(t).reset()

@@ -1,4 +1,5 @@
 """EpisodeEnergyTransform: the HGG trajectory energy, batched, and energy-prioritised HER buffers."""
+
 from __future__ import annotations
 
 import math
@@ -86,7 +87,11 @@ def test_lifting_counts_potential_energy():
     z = torch.linspace(0.4, 0.5, 51)
     seq = torch.stack([torch.zeros(51), torch.zeros(51), z], -1)
     td = TensorDict(
-        {"achieved_goal": seq[:-1], ("next", "achieved_goal"): seq[1:], ("next", "done"): (torch.arange(50) == 49).unsqueeze(-1)},
+        {
+            "achieved_goal": seq[:-1],
+            ("next", "achieved_goal"): seq[1:],
+            ("next", "done"): (torch.arange(50) == 49).unsqueeze(-1),
+        },
         [50],
     )
     energy = EpisodeEnergyTransform().inv(td)["episode_energy"][0]
@@ -113,8 +118,12 @@ def test_energy_buffer_draws_only_episodes_that_moved_and_keeps_her_invariants()
         [4 * T],
     )
     # kinetic energy only: each moving episode gains it once, at its first step
-    rb = make_her_replay_buffer(HERRelabelTransform(her_ratio=1.0), capacity=100, batch_size=2000,
-                                energy=EpisodeEnergyTransform(height_dim=None))
+    rb = make_her_replay_buffer(
+        HERRelabelTransform(her_ratio=1.0),
+        capacity=100,
+        batch_size=2000,
+        energy=EpisodeEnergyTransform(height_dim=None),
+    )
     rb.extend(td)
     sample = rb.sample()
     episode = sample["her_episode"][:, 2]
@@ -126,8 +135,10 @@ def test_energy_buffer_draws_only_episodes_that_moved_and_keeps_her_invariants()
     step = sample["her_episode"][:, 0]
     index = sample["index"]
     stored_next = rb.storage["next", "achieved_goal"]
-    later = [(stored_next[i - s : i - s + T] == g).all(-1).nonzero().min() >= s
-             for i, s, g in zip(index.tolist(), step.tolist(), sample["desired_goal"])]
+    later = [
+        (stored_next[i - s : i - s + T] == g).all(-1).nonzero().min() >= s
+        for i, s, g in zip(index.tolist(), step.tolist(), sample["desired_goal"])
+    ]
     assert all(later)
 
 
@@ -144,8 +155,13 @@ def test_energy_transform_inside_compose_with_nothing_to_write_passes_none():
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"clip_energy": 0}, "clip_energy"), ({"dt": -1.0}, "dt"), ({"height_dim": -1}, "height_dim"),
-     ({"gravity": -9.8}, "gravity"), ({"mass": 0.0}, "mass")],
+    [
+        ({"clip_energy": 0}, "clip_energy"),
+        ({"dt": -1.0}, "dt"),
+        ({"height_dim": -1}, "height_dim"),
+        ({"gravity": -9.8}, "gravity"),
+        ({"mass": 0.0}, "mass"),
+    ],
 )
 def test_bad_hyperparameters(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -1,4 +1,5 @@
 """Tests of HERRelabelTransform and make_her_replay_buffer (transform checklist + HER invariants)."""
+
 from __future__ import annotations
 
 import warnings
@@ -113,9 +114,7 @@ def test_goal_dims_and_custom_keys():
     td.rename_key_("achieved_goal", "ag")
     td.rename_key_(("next", "achieved_goal"), ("next", "ag"))
     td.rename_key_(("next", "reward"), ("next", "r"))
-    her = HERRelabelTransform(
-        her_ratio=1.0, achieved_goal_key="ag", reward_key="r", success_key=None
-    )
+    her = HERRelabelTransform(her_ratio=1.0, achieved_goal_key="ag", reward_key="r", success_key=None)
     out = her(td)
     assert out["desired_goal"].shape == (7, 5)
     assert (out["desired_goal"][:, 0] == out["ag"][:, 0]).all()
@@ -152,9 +151,7 @@ def test_repr_and_state():
 @pytest.mark.parametrize("strategy", ["future", "final", "episode"])
 def test_buffer_sampling_invariants(strategy):
     lengths = [1, 2, 7, 10, 4, 3, 8]
-    rb = make_her_replay_buffer(
-        HERRelabelTransform(strategy=strategy, her_ratio=1.0), capacity=200, batch_size=20_000
-    )
+    rb = make_her_replay_buffer(HERRelabelTransform(strategy=strategy, her_ratio=1.0), capacity=200, batch_size=20_000)
     rb.extend(episodes(lengths, interleave=True))
     assert len(rb) == sum(lengths)
     sample = rb.sample()
@@ -185,12 +182,17 @@ def test_her_ratio_respected_and_untouched_rows():
     assert abs(rate - 0.3) < 4 * (0.3 * 0.7 / 20_000) ** 0.5
     keep = ~relabelled
     stored = rb.storage[sample["index"][keep]]
-    for key in ["desired_goal", ("next", "desired_goal"), ("next", "reward"), ("next", "is_success"),
-                "observation", ("next", "observation")]:
+    for key in [
+        "desired_goal",
+        ("next", "desired_goal"),
+        ("next", "reward"),
+        ("next", "is_success"),
+        "observation",
+        ("next", "observation"),
+    ]:
         torch.testing.assert_close(sample[key][keep], stored[key])
     # the storage itself is never modified by sampling
-    torch.testing.assert_close(rb.storage[:]["desired_goal"].sort(0).values,
-                               data["desired_goal"].sort(0).values)
+    torch.testing.assert_close(rb.storage[:]["desired_goal"].sort(0).values, data["desired_goal"].sort(0).values)
     assert (HERRelabelTransform(her_ratio=0.0)(episodes([3, 3]))["desired_goal"] >= FAR).all()
 
 
@@ -208,9 +210,7 @@ def test_wraparound_of_full_circular_buffer():
     """Capacity not a multiple of the episode length; the buffer wraps many times."""
     torch.manual_seed(1)
     for strategy in ("future", "final", "episode"):
-        rb = make_her_replay_buffer(
-            HERRelabelTransform(strategy=strategy, her_ratio=1.0), capacity=37, batch_size=128
-        )
+        rb = make_her_replay_buffer(HERRelabelTransform(strategy=strategy, her_ratio=1.0), capacity=37, batch_size=128)
         all_lengths = []
         for _ in range(12):
             lengths = torch.randint(1, 9, (4,)).tolist()

@@ -1,4 +1,5 @@
 """Tests of Hindsight Goal Generation: the achieved-goal pool, the matching and HGGGoalTransform."""
+
 from __future__ import annotations
 
 import io
@@ -29,8 +30,13 @@ def line(start, end, steps=4):
 def far_env(batch=8, seed=0, episode_length=50):
     # starts in the lower-left corner, goals in the upper-right one: ~2.5 apart
     return PointGoalEnv(
-        batch_size=(batch,), episode_length=episode_length, start_low=-1.0, start_high=-0.8,
-        goal_low=0.8, goal_high=1.0, seed=seed,
+        batch_size=(batch,),
+        episode_length=episode_length,
+        start_low=-1.0,
+        start_high=-0.8,
+        goal_low=0.8,
+        goal_high=1.0,
+        seed=seed,
     )
 
 
@@ -121,9 +127,7 @@ def test_plan_uses_clipped_value_and_matches_like_brute_force():
     goals = t.plan(a0, g)
     values = (-1000.0 * trajectories[..., 0]).clamp(-1 / (1 - GAMMA), 0)
     cost, step = hgg_matching_cost(trajectories, values, a0, g, c=3.0, value_scale=t.value_scale)
-    best = min(
-        sum(cost[i, j].item() for j, i in enumerate(rows)) for rows in itertools.permutations(range(5), 3)
-    )
+    best = min(sum(cost[i, j].item() for j, i in enumerate(rows)) for rows in itertools.permutations(range(5), 3))
     traj = t.planned_trajectory
     assert sum(cost[traj[j], j].item() for j in range(3)) == pytest.approx(best)
     assert torch.equal(goals, trajectories[traj, step[traj, torch.arange(3)]])

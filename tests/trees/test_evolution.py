@@ -1,4 +1,3 @@
-
 import pytest
 import torch
 
@@ -28,11 +27,17 @@ def test_config_defaults_and_validation():
     assert (cfg.episodes, cfg.epsilon, cfg.gamma, cfg.q_init) == (50, 0.05, 0.9, (-10.0, 10.0))
     assert cfg.resolved(2).generations == 40 and cfg.resolved(3).generations == 50
     assert cfg.resolved(2).episode_length == 100 and cfg.resolved(3).episode_length == 50
-    for kwargs, field in [({"population_size": 0}, "population_size"), ({"epsilon": 1.5}, "epsilon"),
-                          ({"reward": "x"}, "reward"), ({"early_stop": "y"}, "early_stop"),
-                          ({"q_init": (1, -1)}, "q_init"), ({"population_size": 7}, "population_size"),
-                          ({"generations": -1}, "generations"), ({"gamma": 2.0}, "gamma"),
-                          ({"backend": "jax"}, "backend")]:
+    for kwargs, field in [
+        ({"population_size": 0}, "population_size"),
+        ({"epsilon": 1.5}, "epsilon"),
+        ({"reward": "x"}, "reward"),
+        ({"early_stop": "y"}, "early_stop"),
+        ({"q_init": (1, -1)}, "q_init"),
+        ({"population_size": 7}, "population_size"),
+        ({"generations": -1}, "generations"),
+        ({"gamma": 2.0}, "gamma"),
+        ({"backend": "jax"}, "backend"),
+    ]:
         with pytest.raises(ValueError, match=field):
             EvolutionConfig(**kwargs)
 
@@ -44,8 +49,16 @@ def test_q_learning_update_hand_computed():
     visits = torch.zeros(2, 3, 4)
     visits[0, 0, 3] = 1.0  # second visit -> alpha = 1/2
     before = q.clone()
-    q_learning_update(q, visits, torch.tensor([0, 1]), torch.tensor([3, 0]), torch.tensor([-0.1, 1.0]),
-                      torch.tensor([2, 0]), torch.tensor([False, True]), gamma=0.9)
+    q_learning_update(
+        q,
+        visits,
+        torch.tensor([0, 1]),
+        torch.tensor([3, 0]),
+        torch.tensor([-0.1, 1.0]),
+        torch.tensor([2, 0]),
+        torch.tensor([False, True]),
+        gamma=0.9,
+    )
     # 4 + 1/2 * (-0.1 + 0.9 * 5 - 4) = 4.2
     assert q[0, 0, 3].item() == pytest.approx(4.2)
     # terminal: 0 + 1 * (1 + 0 - 0) = 1
@@ -58,7 +71,9 @@ def test_q_learning_update_hand_computed():
 def _plain_q_learning(tree_genotype, start, target, q_init, cfg):
     """Per-step reference of evaluate_trees with epsilon = 0 (greedy, deterministic)."""
     arrays = map_genotypes(torch.tensor([tree_genotype]), input_dim=2)
-    f, c, t, left, right = (getattr(arrays, n)[0].tolist() for n in ("feature", "comparison", "threshold", "left", "right"))
+    f, c, t, left, right = (
+        getattr(arrays, n)[0].tolist() for n in ("feature", "comparison", "threshold", "left", "right")
+    )
 
     def leaf(cell):
         code = 0
@@ -92,7 +107,9 @@ def _plain_q_learning(tree_genotype, start, target, q_init, cfg):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_evaluation_matches_plain_reference_when_greedy(backend):
     # the reference computes Eq. 5's reward
-    cfg = EvolutionConfig(epsilon=0.0, episodes=6, q_init=(-1.0, 1.0), reward="inverse_distance", backend=backend).resolved(2)
+    cfg = EvolutionConfig(
+        epsilon=0.0, episodes=6, q_init=(-1.0, 1.0), reward="inverse_distance", backend=backend
+    ).resolved(2)
     genotype = [0, 0, 0, 0, 9, 1, 0, 1, 1, 11, 0, 0, 0]
     arrays = map_genotypes(torch.tensor([genotype]), input_dim=2, capacity=16)
     start, target = [8, 10], [9, 16]
@@ -173,7 +190,9 @@ def test_warm_up_with_point_env():
     assert starts.shape == (6, 2) and targets.shape == (6, 2)
     grid = grid_for_pairs(starts, targets)
     assert (grid.to_cell(starts) >= 0).all()
-    result = warm_up(starts, targets, grid, config=EvolutionConfig(population_size=6, generations=1, episodes=2), seed=0)
+    result = warm_up(
+        starts, targets, grid, config=EvolutionConfig(population_size=6, generations=1, episodes=2), seed=0
+    )
     assert result.trees.num_tracks == 6
     with pytest.raises(ValueError, match="dims"):
         warm_up(starts, targets, GoalGrid.authors_preset(3))

@@ -1,4 +1,5 @@
 """The goal-conditioned tree: relative cells, its per-pair equivalent, evolution, walks, use in the curriculum."""
+
 import pytest
 import torch
 
@@ -21,10 +22,14 @@ def _random_pairs(n, dim, seed):
 @pytest.mark.parametrize("dim", [2, 3])
 def test_shifted_thresholds_route_as_the_tree_reads_relative_cells(dim):
     g = torch.Generator().manual_seed(dim)
-    arrays = map_genotypes(torch.randint(0, 40001, (300, 100), generator=g), input_dim=dim, num_constants=39, capacity=16)
+    arrays = map_genotypes(
+        torch.randint(0, 40001, (300, 100), generator=g), input_dim=dim, num_constants=39, capacity=16
+    )
     cells, targets = _random_pairs(300, dim, seed=10 + dim)
     keys = ("feature", "comparison", "threshold", "left", "right")
-    on_relative = route_to_leaf(relative_cells(cells, targets, 20), *(getattr(arrays, k) for k in keys), arrays.num_nodes)
+    on_relative = route_to_leaf(
+        relative_cells(cells, targets, 20), *(getattr(arrays, k) for k in keys), arrays.num_nodes
+    )
     shifted = shift_to_targets(arrays, targets, 20)
     on_cells = route_to_leaf(cells, *(getattr(shifted, k) for k in keys), shifted.num_nodes)
     assert torch.equal(on_relative[arrays.valid], on_cells[arrays.valid])
@@ -34,7 +39,9 @@ def test_shifted_thresholds_route_as_the_tree_reads_relative_cells(dim):
 def test_one_evolved_tree_walks_held_out_pairs_on_shortest_paths(dim):
     starts, targets = _random_pairs(30, dim, seed=dim)
     starts[0] = targets[0]  # a pair already at its target takes 0 steps and stops nothing
-    result = evolve_goal_conditioned_tree(starts, targets, config=EvolutionConfig(population_size=10, generations=2), seed=0)
+    result = evolve_goal_conditioned_tree(
+        starts, targets, config=EvolutionConfig(population_size=10, generations=2), seed=0
+    )
     assert result.reached.all() and torch.equal(result.path_length, (starts - targets).abs().sum(-1))
     assert result.history.shape == (1, 1)  # solved by the initial population: no generation ran
     new_starts, new_targets = _random_pairs(100, dim, seed=100 + dim)
@@ -67,19 +74,21 @@ def test_inside_the_curriculum_every_track_walks_towards_its_own_target():
     tree = evolve_goal_conditioned_tree(starts, targets, config=EvolutionConfig(population_size=10, generations=2)).tree
     track_starts = torch.tensor([[0.05, 0.05], [1.85, 1.85], [0.05, 1.85]])
     track_targets = torch.tensor([[1.05, 0.05], [1.85, 0.55], [0.05, 0.55]])
-    curriculum = TreeCurriculum(TreePolicy(tree, grid, target_key="target"), track_starts, track_targets,
-                                step=0.1, feedback=False)
+    curriculum = TreeCurriculum(
+        TreePolicy(tree, grid, target_key="target"), track_starts, track_targets, step=0.1, feedback=False
+    )
     for _ in range(30):
         curriculum.assign(track_starts.clone())
     assert curriculum.track_done.all()
-
 
 
 def test_batched_policy_routing_matches_a_per_sample_walk():
     from tensordict import TensorDict
 
     starts, targets = _random_pairs(20, 3, seed=7)
-    tree = evolve_goal_conditioned_tree(starts, targets, config=EvolutionConfig.authors(population_size=10, generations=2)).tree
+    tree = evolve_goal_conditioned_tree(
+        starts, targets, config=EvolutionConfig.authors(population_size=10, generations=2)
+    ).tree
     grid = GoalGrid([0.0, 0.0, 0.0], 0.1)
     policy = TreePolicy(tree, grid, target_key="target")
     g = torch.Generator().manual_seed(8)

@@ -57,5 +57,11 @@ def test_the_cells_are_described_in_words_with_their_size_and_origin():
     # per-axis sizes, and an origin finer than a centimetre keeps its millimetres
     assert GoalGrid([1.0523, 0.4], [0.03, 0.04]).describe_cells() == "grid cells of 3 cm x 4 cm from (1.052, 0.400) m"
     # the authors' ceil mapping: the first cell past the origin is cell 1, not 0
-    assert GoalGrid.authors_preset(2).describe_cells() == "grid cells of 10 cm x 10 cm from (0.00, 0.00) m, the first numbered 1"
-    assert GoalGrid([-1.0, -1.0], 0.1).describe_cells(unit="units") == "grid cells of 0.1 units x 0.1 units from (-1.00, -1.00) units"
+    assert (
+        GoalGrid.authors_preset(2).describe_cells()
+        == "grid cells of 10 cm x 10 cm from (0.00, 0.00) m, the first numbered 1"
+    )
+    assert (
+        GoalGrid([-1.0, -1.0], 0.1).describe_cells(unit="units")
+        == "grid cells of 0.1 units x 0.1 units from (-1.00, -1.00) units"
+    )

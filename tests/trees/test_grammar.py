@@ -31,8 +31,7 @@ def test_leftmost_expansion_nested_then_branch():
     assert a.left[0, 1].item() == -1 and a.right[0, 1].item() == -2
     tree = DecisionTree.from_tree_arrays(a, torch.tensor([[0, 2, 3] + [0] * (a.feature.shape[1] - 2)]), input_dim=2)
     assert tree.to_text() == (
-        "if x < 9:\n    if y > 11:\n        +x (action 0)\n    else:\n        +y (action 2)\n"
-        "else:\n    -y (action 3)"
+        "if x < 9:\n    if y > 11:\n        +x (action 0)\n    else:\n        +y (action 2)\nelse:\n    -y (action 3)"
     )
 
 

@@ -9,7 +9,9 @@ def test_table2_action_order_2d_and_3d():
     pos = torch.tensor([[5, 5, 5]]).expand(6, 3)
     nxt, _, _ = grid_world_step(pos, torch.arange(6), torch.zeros(6, 3, dtype=torch.long))
     assert nxt.tolist() == [[6, 5, 5], [4, 5, 5], [5, 6, 5], [5, 4, 5], [5, 5, 6], [5, 5, 4]]
-    nxt2, _, _ = grid_world_step(torch.tensor([[5, 5]]).expand(4, 2), torch.arange(4), torch.zeros(4, 2, dtype=torch.long))
+    nxt2, _, _ = grid_world_step(
+        torch.tensor([[5, 5]]).expand(4, 2), torch.arange(4), torch.zeros(4, 2, dtype=torch.long)
+    )
     assert nxt2.tolist() == [[6, 5], [4, 5], [5, 6], [5, 4]]
 
 
@@ -17,7 +19,9 @@ def test_border_clipping():
     pos = torch.tensor([[0, 0], [19, 19], [0, 19]])
     nxt, _, _ = grid_world_step(pos, torch.tensor([1, 0, 3]), torch.full((3, 2), 10))
     assert nxt.tolist() == [[0, 0], [19, 19], [0, 18]]
-    nxt3, _, _ = grid_world_step(torch.tensor([[3, 3, 19]]), torch.tensor([4]), torch.zeros(1, 3, dtype=torch.long), cells=20)
+    nxt3, _, _ = grid_world_step(
+        torch.tensor([[3, 3, 19]]), torch.tensor([4]), torch.zeros(1, 3, dtype=torch.long), cells=20
+    )
     assert nxt3.tolist() == [[3, 3, 19]]
 
 
@@ -56,7 +60,9 @@ def test_from_positions_and_errors():
     with pytest.raises(ValueError, match="starts"):
         GridWorld(torch.full((1, 2), 25), torch.zeros(1, 2, dtype=torch.long))
     with pytest.raises(ValueError, match="action"):
-        grid_world_step(torch.zeros(2, 2, dtype=torch.long), torch.zeros(3, dtype=torch.long), torch.zeros(2, 2, dtype=torch.long))
+        grid_world_step(
+            torch.zeros(2, 2, dtype=torch.long), torch.zeros(3, dtype=torch.long), torch.zeros(2, 2, dtype=torch.long)
+        )
 
 
 def test_library_and_recipe_defaults_agree():

@@ -1,4 +1,5 @@
 """The numba backend of the warm-up evaluation against the torch backend and hand-computed cases."""
+
 import dataclasses
 import os
 import subprocess
@@ -51,8 +52,12 @@ def test_backends_agree_exactly_with_racing_when_greedy():
     full, _, _ = _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend="numba"), seed=3)
     # Thresholds around the achieved fitness: some agents are raced, some are not.
     race = torch.where(torch.isfinite(full), full + torch.linspace(-2.0, 2.0, 150), 0.0)
-    out = {b: _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend=b), seed=3, race_against=race,
-                        best_return=best) for b in ("torch", "numba")}
+    out = {
+        b: _evaluate(
+            arrays, starts, targets, dataclasses.replace(cfg, backend=b), seed=3, race_against=race, best_return=best
+        )
+        for b in ("torch", "numba")
+    }
     assert out["numba"][2].any() and not out["numba"][2].all()
     for a, b in zip(out["torch"], out["numba"]):
         assert torch.equal(a, b)
@@ -66,8 +71,9 @@ def test_racing_keeps_exactly_the_better_offspring():
     cfg = EvolutionConfig(episodes=20, reward="negative_distance", backend="numba").resolved(dim)
     best = None  # the default bound of 1 per episode; the optimal returns are tested in 2-D
     full, q_full, _ = _evaluate(arrays, starts, targets, cfg, seed=9)
-    race = torch.where(torch.isfinite(full), full[torch.randperm(400, generator=torch.Generator().manual_seed(0))],
-                       -1.0)
+    race = torch.where(
+        torch.isfinite(full), full[torch.randperm(400, generator=torch.Generator().manual_seed(0))], -1.0
+    )
     race = torch.where(torch.isfinite(race), race, -1.0)
     fit, q, raced = _evaluate(arrays, starts, targets, cfg, seed=9, race_against=race, best_return=best)
     assert 20 < raced.sum() < 380
@@ -115,8 +121,9 @@ def test_exploration_is_uniform_and_at_rate_epsilon():
     arrays = arrays._replace(num_nodes=torch.zeros(n, dtype=torch.long))
     starts, targets = torch.full((n, 2), 10), torch.full((n, 2), 19)
     for eps in (0.0, 0.25, 1.0):
-        cfg = EvolutionConfig(epsilon=eps, episodes=1, episode_length=1, q_init=(0.0, 0.0), reward="negative_distance",
-                              backend="numba").resolved(2)
+        cfg = EvolutionConfig(
+            epsilon=eps, episodes=1, episode_length=1, q_init=(0.0, 0.0), reward="negative_distance", backend="numba"
+        ).resolved(2)
         _, q, _ = _evaluate(arrays, starts, targets, cfg, seed=0)
         moved = q[:, 0] != 0
         assert (moved.sum(-1) == 1).all()
@@ -150,10 +157,12 @@ def test_greedy_walk_backends_agree(dim):
     arrays, starts, targets = _random_case(400, dim, seed=30 + dim, spread=3)
     leaf_action = torch.randint(0, 2 * dim, (400, 17), generator=torch.Generator().manual_seed(1))
     cfg = EvolutionConfig(reward="inverse_distance").resolved(dim)
-    ret_t, reached_t, steps_t = greedy_walk(arrays, leaf_action, starts, targets,
-                                            config=dataclasses.replace(cfg, backend="torch"))
-    ret_n, reached_n, steps_n = greedy_walk(arrays, leaf_action, starts, targets,
-                                            config=dataclasses.replace(cfg, backend="numba"))
+    ret_t, reached_t, steps_t = greedy_walk(
+        arrays, leaf_action, starts, targets, config=dataclasses.replace(cfg, backend="torch")
+    )
+    ret_n, reached_n, steps_n = greedy_walk(
+        arrays, leaf_action, starts, targets, config=dataclasses.replace(cfg, backend="numba")
+    )
     assert reached_t.any() and torch.equal(reached_t, reached_n) and torch.equal(steps_t, steps_n)
     assert torch.equal(torch.isinf(ret_t), torch.isinf(ret_n))
     finite = torch.isfinite(ret_t)
@@ -167,9 +176,21 @@ def test_kernel_hand_computed_two_steps():
     move = np.array([1, 0, 2, 0, 2, 1])
     reward = np.array([-0.5, -0.1, 1.0], np.float32)
     q = np.zeros((1, 2), np.float32)
-    total, raced = leaf_q_kernel.leaf_q_learning(nodes, np.array([0]), coords, move, reward, np.array([0]),
-                                                 np.array([0]), np.array([2]), q, horizon=10, epsilon=0.0,
-                                                 gamma=0.5, seed=0)
+    total, raced = leaf_q_kernel.leaf_q_learning(
+        nodes,
+        np.array([0]),
+        coords,
+        move,
+        reward,
+        np.array([0]),
+        np.array([0]),
+        np.array([2]),
+        q,
+        horizon=10,
+        epsilon=0.0,
+        gamma=0.5,
+        seed=0,
+    )
     # Episode 1: Q(+x) = -0.1 + 0.5 * 0 = -0.1 (first visit, alpha 1); then max is Q(-x) = 0,
     # so the agent steps back: Q(-x) = -0.5 + 0.5 * 0 = -0.5; then +x: alpha 1/2,
     # Q(+x) = -0.1 + (-0.1 + 0.5 * -0.1 - -0.1) / 2 = -0.125; +x again: reaches, alpha 1/3,
@@ -182,15 +203,24 @@ def test_kernel_hand_computed_two_steps():
 
 def test_kernel_rejects_bad_arrays():
     nodes = np.zeros((1, 1, 5), np.int64)
-    ok = dict(num_nodes=np.array([0]), coords=np.array([[0], [1]]), move=np.array([1, 0, 1, 0]),
-              reward=np.array([-0.1, 1.0], np.float32), target_offset=np.array([0]), start_cell=np.array([0]),
-              episodes_left=np.array([1]), q=np.zeros((1, 2), np.float32))
+    ok = dict(
+        num_nodes=np.array([0]),
+        coords=np.array([[0], [1]]),
+        move=np.array([1, 0, 1, 0]),
+        reward=np.array([-0.1, 1.0], np.float32),
+        target_offset=np.array([0]),
+        start_cell=np.array([0]),
+        episodes_left=np.array([1]),
+        q=np.zeros((1, 2), np.float32),
+    )
     with pytest.raises(TypeError, match="reward"):
-        leaf_q_kernel.leaf_q_learning(nodes, **{**ok, "reward": ok["reward"].astype(np.float64)}, horizon=3,
-                                      epsilon=0.0, gamma=0.9, seed=0)
+        leaf_q_kernel.leaf_q_learning(
+            nodes, **{**ok, "reward": ok["reward"].astype(np.float64)}, horizon=3, epsilon=0.0, gamma=0.9, seed=0
+        )
     with pytest.raises(ValueError, match="move"):
-        leaf_q_kernel.leaf_q_learning(nodes, **{**ok, "move": np.array([1, 0])}, horizon=3, epsilon=0.0, gamma=0.9,
-                                      seed=0)
+        leaf_q_kernel.leaf_q_learning(
+            nodes, **{**ok, "move": np.array([1, 0])}, horizon=3, epsilon=0.0, gamma=0.9, seed=0
+        )
 
 
 def test_backend_resolution(monkeypatch):
@@ -206,8 +236,13 @@ def test_backend_resolution(monkeypatch):
         _evaluate(arrays, starts, targets, dataclasses.replace(cfg, backend="numba"), seed=0)
     monkeypatch.undo()
     with pytest.raises(ValueError, match="CPU"):
-        greedy_walk(arrays, torch.zeros(20, 17, dtype=torch.long), starts.to("meta"), targets.to("meta"),
-                    config=dataclasses.replace(cfg, backend="numba"))
+        greedy_walk(
+            arrays,
+            torch.zeros(20, 17, dtype=torch.long),
+            starts.to("meta"),
+            targets.to("meta"),
+            config=dataclasses.replace(cfg, backend="numba"),
+        )
 
 
 @pytest.mark.slow  # seconds (a fresh interpreter, every committed figure or documented command): not the quick loop's
@@ -222,8 +257,13 @@ def test_package_works_without_numba():
         " config=EvolutionConfig(population_size=4, generations=2, episodes=3), seed=0)\n"
         "print(r.trees.num_tracks)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
-                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "1"
 
@@ -245,8 +285,9 @@ def test_kernel_walks_as_the_grid_world_steps(dim, reward):
     running = arrays.valid.clone()
     steps = torch.full((n,), -1, dtype=torch.long)
     for step in range(cfg.episode_length):
-        leaf = route_to_leaf(position, arrays.feature, arrays.comparison, arrays.threshold, arrays.left,
-                             arrays.right, arrays.num_nodes)
+        leaf = route_to_leaf(
+            position, arrays.feature, arrays.comparison, arrays.threshold, arrays.left, arrays.right, arrays.num_nodes
+        )
         action = leaf_action.gather(1, leaf[:, None]).squeeze(1)
         position, r, reached = grid_world_step(position, action, targets, cells=cfg.cells, reward=reward)
         total = total + torch.where(running, r, 0.0)

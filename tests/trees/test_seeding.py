@@ -1,4 +1,5 @@
 """Bracket genotypes: the tree they map to, and what seeding them does to the warm-up."""
+
 import pytest
 import torch
 
@@ -22,9 +23,14 @@ def test_bracket_maps_to_the_chain_around_the_target(dim):
     cells = torch.stack([a.reshape(-1) for a in axes], -1)  # [G, D]
     for row in range(0, 64, 21):
         t = targets[row]
-        leaf = route_to_leaf(cells, *(getattr(arrays, k)[row].expand(len(cells), -1)
-                                      for k in ("feature", "comparison", "threshold", "left", "right")),
-                             arrays.num_nodes[row].expand(len(cells)))
+        leaf = route_to_leaf(
+            cells,
+            *(
+                getattr(arrays, k)[row].expand(len(cells), -1)
+                for k in ("feature", "comparison", "threshold", "left", "right")
+            ),
+            arrays.num_nodes[row].expand(len(cells)),
+        )
         off = cells != t
         first = torch.where(off.any(-1), off.float().argmax(-1), dim - 1)
         above = cells[torch.arange(len(cells)), first] > t[first]
@@ -59,8 +65,11 @@ def test_seeded_warm_up_reaches_far_3d_targets_the_random_one_misses():
 
 def test_bracket_share_needs_a_threshold_per_cell():
     with pytest.raises(ValueError, match="num_constants"):
-        evolve_trees(torch.zeros(1, 2, dtype=torch.long), torch.ones(1, 2, dtype=torch.long),
-                     config=EvolutionConfig(bracket_share=0.5, cells=30, num_constants=20))
+        evolve_trees(
+            torch.zeros(1, 2, dtype=torch.long),
+            torch.ones(1, 2, dtype=torch.long),
+            config=EvolutionConfig(bracket_share=0.5, cells=30, num_constants=20),
+        )
 
 
 def test_grids_larger_than_twenty_cells_get_a_constant_per_cell():

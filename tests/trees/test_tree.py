@@ -22,7 +22,9 @@ def _random_tree(num_tracks, dim, seed):
 
 def _reference_action(tree, cell, k):
     """Plain per-sample walk over Python lists."""
-    f, c, t, left, right = (getattr(tree, n)[k].tolist() for n in ("feature", "comparison", "threshold", "left", "right"))
+    f, c, t, left, right = (
+        getattr(tree, n)[k].tolist() for n in ("feature", "comparison", "threshold", "left", "right")
+    )
     code = 0 if tree.num_nodes[k] > 0 else -1
     while code >= 0:
         x = cell[f[code]]
@@ -49,11 +51,16 @@ def test_batched_forward_matches_reference(seed, dim, tracks):
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]))
 def test_leaf_boxes_and_lookup_table_match_walk(seed, dim):
     tree = _random_tree(6, dim, seed)
-    arrays = map_genotypes(torch.randint(0, 40001, (6, 100), generator=torch.Generator().manual_seed(seed)), input_dim=dim)
+    arrays = map_genotypes(
+        torch.randint(0, 40001, (6, 100), generator=torch.Generator().manual_seed(seed)), input_dim=dim
+    )
     lookup = _LeafLookup(arrays, dim=dim, cells=20, num_leaves=17)
     cells = torch.randint(0, 20, (6, dim), generator=torch.Generator().manual_seed(seed + 7))
-    t = DecisionTree.from_tree_arrays(arrays._replace(num_nodes=torch.where(arrays.valid, arrays.num_nodes, 0)),
-                                      torch.zeros(6, 17, dtype=torch.long), input_dim=dim)
+    t = DecisionTree.from_tree_arrays(
+        arrays._replace(num_nodes=torch.where(arrays.valid, arrays.num_nodes, 0)),
+        torch.zeros(6, 17, dtype=torch.long),
+        input_dim=dim,
+    )
     walk = t.leaf(cells, torch.arange(6))
     table = lookup(_cell_ids(cells, 20)) - torch.arange(6) * 17
     assert torch.equal(walk[arrays.valid], table[arrays.valid])
@@ -72,8 +79,16 @@ def test_single_track_requires_no_track_and_errors():
     with pytest.raises(TypeError, match="integer"):
         tree(torch.zeros(4, 2), torch.zeros(4, dtype=torch.long))
     with pytest.raises(ValueError, match="leaf_action"):
-        DecisionTree(tree.feature, tree.comparison, tree.threshold, tree.left, tree.right,
-                     tree.leaf_action + 10, tree.num_nodes, input_dim=2)
+        DecisionTree(
+            tree.feature,
+            tree.comparison,
+            tree.threshold,
+            tree.left,
+            tree.right,
+            tree.leaf_action + 10,
+            tree.num_nodes,
+            input_dim=2,
+        )
 
 
 def test_buffers_state_dict_and_in_place_sync():
@@ -101,9 +116,17 @@ def test_save_load_round_trip_and_corrupt_file(tmp_path):
     with pytest.raises(ValueError, match="bad.pt"):
         DecisionTree.load(bad)
     other = tmp_path / "other.pt"
-    torch.save({"format": "torchrl_herdt.DecisionTree", "version": 1, "input_dim": 2, "num_actions": 4,
-                **{k: v for k, v in tree.state_dict().items() if k != "leaf_action"},
-                "leaf_action": torch.zeros(3, 2, dtype=torch.long)}, other)
+    torch.save(
+        {
+            "format": "torchrl_herdt.DecisionTree",
+            "version": 1,
+            "input_dim": 2,
+            "num_actions": 4,
+            **{k: v for k, v in tree.state_dict().items() if k != "leaf_action"},
+            "leaf_action": torch.zeros(3, 2, dtype=torch.long),
+        },
+        other,
+    )
     with pytest.raises(ValueError, match="other.pt"):
         DecisionTree.load(other)
 

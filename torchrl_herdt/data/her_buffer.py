@@ -1,4 +1,5 @@
 """A circular replay buffer that relabels its samples with hindsight goals (HER)."""
+
 from __future__ import annotations
 
 import torch
@@ -22,8 +23,7 @@ def _find_her(transform: Transform) -> HERRelabelTransform:
         if len(found) == 1:
             return found[0]
     raise TypeError(
-        "make_her_replay_buffer expects a HERRelabelTransform or a Compose holding exactly one, "
-        f"got {transform!r}."
+        f"make_her_replay_buffer expects a HERRelabelTransform or a Compose holding exactly one, got {transform!r}."
     )
 
 

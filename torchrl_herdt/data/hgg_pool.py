@@ -1,4 +1,5 @@
 """The achieved-goal trajectory pool of Hindsight Goal Generation (HGG, Ren et al., 2019)."""
+
 from __future__ import annotations
 
 import torch
@@ -104,9 +105,7 @@ class AchievedGoalPool(nn.Module):
                 reset.
         """
         if achieved_goals.ndim != 3:
-            raise ValueError(
-                f"achieved_goals must be [B, T + 1, G], got shape {tuple(achieved_goals.shape)}."
-            )
+            raise ValueError(f"achieved_goals must be [B, T + 1, G], got shape {tuple(achieved_goals.shape)}.")
         if initial_observations.ndim != 2 or initial_observations.shape[0] != achieved_goals.shape[0]:
             raise ValueError(
                 f"initial_observations must be [B, O] with B={achieved_goals.shape[0]}, got shape "
@@ -114,11 +113,15 @@ class AchievedGoalPool(nn.Module):
             )
         if self._achieved.numel() == 0 and int(self.inserted) == 0:
             self._achieved = torch.zeros(
-                self.pool_size, *achieved_goals.shape[1:], dtype=achieved_goals.dtype,
+                self.pool_size,
+                *achieved_goals.shape[1:],
+                dtype=achieved_goals.dtype,
                 device=self._achieved.device,
             )
             self._observation = torch.zeros(
-                self.pool_size, initial_observations.shape[1], dtype=initial_observations.dtype,
+                self.pool_size,
+                initial_observations.shape[1],
+                dtype=initial_observations.dtype,
                 device=self._observation.device,
             )
         if achieved_goals.shape[1:] != self._achieved.shape[1:]:
@@ -141,8 +144,8 @@ class AchievedGoalPool(nn.Module):
         # more than a pool in one call: only the newest pool_size would survive the FIFO
         keep = min(n, self.pool_size)
         rows = (int(self.inserted) + (n - keep) + torch.arange(keep, device=self._achieved.device)) % self.pool_size
-        self._achieved[rows] = achieved_goals[n - keep:]
-        self._observation[rows] = initial_observations[n - keep:]
+        self._achieved[rows] = achieved_goals[n - keep :]
+        self._observation[rows] = initial_observations[n - keep :]
         self.inserted += n
         return n
 

@@ -1,4 +1,5 @@
 """A replay-buffer sampler that draws rows in proportion to a priority, without importance weights."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -91,9 +92,7 @@ class ProportionalSampler(Sampler):
         index = self._rows(index)
         priority = torch.as_tensor(priority, dtype=torch.float64).detach().cpu().reshape(-1)
         if priority.numel() not in (1, index.numel()):
-            raise ValueError(
-                f"{type(self).__name__}: {priority.numel()} priorities for {index.numel()} rows."
-            )
+            raise ValueError(f"{type(self).__name__}: {priority.numel()} priorities for {index.numel()} rows.")
         if not bool(torch.isfinite(priority).all()) or bool((priority < 0).any()):
             raise ValueError(f"{type(self).__name__}: priorities must be finite and >= 0.")
         if priority.numel():

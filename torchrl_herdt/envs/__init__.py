@@ -3,6 +3,7 @@
 Importing this package does not import gymnasium-robotics or MuJoCo: ``make_fetch_env``
 loads them when a Fetch env is made.
 """
+
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS, FetchTaskInfo, fetch_task_info, make_fetch_env
 from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
 from torchrl_herdt.envs.point import PointGoalEnv

@@ -3,6 +3,7 @@
 Importing this module does not import gymnasium-robotics or MuJoCo: they are imported inside
 :func:`make_fetch_env` only.
 """
+
 from __future__ import annotations
 
 import functools
@@ -58,9 +59,7 @@ FETCH_TASKS: dict[str, FetchTaskInfo] = {
     "FetchReach": FetchTaskInfo("FetchReach-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01),
     "FetchPush": FetchTaskInfo("FetchPush-v4", goal_dim=3, grid_dims=2, curriculum_step=0.01),
     "FetchSlide": FetchTaskInfo("FetchSlide-v4", goal_dim=3, grid_dims=2, curriculum_step=0.015),
-    "FetchPickAndPlace": FetchTaskInfo(
-        "FetchPickAndPlace-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01
-    ),
+    "FetchPickAndPlace": FetchTaskInfo("FetchPickAndPlace-v4", goal_dim=3, grid_dims=3, curriculum_step=0.01),
 }
 
 
@@ -151,8 +150,7 @@ def make_fetch_env(
         raise ValueError(f"num_envs must be a positive int, got {num_envs!r}.")
     if goal_distribution not in GOAL_DISTRIBUTIONS:
         raise ValueError(
-            f"Unknown goal_distribution {goal_distribution!r}; valid names are "
-            f"{list(GOAL_DISTRIBUTIONS)}."
+            f"Unknown goal_distribution {goal_distribution!r}; valid names are {list(GOAL_DISTRIBUTIONS)}."
         )
     try:
         gym = robotics_gym()

@@ -1,4 +1,5 @@
 """A lean TorchRL env around one gymnasium goal env (dict observation, ``is_success`` info)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -72,8 +73,7 @@ class GymGoalEnv(EnvBase):
         keys = set(getattr(space, "spaces", {}) or {})
         if not set(GOAL_KEYS) <= keys:
             raise TypeError(
-                f"GymGoalEnv needs a goal env: a Dict observation space with keys {list(GOAL_KEYS)}; "
-                f"got {space!r}."
+                f"GymGoalEnv needs a goal env: a Dict observation space with keys {list(GOAL_KEYS)}; got {space!r}."
             )
         super().__init__(device=device, batch_size=())
         self._env = env
@@ -126,7 +126,9 @@ class GymGoalEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         obs, info = self._env.reset()
-        return TensorDict(self._out(obs, self._success(obs, info, first=True), False, False), batch_size=(), device=self.device)
+        return TensorDict(
+            self._out(obs, self._success(obs, info, first=True), False, False), batch_size=(), device=self.device
+        )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").detach().cpu().numpy()

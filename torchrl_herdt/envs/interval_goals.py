@@ -16,6 +16,7 @@ the env's own attributes and ``U`` a uniform draw from the env's ``np_random``:
 This module does not import gymnasium-robotics or MuJoCo at import time: the env classes are
 built (and registered with gymnasium) on demand.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """A batched, pure-torch point-mass goal environment with the Fetch goal keys."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -99,11 +100,7 @@ class PointGoalEnv(EnvBase):
     ) -> None:
         if isinstance(goal_dim, bool) or not isinstance(goal_dim, int) or goal_dim < 1:
             raise ValueError(f"goal_dim must be a positive int, got {goal_dim!r}.")
-        if (
-            isinstance(episode_length, bool)
-            or not isinstance(episode_length, int)
-            or episode_length < 1
-        ):
+        if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
             raise ValueError(f"episode_length must be a positive int, got {episode_length!r}.")
         max_step = float(max_step)
         if not max_step > 0:
@@ -137,17 +134,13 @@ class PointGoalEnv(EnvBase):
         self.register_buffer("_position", zeros.clone())
         self.register_buffer("_velocity", zeros.clone())
         self.register_buffer("_goal", zeros.clone())
-        self.register_buffer(
-            "_step_count", torch.zeros(*batch_size, 1, dtype=torch.int64, device=device)
-        )
+        self.register_buffer("_step_count", torch.zeros(*batch_size, 1, dtype=torch.int64, device=device))
         self._make_specs()
         if seed is None:
             seed = int(torch.empty((), dtype=torch.int64).random_().item())
         self.set_seed(seed)
 
-    def _region(
-        self, name: str, lo: _Bound, hi: _Bound
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _region(self, name: str, lo: _Bound, hi: _Bound) -> tuple[torch.Tensor, torch.Tensor]:
         lo_t = self._as_corner(f"{name}_low", self.low if lo is None else lo)
         hi_t = self._as_corner(f"{name}_high", self.high if hi is None else hi)
         if (lo_t > hi_t).any():
@@ -163,15 +156,11 @@ class PointGoalEnv(EnvBase):
             corner = corner.expand(self.goal_dim)
         if corner.shape != (self.goal_dim,):
             raise ValueError(
-                f"{name} must be a scalar or have goal_dim={self.goal_dim} values, got shape "
-                f"{tuple(corner.shape)}."
+                f"{name} must be a scalar or have goal_dim={self.goal_dim} values, got shape {tuple(corner.shape)}."
             )
-        if not torch.isfinite(corner).all() or (corner < self.low).any() or (
-            corner > self.high
-        ).any():
+        if not torch.isfinite(corner).all() or (corner < self.low).any() or (corner > self.high).any():
             raise ValueError(
-                f"{name}={corner.tolist()} must lie inside the box [low, high] = "
-                f"[{self.low}, {self.high}]."
+                f"{name}={corner.tolist()} must lie inside the box [low, high] = [{self.low}, {self.high}]."
             )
         return corner.clone()
 
@@ -180,25 +169,21 @@ class PointGoalEnv(EnvBase):
         dim = self.goal_dim
         device = self.device
         box = dict(low=self.low, high=self.high, dtype=torch.float32, device=device)
-        obs_low = torch.cat(
-            [torch.full((dim,), self.low), torch.full((dim,), -(self.high - self.low))]
-        ).expand(*shape, 2 * dim)
-        obs_high = torch.cat(
-            [torch.full((dim,), self.high), torch.full((dim,), self.high - self.low)]
-        ).expand(*shape, 2 * dim)
+        obs_low = torch.cat([torch.full((dim,), self.low), torch.full((dim,), -(self.high - self.low))]).expand(
+            *shape, 2 * dim
+        )
+        obs_high = torch.cat([torch.full((dim,), self.high), torch.full((dim,), self.high - self.low)]).expand(
+            *shape, 2 * dim
+        )
         self.observation_spec = Composite(
-            observation=Bounded(
-                low=obs_low.clone(), high=obs_high.clone(), dtype=torch.float32, device=device
-            ),
+            observation=Bounded(low=obs_low.clone(), high=obs_high.clone(), dtype=torch.float32, device=device),
             achieved_goal=Bounded(shape=(*shape, dim), **box),
             desired_goal=Bounded(shape=(*shape, dim), **box),
             is_success=Unbounded(shape=shape, dtype=torch.float32, device=device),
             shape=shape,
             device=device,
         )
-        self.action_spec = Bounded(
-            low=-1.0, high=1.0, shape=(*shape, dim), dtype=torch.float32, device=device
-        )
+        self.action_spec = Bounded(low=-1.0, high=1.0, shape=(*shape, dim), dtype=torch.float32, device=device)
         self.reward_spec = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
         self.done_spec = Composite(
             done=Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=device),
@@ -222,9 +207,7 @@ class PointGoalEnv(EnvBase):
         u = u.to(lo.device, non_blocking=True)
         return lo + (hi - lo) * u
 
-    def _output(
-        self, state: dict, success: torch.Tensor, reward: torch.Tensor | None
-    ) -> TensorDictBase:
+    def _output(self, state: dict, success: torch.Tensor, reward: torch.Tensor | None) -> TensorDictBase:
         # State tensors are replaced, never written in place, once emitted: the returned
         # tensordict can share them without copies.
         position = state["_position"]

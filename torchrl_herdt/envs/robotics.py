@@ -1,4 +1,5 @@
 """The one place the package imports gymnasium-robotics (lazily, when a robotics env is made)."""
+
 from __future__ import annotations
 
 MISSING = "this needs gymnasium and gymnasium-robotics with mujoco<3.12 (pip install 'torchrl_herdt[fetch]')."

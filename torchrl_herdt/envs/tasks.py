@@ -10,6 +10,7 @@ and :func:`register_task` adds a task of one's own.
 
 Importing this module imports neither gymnasium nor MuJoCo: the factories do, when called.
 """
+
 from __future__ import annotations
 
 import functools
@@ -24,7 +25,16 @@ from torchrl.envs import EnvBase
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS
 from torchrl_herdt.envs.robotics import robotics_gym
 
-__all__ = ["ASSUMED_THRESHOLD", "GOAL_TASKS", "GRID_KINDS", "GoalTask", "UnknownTaskError", "get_task", "gym_goal_task", "register_task"]
+__all__ = [
+    "ASSUMED_THRESHOLD",
+    "GOAL_TASKS",
+    "GRID_KINDS",
+    "GoalTask",
+    "UnknownTaskError",
+    "get_task",
+    "gym_goal_task",
+    "register_task",
+]
 
 #: The warm-up's goal grids: ``"authors"`` (10 cm cells in world coordinates, the authors'
 #: mapping for Fetch) and ``"fit"`` (cells over the box of the tracks' starts and targets).
@@ -103,7 +113,9 @@ class GoalTask:
                 f"{self.name} offers the goal distributions {list(self.goal_distributions)}, not {goal_distribution!r}."
             )
 
-    def make(self, goal_distribution: str = "standard", *, num_envs: int = 1, device: torch.device | str = "cpu") -> EnvBase:
+    def make(
+        self, goal_distribution: str = "standard", *, num_envs: int = 1, device: torch.device | str = "cpu"
+    ) -> EnvBase:
         """The task's env; batched ``[num_envs]`` for ``num_envs > 1``.
 
         Raises:
@@ -183,7 +195,9 @@ def _make_gym_goal_env(env_id: str, success_key, threshold: float, goal_distribu
     from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
 
     def one():
-        return GymGoalEnv(_gym().make(env_id), success_key=success_key or "is_success", success_threshold=threshold, device=device)
+        return GymGoalEnv(
+            _gym().make(env_id), success_key=success_key or "is_success", success_threshold=threshold, device=device
+        )
 
     return one() if num_envs == 1 else SerialEnv(num_envs, one)
 

@@ -146,9 +146,7 @@ class GoalConditionedCriticNet(nn.Module):
         in_features = normalizer.observation_dim + normalizer.goal_dim + action_dim
         self.mlp = _mlp(in_features, hidden_sizes, 1)
 
-    def forward(
-        self, observation: torch.Tensor, goal: torch.Tensor, action: torch.Tensor
-    ) -> torch.Tensor:
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         obs, goal = self.normalizer(observation, goal)
         return self.mlp(torch.cat([obs, goal, action / self.max_action], -1))
 
@@ -250,23 +248,19 @@ def make_ddpg_actor_critic(
         goal_keys=goal_keys,
         device=device,
     )
-    actor_net = GoalConditionedActorNet(
-        normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action
-    ).to(device)
-    critic_net = GoalConditionedCriticNet(
-        normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action
-    ).to(device)
+    actor_net = GoalConditionedActorNet(normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action).to(
+        device
+    )
+    critic_net = GoalConditionedCriticNet(normalizer, action_dim, hidden_sizes=hidden_sizes, max_action=max_action).to(
+        device
+    )
     if init == "xavier":
         for layer in (*actor_net.modules(), *critic_net.modules()):
             if isinstance(layer, nn.Linear):
                 nn.init.xavier_uniform_(layer.weight)
                 nn.init.zeros_(layer.bias)
-    actor = TensorOutputModule(
-        actor_net, in_keys=[observation_key, goal_key], out_keys=[action_key]
-    )
-    critic = TensorOutputModule(
-        critic_net, in_keys=[observation_key, goal_key, action_key], out_keys=[value_key]
-    )
+    actor = TensorOutputModule(actor_net, in_keys=[observation_key, goal_key], out_keys=[action_key])
+    critic = TensorOutputModule(critic_net, in_keys=[observation_key, goal_key, action_key], out_keys=[value_key])
     return actor, critic, normalizer
 
 

@@ -82,8 +82,7 @@ class HERExploration(TensorDictModuleBase):
         out_keys = list(getattr(actor, "out_keys", ()))
         if action_key not in out_keys:
             raise KeyError(
-                f"HERExploration: the actor must write the action key {action_key!r}; "
-                f"its out_keys are {out_keys}."
+                f"HERExploration: the actor must write the action key {action_key!r}; its out_keys are {out_keys}."
             )
         p = _as_float("random_action_prob", random_action_prob)
         if not 0.0 <= p <= 1.0:

@@ -144,10 +144,7 @@ class RunningNormalizer(nn.Module):
         self.scale.fill_(1.0)
 
     def extra_repr(self) -> str:
-        return (
-            f"shape={tuple(self.shape)}, eps={self.eps}, clip={self.clip}, "
-            f"count={int(self.count.item())}"
-        )
+        return f"shape={tuple(self.shape)}, eps={self.eps}, clip={self.clip}, count={int(self.count.item())}"
 
 
 class GoalObservationNormalizer(nn.Module):
@@ -253,8 +250,7 @@ class GoalObservationNormalizer(nn.Module):
         for key, goal in zip(self.goal_keys, goals):
             if goal.shape[-1:] != self.goal.shape:
                 raise ValueError(
-                    f"goal key {key!r} has shape {tuple(goal.shape)}, expected trailing "
-                    f"dim {self.goal_dim}."
+                    f"goal key {key!r} has shape {tuple(goal.shape)}, expected trailing dim {self.goal_dim}."
                 )
         if obs.shape[-1:] != self.observation.shape:
             raise ValueError(
@@ -279,12 +275,9 @@ class GoalObservationNormalizer(nn.Module):
         beyond = self.observation.beyond_clip(observation).any(-1) | self.goal.beyond_clip(goal).any(-1)
         return beyond.float().mean() if beyond.numel() else beyond.new_zeros((), dtype=torch.float32)
 
-    def forward(
-        self, observation: torch.Tensor, goal: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns the normalised (and clipped) observation and goal."""
         return self.observation(observation), self.goal(goal)
 
     def extra_repr(self) -> str:
         return f"observation_key={self.observation_key!r}, goal_keys={self.goal_keys!r}"
-

@@ -1,4 +1,5 @@
 """The curriculum's arithmetic and state: tracks walked by decision trees, scaled by critic feedback (paper Sect. 3.2, Eq. 7; DESIGN 4.7)."""
+
 from __future__ import annotations
 
 import math
@@ -131,7 +132,7 @@ class TreeCurriculum(nn.Module):
         self.tree_policy = tree_policy
 
         current = starts.clone()
-        current[:, self.grid_dim:] = targets[:, self.grid_dim:]
+        current[:, self.grid_dim :] = targets[:, self.grid_dim :]
         self.register_buffer("starts", starts.clone())
         self.register_buffer("targets", targets.clone())
         self.register_buffer("current", current)
@@ -186,7 +187,9 @@ class TreeCurriculum(nn.Module):
         """The trees' unit step ``e_a`` at ``position`` ``[m, D]`` for ``tracks`` ``[m]``."""
         policy = self.tree_policy
         target_key = getattr(policy, "target_key", None) or "target"
-        inputs = TensorDict({policy.in_keys[0]: position, target_key: self.targets[tracks]}, batch_size=[position.shape[0]])
+        inputs = TensorDict(
+            {policy.in_keys[0]: position, target_key: self.targets[tracks]}, batch_size=[position.shape[0]]
+        )
         track_key = getattr(policy, "track_key", None)
         if track_key is not None:
             inputs.set(track_key, tracks)
@@ -317,7 +320,8 @@ class TreeCurriculum(nn.Module):
             rows = torch.arange(lo, min(lo + self.num_tracks, n), device=self.starts.device)
             rounds.append(
                 self.advance(
-                    tracks[rows], env_goal[rows],
+                    tracks[rows],
+                    env_goal[rows],
                     achieved=None if achieved is None else achieved[rows],
                     value_fn=None if value_fn is None else (lambda sub, goals, rows=rows: value_fn(rows[sub], goals)),
                 )

@@ -1,4 +1,5 @@
 """A TensorDict module that walks decision trees on a goal grid (DESIGN 4.6)."""
+
 from __future__ import annotations
 
 from typing import Sequence

@@ -224,16 +224,11 @@ class HERDDPGLoss(DDPGLoss):
         if not (isinstance(max_action, (int, float)) and max_action > 0):
             raise ValueError(f"max_action must be > 0, got {max_action!r}.")
         if loss_function not in ("l2", "l1", "smooth_l1"):
-            raise ValueError(
-                f"loss_function must be 'l2', 'l1' or 'smooth_l1', got {loss_function!r}."
-            )
+            raise ValueError(f"loss_function must be 'l2', 'l1' or 'smooth_l1', got {loss_function!r}.")
         if target_clip_range is not None:
             low, high = (float(v) for v in target_clip_range)
             if not low < high:
-                raise ValueError(
-                    "target_clip_range must be (low, high) with low < high, "
-                    f"got {target_clip_range!r}."
-                )
+                raise ValueError(f"target_clip_range must be (low, high) with low < high, got {target_clip_range!r}.")
             target_clip_range = (low, high)
         if clip_placement not in CLIP_PLACEMENTS:
             raise ValueError(f"clip_placement must be one of {CLIP_PLACEMENTS}, got {clip_placement!r}.")
@@ -278,11 +273,7 @@ class HERDDPGLoss(DDPGLoss):
         actor_params = self.actor_network_params
         value_params = self.value_network_params
         if not hasattr(self, "_shared_buffer_keys"):
-            actor_buffers = {
-                k: v
-                for k, v in actor_params.items(True, True)
-                if not isinstance(v, torch.nn.Parameter)
-            }
+            actor_buffers = {k: v for k, v in actor_params.items(True, True) if not isinstance(v, torch.nn.Parameter)}
             self._shared_buffer_keys = [
                 k
                 for k, v in value_params.items(True, True)
@@ -338,8 +329,7 @@ class HERDDPGLoss(DDPGLoss):
     # ------------------------------------------------------------------ losses
     def _nonfinite_error(self, what: str) -> ValueError:
         return ValueError(
-            f"HERDDPGLoss: non-finite values (NaN/inf) in the {what} "
-            f"(key {self.tensor_keys.state_action_value!r})."
+            f"HERDDPGLoss: non-finite values (NaN/inf) in the {what} (key {self.tensor_keys.state_action_value!r})."
         )
 
     def _check_finite(self, value: torch.Tensor, slot: int) -> None:
@@ -419,18 +409,12 @@ class HERDDPGLoss(DDPGLoss):
         # it: its two passes (actor, then the critic with detached parameters) are run here
         # once rather than the actor twice
         weights = self._maybe_get_priority_weight(tensordict)
-        td_copy = tensordict.select(
-            *self.actor_in_keys, *self.value_exclusive_keys, strict=False
-        ).detach()
-        with self.actor_network_params.to_module(
-            self.actor_network, preserve_module_state=False
-        ):
+        td_copy = tensordict.select(*self.actor_in_keys, *self.value_exclusive_keys, strict=False).detach()
+        with self.actor_network_params.to_module(self.actor_network, preserve_module_state=False):
             td_copy = self.actor_network(td_copy)
         action = td_copy.get(self.tensor_keys.action)
         # Critic parameters are detached: the actor loss only moves the actor.
-        with self._cached_detached_value_params.to_module(
-            self.value_network, preserve_module_state=False
-        ):
+        with self._cached_detached_value_params.to_module(self.value_network, preserve_module_state=False):
             td_copy = self.value_network(td_copy)
         loss_actor = -td_copy.get(self.tensor_keys.state_action_value).squeeze(-1)
         penalty = (action / self.max_action).pow(2).mean(-1)

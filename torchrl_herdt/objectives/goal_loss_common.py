@@ -21,9 +21,7 @@ def _shared_buffer_keys(actor: nn.Module, qvalue: nn.Module | list[nn.Module]) -
     actor_buffers = {id(t): tuple(name.split(".")) for name, t in actor.named_buffers()}
     qvalue = qvalue[0] if isinstance(qvalue, (list, tuple)) else qvalue
     return [
-        (actor_buffers[id(t)], tuple(name.split(".")))
-        for name, t in qvalue.named_buffers()
-        if id(t) in actor_buffers
+        (actor_buffers[id(t)], tuple(name.split("."))) for name, t in qvalue.named_buffers() if id(t) in actor_buffers
     ]
 
 
@@ -60,7 +58,9 @@ class SharedNormalizerLossMixin:
 
     _value_key_name = "state_action_value"  # the tensor key the estimator reads at ("next", ...)
 
-    def _setup_her_extras(self, shared_keys, *, clip_target: bool, clip_placement: str, target_clip_range, check_finite: bool) -> None:
+    def _setup_her_extras(
+        self, shared_keys, *, clip_target: bool, clip_placement: str, target_clip_range, check_finite: bool
+    ) -> None:
         if clip_placement not in CLIP_PLACEMENTS:
             raise ValueError(f"clip_placement must be one of {CLIP_PLACEMENTS}, got {clip_placement!r}.")
         if target_clip_range is not None:
@@ -142,12 +142,16 @@ class SharedNormalizerLossMixin:
         if self.clip_target and value_type in (None, ValueEstimators.TD0):
             # these losses write the bootstrapped value into the batch: no value network
             estimator = ClippedTD0Estimator(
-                **{"gamma": self.gamma, **hyperparams}, value_network=None,
-                clip_range=self.target_clip_range, clip_placement=self.clip_placement,
+                **{"gamma": self.gamma, **hyperparams},
+                value_network=None,
+                clip_range=self.target_clip_range,
+                clip_placement=self.clip_placement,
             )
             estimator.set_keys(
-                value=getattr(self.tensor_keys, self._value_key_name), reward=self.tensor_keys.reward,
-                done=self.tensor_keys.done, terminated=self.tensor_keys.terminated,
+                value=getattr(self.tensor_keys, self._value_key_name),
+                reward=self.tensor_keys.reward,
+                done=self.tensor_keys.done,
+                terminated=self.tensor_keys.terminated,
             )
             return super().make_value_estimator(estimator)
         return super().make_value_estimator(value_type, **hyperparams)

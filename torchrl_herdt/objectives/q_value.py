@@ -53,13 +53,17 @@ class LossQValue(nn.Module):
         super().__init__()
         for name in ("actor_network", "actor_network_params"):
             if getattr(loss, name, None) is None:
-                raise TypeError(f"LossQValue needs a loss with an {name} (TD3Loss, SACLoss, DDPGLoss), got {type(loss).__name__}.")
+                raise TypeError(
+                    f"LossQValue needs a loss with an {name} (TD3Loss, SACLoss, DDPGLoss), got {type(loss).__name__}."
+                )
         if getattr(loss, "qvalue_network_params", None) is not None:
             self._q_name, self._stacked = "qvalue_network", True
         elif getattr(loss, "value_network_params", None) is not None:
             self._q_name, self._stacked = "value_network", False
         else:
-            raise TypeError(f"LossQValue: {type(loss).__name__} has neither qvalue_network_params nor value_network_params.")
+            raise TypeError(
+                f"LossQValue: {type(loss).__name__} has neither qvalue_network_params nor value_network_params."
+            )
         self.__dict__["loss"] = loss  # a plain reference: not saved, not moved
         self.value_key = value_key if value_key is not None else loss.tensor_keys.state_action_value
 

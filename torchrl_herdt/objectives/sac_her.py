@@ -77,8 +77,11 @@ class HERSACLoss(SharedNormalizerLossMixin, SACLoss):
         shared = _shared_buffer_keys(actor_network, qvalue_network)
         super().__init__(actor_network, qvalue_network, **kwargs)
         self._setup_her_extras(
-            shared, clip_target=clip_target, clip_placement=clip_placement,
-            target_clip_range=target_clip_range, check_finite=check_finite,
+            shared,
+            clip_target=clip_target,
+            clip_placement=clip_placement,
+            target_clip_range=target_clip_range,
+            check_finite=check_finite,
         )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -1,4 +1,5 @@
 """Target-network soft updates in one fused kernel."""
+
 from __future__ import annotations
 
 import torch
@@ -41,7 +42,5 @@ class ForeachSoftUpdate(SoftUpdate):
     @torch.no_grad()
     def step(self) -> None:
         if not self.initialized:
-            raise RuntimeError(
-                f"{type(self).__name__} must be initialized (init_()) before step()."
-            )
+            raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before step().")
         torch._foreach_lerp_(self._target_leaves, self._source_leaves, 1.0 - self.eps)

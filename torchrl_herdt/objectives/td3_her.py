@@ -81,8 +81,10 @@ class HERTD3Loss(SharedNormalizerLossMixin, TD3Loss):
         check_finite: bool = True,
         **kwargs,
     ) -> None:
-        if isinstance(action_l2, bool) or not isinstance(action_l2, (int, float)) or not (
-            action_l2 >= 0 and math.isfinite(action_l2)
+        if (
+            isinstance(action_l2, bool)
+            or not isinstance(action_l2, (int, float))
+            or not (action_l2 >= 0 and math.isfinite(action_l2))
         ):
             raise ValueError(f"action_l2 must be a finite float >= 0, got {action_l2!r}.")
         if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
@@ -95,8 +97,11 @@ class HERTD3Loss(SharedNormalizerLossMixin, TD3Loss):
         self.action_l2 = float(action_l2)
         self.policy_delay = policy_delay
         self._setup_her_extras(
-            shared, clip_target=clip_target, clip_placement=clip_placement,
-            target_clip_range=target_clip_range, check_finite=check_finite,
+            shared,
+            clip_target=clip_target,
+            clip_placement=clip_placement,
+            target_clip_range=target_clip_range,
+            check_finite=check_finite,
         )
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:

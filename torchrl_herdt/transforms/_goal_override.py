@@ -3,6 +3,7 @@
 :class:`~torchrl_herdt.transforms.HGGGoalTransform`): the base env steps with its own goal while
 the transform's rides along under a private key, success is written where the env reports none,
 and the tensordict entries they set keep the shape and dtype of the ones they replace."""
+
 from __future__ import annotations
 
 import torch

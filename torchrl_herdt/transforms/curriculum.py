@@ -1,4 +1,5 @@
 """Curriculum goals from decision trees with critic feedback (HERDT, paper Sect. 3.2, Eq. 7)."""
+
 from __future__ import annotations
 
 import collections
@@ -203,13 +204,9 @@ class CurriculumGoalTransform(GoalOverrideTransform):
             out_keys.append(success_key)
         if track_key is not None:
             out_keys.append(track_key)
-        super().__init__(
-            in_keys=[observation_key, achieved_goal_key, desired_goal_key], out_keys=out_keys
-        )
+        super().__init__(in_keys=[observation_key, achieved_goal_key, desired_goal_key], out_keys=out_keys)
         if env_goal_key == desired_goal_key:
-            raise ValueError(
-                f"env_goal_key must differ from desired_goal_key, both are {desired_goal_key!r}."
-            )
+            raise ValueError(f"env_goal_key must differ from desired_goal_key, both are {desired_goal_key!r}.")
 
         gamma = float(gamma)
         if not 0.0 <= gamma < 1.0:
@@ -221,9 +218,17 @@ class CurriculumGoalTransform(GoalOverrideTransform):
         elif not callable(reward_fn):
             raise TypeError(f"reward_fn must be callable, got {type(reward_fn).__name__}.")
         self.curriculum = TreeCurriculum(
-            tree_policy, starts, targets, step=step, n_recursive=n_recursive, feedback=feedback, c=c,
-            q_scale=1.0 / (1.0 - gamma) if q_scale is None else q_scale, threshold=threshold,
-            handover=handover, anchor=anchor,
+            tree_policy,
+            starts,
+            targets,
+            step=step,
+            n_recursive=n_recursive,
+            feedback=feedback,
+            c=c,
+            q_scale=1.0 / (1.0 - gamma) if q_scale is None else q_scale,
+            threshold=threshold,
+            handover=handover,
+            anchor=anchor,
         )
         self.gamma = gamma
         self.reward_fn = reward_fn
@@ -274,7 +279,7 @@ class CurriculumGoalTransform(GoalOverrideTransform):
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # checkpoints written before the curriculum had its own module kept its buffers
         # and the trees at the transform's top level
-        for name in [k[len(prefix):] for k in list(state_dict) if k.startswith(prefix)]:
+        for name in [k[len(prefix) :] for k in list(state_dict) if k.startswith(prefix)]:
             if not name.startswith("curriculum.") and (
                 name in dict(self.curriculum.named_buffers()) or name.startswith("tree_policy.")
             ):
@@ -404,9 +409,7 @@ class CurriculumGoalTransform(GoalOverrideTransform):
             )
         q = q.reshape(m).to(device=kappa.device, dtype=kappa.dtype)
         if torch.isnan(q).any():
-            raise ValueError(
-                f"the critic returned NaN Q-values for curriculum goals {kappa[torch.isnan(q)].tolist()}."
-            )
+            raise ValueError(f"the critic returned NaN Q-values for curriculum goals {kappa[torch.isnan(q)].tolist()}.")
         return q
 
     # ------------------------------------------------------------------ env hooks
@@ -471,8 +474,7 @@ class CurriculumGoalTransform(GoalOverrideTransform):
         env_goal = next_tensordict.get(self.desired_goal_key, None)
         if env_goal is None:
             raise KeyError(
-                f"CurriculumGoalTransform: the env's step output has no {self.desired_goal_key!r} "
-                "(desired_goal_key)."
+                f"CurriculumGoalTransform: the env's step output has no {self.desired_goal_key!r} (desired_goal_key)."
             )
         next_tensordict.set(self.env_goal_key, env_goal.clone())
         if self.track_key is not None:
@@ -488,14 +490,11 @@ class CurriculumGoalTransform(GoalOverrideTransform):
         achieved = next_tensordict.get(self.achieved_goal_key, None)
         if achieved is None:
             raise KeyError(
-                f"CurriculumGoalTransform: the env's step output has no {self.achieved_goal_key!r} "
-                "(achieved_goal_key)."
+                f"CurriculumGoalTransform: the env's step output has no {self.achieved_goal_key!r} (achieved_goal_key)."
             )
         old_reward = next_tensordict.get(self.reward_key, None)
         if old_reward is None:
-            raise KeyError(
-                f"CurriculumGoalTransform: the env's step output has no {self.reward_key!r} (reward_key)."
-            )
+            raise KeyError(f"CurriculumGoalTransform: the env's step output has no {self.reward_key!r} (reward_key).")
         reward, success = self._reward_and_success(achieved, goal, self.success_key is not None)
         next_tensordict.set(self.reward_key, reward.reshape(old_reward.shape).to(old_reward.dtype))
         if self.success_key is not None:
@@ -524,13 +523,11 @@ class CurriculumGoalTransform(GoalOverrideTransform):
             dim = observation_spec[key].shape[-1]
             if dim != self.goal_dim:
                 raise ValueError(
-                    f"the env's {key!r} has {dim} dims but the curriculum goals (starts/targets) "
-                    f"have {self.goal_dim}."
+                    f"the env's {key!r} has {dim} dims but the curriculum goals (starts/targets) have {self.goal_dim}."
                 )
         if self.env_goal_key in observation_spec.keys(True, True):
             raise KeyError(
-                f"env_goal_key {self.env_goal_key!r} is already an observation of the env; choose "
-                "another env_goal_key."
+                f"env_goal_key {self.env_goal_key!r} is already an observation of the env; choose another env_goal_key."
             )
         observation_spec[self.env_goal_key] = goal_spec.clone()
         if self.success_key is not None and self.success_key not in observation_spec.keys(True, True):

@@ -14,6 +14,7 @@ with ``energy=`` pairs it with TorchRL's
 proportional to the energy, no importance weights), so each transition is drawn with its
 episode's energy.
 """
+
 from __future__ import annotations
 
 import torch
@@ -102,7 +103,9 @@ class EpisodeEnergyTransform(Transform):
         for name, value in (("gravity", gravity), ("w_potential", w_potential), ("w_kinetic", w_kinetic)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0:
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}.")
-        if height_dim is not None and (isinstance(height_dim, bool) or not isinstance(height_dim, int) or height_dim < 0):
+        if height_dim is not None and (
+            isinstance(height_dim, bool) or not isinstance(height_dim, int) or height_dim < 0
+        ):
             raise ValueError(f"height_dim must be a goal coordinate (an int >= 0) or None, got {height_dim!r}.")
         self.achieved_goal_key = unravel_key(achieved_goal_key)
         self.next_achieved_goal_key = next_key(achieved_goal_key)
@@ -123,8 +126,13 @@ class EpisodeEnergyTransform(Transform):
         self.w_potential = float(w_potential)
         self.w_kinetic = float(w_kinetic)
 
-    def episode_energy(self, achieved_goal: torch.Tensor, next_achieved_goal: torch.Tensor, done: torch.Tensor,
-                       traj: torch.Tensor | None = None) -> torch.Tensor:
+    def episode_energy(
+        self,
+        achieved_goal: torch.Tensor,
+        next_achieved_goal: torch.Tensor,
+        done: torch.Tensor,
+        traj: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """The energy of each row's episode, ``[n]``, for a flat batch of ``n`` transitions.
 
         Args:
@@ -167,15 +175,18 @@ class EpisodeEnergyTransform(Transform):
         if tensordict.ndim == 0:
             raise ValueError(f"{type(self).__name__} needs whole episodes: use rb.extend(batch), not rb.add().")
         flat = tensordict.reshape(-1) if tensordict.ndim != 1 else tensordict
-        missing = [k for k in (self.achieved_goal_key, self.next_achieved_goal_key, self.done_key)
-                   if flat.get(k, None) is None]
+        missing = [
+            k for k in (self.achieved_goal_key, self.next_achieved_goal_key, self.done_key) if flat.get(k, None) is None
+        ]
         if missing:
             raise KeyError(f"{type(self).__name__}: the data lacks {missing} (keys: {list(flat.keys(True))}).")
         n = flat.shape[0]
         traj = None if self.traj_key is None else row_traj(flat.get(self.traj_key, None), n)
         energy = self.episode_energy(
-            flat.get(self.achieved_goal_key), flat.get(self.next_achieved_goal_key),
-            row_done(flat.get(self.done_key), n), traj,
+            flat.get(self.achieved_goal_key),
+            flat.get(self.next_achieved_goal_key),
+            row_done(flat.get(self.done_key), n),
+            traj,
         )
         tensordict.set(self.out_key, energy.reshape(tensordict.shape))
         return tensordict

@@ -57,6 +57,7 @@ Examples:
     >>> sample["desired_goal"].shape, sample["next", "reward"].shape
     (torch.Size([8, 3]), torch.Size([8, 1]))
 """
+
 from __future__ import annotations
 
 import warnings
@@ -83,9 +84,7 @@ HER_STRATEGIES = ("future", "final", "episode")
 _RAND_HIGH = 2**62
 
 
-def _masked(
-    mask: torch.Tensor, new: torch.Tensor, old: torch.Tensor, column: torch.Tensor
-) -> torch.Tensor:
+def _masked(mask: torch.Tensor, new: torch.Tensor, old: torch.Tensor, column: torch.Tensor) -> torch.Tensor:
     """``new`` (reshaped and cast like ``old``) where the row ``mask`` [n] is set, else ``old``.
 
     ``column`` is ``mask.unsqueeze(-1)``, reused for the common ``[n, 1]`` entries.
@@ -331,9 +330,7 @@ class HERRelabelTransform(Transform):
         return None if self.traj_key is None else row_traj(td.get(self.traj_key, None), td.numel())
 
     # ------------------------------------------------------------------ relabelling core
-    def _relabel(
-        self, td: TensorDictBase, goal: torch.Tensor, mask: torch.Tensor
-    ) -> TensorDictBase:
+    def _relabel(self, td: TensorDictBase, goal: torch.Tensor, mask: torch.Tensor) -> TensorDictBase:
         """Writes ``goal`` [n, D] where ``mask`` [n] into the flat ``td``, with rewards."""
         dg = td.get(self.desired_goal_key)
         nag = td.get(self.next_achieved_goal_key)
@@ -373,9 +370,7 @@ class HERRelabelTransform(Transform):
             td.set(self.next_success_key, _masked(mask, new_success, success, column))
         return td
 
-    def _draw_offsets(
-        self, step: torch.Tensor, steps_left: torch.Tensor, bits: torch.Tensor
-    ) -> torch.Tensor:
+    def _draw_offsets(self, step: torch.Tensor, steps_left: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
         """Offsets (in rows of the episode) of each row's relabel goal; vectorised.
 
         ``bits`` are uniform integers in ``[0, 2**62)``: ``bits % k`` is uniform in ``[0, k)``
@@ -410,11 +405,14 @@ class HERRelabelTransform(Transform):
         slot = (index + self._draw_offsets(step, steps_left, bits)) % capacity
         data = getattr(storage, "_storage", None)  # TensorStorage's tensordict: gather one key
         if is_tensor_collection(data):
+
             def gather(key, where):
                 return data.get(key)[where]
         else:  # any other storage: gather rows, then the key
+
             def gather(key, where):
                 return storage.get(where).get(key)
+
         goal = gather(self.next_achieved_goal_key, slot)
         if self.strategy == "episode":
             # Only the episode at the write cursor can have lost its head to newer data;
@@ -474,9 +472,7 @@ class HERRelabelTransform(Transform):
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
         """Episode bookkeeping on ``extend``: group, hold back unfinished episodes, stamp."""
         if tensordict.ndim == 0:
-            raise ValueError(
-                f"{type(self).__name__} needs whole episodes: use rb.extend(batch), not rb.add()."
-            )
+            raise ValueError(f"{type(self).__name__} needs whole episodes: use rb.extend(batch), not rb.add().")
         if self.storage is None:
             # a TorchRL replay buffer does not tell its transforms which buffer holds them: fail
             # at the first write rather than at the first sample
@@ -490,7 +486,9 @@ class HERRelabelTransform(Transform):
         td = td.exclude(self.bookkeeping_key, self.index_key)
         if self.recompute_reward:
             stored = td.get(self.reward_key)
-            td = self._relabel(td, td.get(self.desired_goal_key), torch.ones(td.shape[0], dtype=torch.bool, device=td.device))
+            td = self._relabel(
+                td, td.get(self.desired_goal_key), torch.ones(td.shape[0], dtype=torch.bool, device=td.device)
+            )
             changed = (stored != td.get(self.reward_key)).float().mean()
             if not self._warned_convention and float(changed) > 0.01:
                 self.__dict__["_warned_convention"] = True

@@ -1,4 +1,5 @@
 """Hindsight Goal Generation (HGG, Ren et al., NeurIPS 2019): goals matched to the achieved-goal pool."""
+
 from __future__ import annotations
 
 from typing import Callable
@@ -443,7 +444,7 @@ class HGGGoalTransform(GoalOverrideTransform):
         take = min(rows.numel(), self.remaining)
         if take:
             start = int(self.next_goal)
-            goals[rows[:take]] = self.planned_goals[start:start + take].to(goals)
+            goals[rows[:take]] = self.planned_goals[start : start + take].to(goals)
             self.next_goal += take
         rest = rows[take:]
         if rest.numel():
@@ -472,8 +473,7 @@ class HGGGoalTransform(GoalOverrideTransform):
         old_reward = next_tensordict.get(self.reward_key, None)
         if achieved is None or old_reward is None:
             raise KeyError(
-                f"HGGGoalTransform: the env's step output needs {self.achieved_goal_key!r} and "
-                f"{self.reward_key!r}."
+                f"HGGGoalTransform: the env's step output needs {self.achieved_goal_key!r} and {self.reward_key!r}."
             )
         reward = self.reward_fn(achieved, goal)
         next_tensordict.set(self.reward_key, reward.reshape(old_reward.shape).to(old_reward.dtype))
@@ -486,7 +486,9 @@ class HGGGoalTransform(GoalOverrideTransform):
         keys = observation_spec.keys(True, True)
         for key in (self.observation_key, self.achieved_goal_key, self.desired_goal_key):
             if key not in keys:
-                raise KeyError(f"HGGGoalTransform needs {key!r} in the env's observation spec; it has {sorted(map(str, keys))}.")
+                raise KeyError(
+                    f"HGGGoalTransform needs {key!r} in the env's observation spec; it has {sorted(map(str, keys))}."
+                )
         if self.env_goal_key in keys:
             raise KeyError(f"env_goal_key {self.env_goal_key!r} is already an observation of the env; choose another.")
         goal_spec = observation_spec[self.desired_goal_key]

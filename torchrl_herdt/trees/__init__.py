@@ -12,6 +12,7 @@ deterministic walk; :mod:`~torchrl_herdt.trees.leaf_q_kernel` is its compiled ba
 (one tree over cells relative to the target, for every pair) and
 :mod:`~torchrl_herdt.trees.warmup` (robot pairs to trees).
 """
+
 from torchrl_herdt.trees.evolution import WarmupResult, evolve_trees
 from torchrl_herdt.trees.evolution_config import EARLY_STOP_MODES, EVALUATION_BACKENDS, EvolutionConfig
 from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns, q_learning_update

@@ -4,6 +4,7 @@ Everything is batched over ``K`` (start, target) pairs and a population of ``P``
 per pair: one tensor program maps all ``K * P`` genotypes and one call of
 :func:`~torchrl_herdt.trees.fitness.evaluate_trees` scores them all.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -129,7 +130,11 @@ def evolve_trees(
         s = starts[pair_index].repeat_interleave(p, 0)
         g = targets[pair_index].repeat_interleave(p, 0)
         fitness, q, raced = evaluate_trees(
-            arrays, s, g, config=cfg, generator=generator,
+            arrays,
+            s,
+            g,
+            config=cfg,
+            generator=generator,
             race_against=None if race_against is None else race_against.reshape(-1),
             best_return=best_possible[pair_index].repeat_interleave(p, 0),
         )
@@ -144,8 +149,9 @@ def evolve_trees(
             torch.where(raced, -1, walk_steps).view(kk, p),
         )
 
-    best_possible = optimal_returns(starts, targets, cells=cfg.cells, episode_length=cfg.episode_length,
-                                    reward=cfg.reward)
+    best_possible = optimal_returns(
+        starts, targets, cells=cfg.cells, episode_length=cfg.episode_length, reward=cfg.reward
+    )
     tol = 1e-4
     # no obstacles: a shortest walk takes the Manhattan distance (0 steps: already there)
     manhattan = (starts - targets).abs().sum(-1)
@@ -159,8 +165,11 @@ def evolve_trees(
                 f"num_constants ({cfg.num_constants})."
             )
         brackets = bracket_genotypes(
-            targets.repeat_interleave(seeded, 0), genotype_length=length, codon_max=cfg.codon_max,
-            num_constants=cfg.num_constants, generator=generator,
+            targets.repeat_interleave(seeded, 0),
+            genotype_length=length,
+            codon_max=cfg.codon_max,
+            num_constants=cfg.num_constants,
+            generator=generator,
         )
         population[:, :seeded] = brackets.view(k, seeded, length)
     pop_fit, pop_q, pop_greedy, pop_steps = evaluate(population, all_pairs)
@@ -237,7 +246,11 @@ def evolve_trees(
     # the target, else their hall of fame.
     use_walk = ~solved & torch.isfinite(walk_ret)
     use_hof = ~solved & ~use_walk
-    final_geno[use_walk], final_q[use_walk], final_fit[use_walk] = walk_geno[use_walk], walk_q[use_walk], walk_fit[use_walk]
+    final_geno[use_walk], final_q[use_walk], final_fit[use_walk] = (
+        walk_geno[use_walk],
+        walk_q[use_walk],
+        walk_fit[use_walk],
+    )
     final_geno[use_hof], final_q[use_hof], final_fit[use_hof] = hof_geno[use_hof], hof_q[use_hof], hof_fit[use_hof]
     arrays = map_genotypes(final_geno, input_dim=dim, num_constants=cfg.num_constants, capacity=cfg.capacity)
     leaf_action = final_q.argmax(-1)

@@ -1,4 +1,5 @@
 """Settings of the warm-up's grammatical evolution and leaf Q-learning (paper Table 1; DESIGN 4.4-4.5)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -115,8 +116,15 @@ class EvolutionConfig:
 
         if self.num_constants is None:
             object.__setattr__(self, "num_constants", self.cells)  # frozen: resolved once, here
-        for name in ("population_size", "genotype_length", "codon_max", "tournament_size", "episodes",
-                     "cells", "num_constants"):
+        for name in (
+            "population_size",
+            "genotype_length",
+            "codon_max",
+            "tournament_size",
+            "episodes",
+            "cells",
+            "num_constants",
+        ):
             positive_int(name)
         positive_int("generations", allow_none=True, minimum=0)
         positive_int("episode_length", allow_none=True)
@@ -132,7 +140,8 @@ class EvolutionConfig:
         if not isinstance(self.gamma, (int, float)) or not 0.0 <= float(self.gamma) <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma!r}.")
         if (
-            not isinstance(self.q_init, (tuple, list)) or len(self.q_init) != 2
+            not isinstance(self.q_init, (tuple, list))
+            or len(self.q_init) != 2
             or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.q_init)
             or self.q_init[0] > self.q_init[1]
         ):

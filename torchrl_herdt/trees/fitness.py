@@ -6,6 +6,7 @@ own loop (``backend="numba"``, :mod:`torchrl_herdt.trees.leaf_q_kernel`) or as o
 tensor steps over all agents (``backend="torch"``, any device). Both backends move and reward
 through the same tables, built from :func:`~torchrl_herdt.trees.grid_world.grid_world_step`.
 """
+
 from __future__ import annotations
 
 import torch
@@ -37,10 +38,10 @@ class _LeafLookup:
         nonempty = (hi > lo).all(-1)  # [N, L']
         ids = torch.arange(used, device=device, dtype=torch.int32).expand(n, used)
         side = cells + 1
-        diff = torch.zeros(n, side ** dim, dtype=torch.int32, device=device)
+        diff = torch.zeros(n, side**dim, dtype=torch.int32, device=device)
         strides = [side ** (dim - 1 - d) for d in range(dim)]
         # Inclusion-exclusion over the 2**dim corners of every box.
-        for corner in range(2 ** dim):
+        for corner in range(2**dim):
             index = torch.zeros_like(ids, dtype=torch.long)
             sign = 1
             for d in range(dim):
@@ -52,10 +53,10 @@ class _LeafLookup:
         diff = diff.view(n, *([side] * dim))
         for d in range(dim):
             diff.cumsum_(d + 1)
-        table = diff[(slice(None),) + (slice(0, cells),) * dim].reshape(n, cells ** dim)
+        table = diff[(slice(None),) + (slice(0, cells),) * dim].reshape(n, cells**dim)
         rows = torch.arange(n, device=device, dtype=torch.int32)[:, None] * num_leaves
         self.table = (table + rows).reshape(-1).contiguous()
-        self.offset = torch.arange(n, device=device) * (cells ** dim)
+        self.offset = torch.arange(n, device=device) * (cells**dim)
 
     def __call__(self, cell_id: torch.Tensor) -> torch.Tensor:
         return self.table.take(self.offset + cell_id).to(torch.long)
@@ -218,8 +219,17 @@ def evaluate_trees(
     q = torch.rand(num_actions, nl, generator=generator, device=device) * (high - low) + low
     if backend == "numba":
         return _evaluate_numba(
-            arrays, q, states, move, reward_table, target_offset, _cell_ids(starts, cells), config=config,
-            generator=generator, race_against=race_against, best_return=best_return,
+            arrays,
+            q,
+            states,
+            move,
+            reward_table,
+            target_offset,
+            _cell_ids(starts, cells),
+            config=config,
+            generator=generator,
+            race_against=race_against,
+            best_return=best_return,
         )
     lookup = _LeafLookup(arrays, dim=dim, cells=cells, num_leaves=num_leaves)
     q_flat = q.view(-1)
@@ -315,8 +325,9 @@ def _packed_nodes(arrays: TreeArrays):
     return nodes.to(torch.long).contiguous().numpy(), arrays.num_nodes.to(torch.long).contiguous().numpy()
 
 
-def _evaluate_numba(arrays, q, states, move, reward_table, target_offset, start_cell, *, config, generator,
-                    race_against, best_return):
+def _evaluate_numba(
+    arrays, q, states, move, reward_table, target_offset, start_cell, *, config, generator, race_against, best_return
+):
     """The numba branch of :func:`evaluate_trees`: tables built in torch, numpy views passed in,
     trees routed inside the kernel (tabulating every cell of every tree costs more than the
     whole evaluation in 3-D)."""
@@ -325,7 +336,7 @@ def _evaluate_numba(arrays, q, states, move, reward_table, target_offset, start_
     episodes = config.episodes
     # One draw per evaluation keys the kernel's counter-based stream: a seeded evolution is
     # reproducible whatever the thread count.
-    seed = int(torch.randint(0, 2 ** 62, (1,), generator=generator).item())
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator).item())
     q = q.view(num_actions, nl).t().contiguous()  # [N * L, A], actions contiguous per leaf
     left = torch.where(arrays.valid, episodes, 0).to(torch.long)
     to_beat = bound = None
@@ -334,10 +345,21 @@ def _evaluate_numba(arrays, q, states, move, reward_table, target_offset, start_
         bound = None if best_return is None else best_return.to(torch.float32).contiguous().numpy()
     nodes, num_nodes = _packed_nodes(arrays)
     total, raced = leaf_q_kernel.leaf_q_learning(
-        nodes, num_nodes, states.contiguous().numpy(), move.contiguous().numpy(), reward_table.numpy(),
-        target_offset.contiguous().numpy(), start_cell.to(torch.long).contiguous().numpy(), left.numpy(), q.numpy(),
-        horizon=config.episode_length, epsilon=float(config.epsilon), gamma=float(config.gamma), seed=seed,
-        to_beat=to_beat, bound=bound,
+        nodes,
+        num_nodes,
+        states.contiguous().numpy(),
+        move.contiguous().numpy(),
+        reward_table.numpy(),
+        target_offset.contiguous().numpy(),
+        start_cell.to(torch.long).contiguous().numpy(),
+        left.numpy(),
+        q.numpy(),
+        horizon=config.episode_length,
+        epsilon=float(config.epsilon),
+        gamma=float(config.gamma),
+        seed=seed,
+        to_beat=to_beat,
+        bound=bound,
     )
     total = torch.from_numpy(total)
     fitness = torch.where(arrays.valid, total / episodes, float("-inf"))
@@ -384,10 +406,17 @@ def greedy_walk(
         reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
         nodes, num_nodes = _packed_nodes(arrays)
         ret, steps = leaf_q_kernel.greedy_walk(
-            nodes, num_nodes, states.contiguous().numpy(), move.contiguous().numpy(), reward_table.numpy(),
-            target_offset.contiguous().numpy(), _cell_ids(starts, config.cells).contiguous().numpy(),
-            _cell_ids(targets, config.cells).contiguous().numpy(), arrays.valid.contiguous().numpy(),
-            leaf_action.to(torch.long).contiguous().numpy(), horizon=config.episode_length,
+            nodes,
+            num_nodes,
+            states.contiguous().numpy(),
+            move.contiguous().numpy(),
+            reward_table.numpy(),
+            target_offset.contiguous().numpy(),
+            _cell_ids(starts, config.cells).contiguous().numpy(),
+            _cell_ids(targets, config.cells).contiguous().numpy(),
+            arrays.valid.contiguous().numpy(),
+            leaf_action.to(torch.long).contiguous().numpy(),
+            horizon=config.episode_length,
         )
         steps = torch.from_numpy(steps)
         return torch.from_numpy(ret), steps >= 0, steps

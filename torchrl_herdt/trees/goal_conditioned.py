@@ -15,6 +15,7 @@ pairs at once by the batched fitness (:func:`~torchrl_herdt.trees.fitness.evalua
 leaf Q-learning per pair), its fitness is the mean over the pairs, and its leaves act by the
 majority of the pairs' ``argmax Q``.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -110,13 +111,17 @@ def evolve_goal_conditioned_tree(
     config = EvolutionConfig() if config is None else config
     starts, targets = torch.as_tensor(starts), torch.as_tensor(targets)
     if starts.ndim != 2 or targets.shape != starts.shape or starts.shape[-1] not in (2, 3):
-        raise ValueError(f"starts and targets must both have shape [M, 2] or [M, 3], got {tuple(starts.shape)} and {tuple(targets.shape)}.")
+        raise ValueError(
+            f"starts and targets must both have shape [M, 2] or [M, 3], got {tuple(starts.shape)} and {tuple(targets.shape)}."
+        )
     if starts.is_floating_point() or targets.is_floating_point():
         raise TypeError("starts and targets must be integer grid cells (map positions with a GoalGrid).")
     m, dim = starts.shape
     cfg = config.resolved(dim)
     cells = cfg.cells
-    if starts.numel() and (int(torch.cat([starts, targets]).min()) < 0 or int(torch.cat([starts, targets]).max()) >= cells):
+    if starts.numel() and (
+        int(torch.cat([starts, targets]).min()) < 0 or int(torch.cat([starts, targets]).max()) >= cells
+    ):
         raise ValueError(f"starts and targets must lie in [0, {cells - 1}] (config.cells={cells}).")
     num_constants = 2 * cells - 1
     starts, targets = starts.long(), targets.long()
@@ -147,11 +152,17 @@ def evolve_goal_conditioned_tree(
     seeded = round(cfg.bracket_share * p)
     if seeded:
         centre = torch.full((seeded, dim), cells - 1, dtype=torch.long, device=starts.device)
-        population[:seeded] = bracket_genotypes(centre, genotype_length=length, codon_max=cfg.codon_max,
-                                                num_constants=num_constants, generator=generator)
+        population[:seeded] = bracket_genotypes(
+            centre, genotype_length=length, codon_max=cfg.codon_max, num_constants=num_constants, generator=generator
+        )
     fitness, leaves, shortest, steps = score(population)
     best = int(fitness.argmax())
-    best_geno, best_leaves, best_steps, best_fit = population[best].clone(), leaves[best].clone(), steps[best].clone(), fitness[best]
+    best_geno, best_leaves, best_steps, best_fit = (
+        population[best].clone(),
+        leaves[best].clone(),
+        steps[best].clone(),
+        fitness[best],
+    )
     history = [best_fit.clone()]
 
     def adopt(genotypes, fit, lv, sh, st):
@@ -180,13 +191,18 @@ def evolve_goal_conditioned_tree(
         arrays = arrays._replace(num_nodes=torch.zeros_like(arrays.num_nodes))
     tree = DecisionTree.from_tree_arrays(arrays, best_leaves[None], input_dim=dim, num_actions=2 * dim)
     return GoalConditionedResult(
-        tree=tree, reached=(best_steps >= 0) | at_target, path_length=torch.where(at_target, 0, best_steps), history=torch.stack(history)[None],
-        genotype=best_geno, config=cfg,
+        tree=tree,
+        reached=(best_steps >= 0) | at_target,
+        path_length=torch.where(at_target, 0, best_steps),
+        history=torch.stack(history)[None],
+        genotype=best_geno,
+        config=cfg,
     )
 
 
-def walk_goal_conditioned(tree: DecisionTree, starts: torch.Tensor, targets: torch.Tensor, *,
-                          config: EvolutionConfig | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def walk_goal_conditioned(
+    tree: DecisionTree, starts: torch.Tensor, targets: torch.Tensor, *, config: EvolutionConfig | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``(reached bool [M], steps long [M])``: the deterministic walks of a goal-conditioned tree
     (one track) from ``starts`` to ``targets`` (long ``[M, D]``), with no further learning.
 
@@ -203,8 +219,13 @@ def walk_goal_conditioned(tree: DecisionTree, starts: torch.Tensor, targets: tor
     m = starts.shape[0]
     nodes = {k: getattr(tree, k).expand(m, -1) for k in ("feature", "comparison", "threshold", "left", "right")}
     num_nodes = tree.num_nodes.expand(m)
-    arrays = TreeArrays(**nodes, num_nodes=num_nodes, num_leaves=num_nodes + 1, codons_used=torch.zeros_like(num_nodes),
-                        valid=torch.ones(m, dtype=torch.bool, device=num_nodes.device))
+    arrays = TreeArrays(
+        **nodes,
+        num_nodes=num_nodes,
+        num_leaves=num_nodes + 1,
+        codons_used=torch.zeros_like(num_nodes),
+        valid=torch.ones(m, dtype=torch.bool, device=num_nodes.device),
+    )
     per_pair = shift_to_targets(arrays, targets, cfg.cells)
     _, reached, steps = greedy_walk(per_pair, tree.leaf_action.expand(m, -1), starts, targets, config=cfg)
     return reached, steps

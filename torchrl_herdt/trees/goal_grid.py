@@ -1,4 +1,5 @@
 """Mapping between continuous goal-space positions and integer grid cells (DESIGN 4.3)."""
+
 from __future__ import annotations
 
 import torch

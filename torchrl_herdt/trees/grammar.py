@@ -21,6 +21,7 @@ Internal nodes are numbered in creation (pre-)order, so a child's index is large
 parent's. Children are coded as ``>= 0`` for an internal node and ``-(leaf + 1)`` for a leaf;
 leaves are numbered in the order they are created (left to right).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

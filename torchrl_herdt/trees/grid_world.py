@@ -1,4 +1,5 @@
 """Batched grid world of the warm-up stage (paper Sect. 3.1, Table 2, Eq. 5; DESIGN 4.3)."""
+
 from __future__ import annotations
 
 import torch
@@ -153,14 +154,18 @@ class GridWorld:
         if starts.ndim != 2 or starts.shape[-1] not in (2, 3):
             raise ValueError(f"starts must have shape [N, 2] or [N, 3], got {tuple(starts.shape)}.")
         if targets.shape != starts.shape:
-            raise ValueError(f"targets must have the shape of starts {tuple(starts.shape)}, got {tuple(targets.shape)}.")
+            raise ValueError(
+                f"targets must have the shape of starts {tuple(starts.shape)}, got {tuple(targets.shape)}."
+            )
         if starts.is_floating_point() or targets.is_floating_point():
             raise TypeError("starts and targets must be integer cells; map positions with GridWorld.from_positions.")
         if isinstance(cells, bool) or not isinstance(cells, int) or cells < 1:
             raise ValueError(f"cells must be a positive int, got {cells!r}.")
         for name, value in (("starts", starts), ("targets", targets)):
             if (value < 0).any() or (value >= cells).any():
-                raise ValueError(f"{name} must lie in [0, {cells - 1}], got min {value.min().item()} max {value.max().item()}.")
+                raise ValueError(
+                    f"{name} must lie in [0, {cells - 1}], got min {value.min().item()} max {value.max().item()}."
+                )
         if reward not in GRID_REWARDS:
             raise ValueError(f"reward must be one of {GRID_REWARDS}, got {reward!r}.")
         self.dim = starts.shape[-1]

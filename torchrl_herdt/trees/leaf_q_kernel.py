@@ -15,6 +15,7 @@ numba is imported lazily: the package works without it (:func:`numba_available` 
 ``False`` and :func:`evaluate_trees` uses the torch backend). The kernel is compiled with
 ``cache=True``, so the compile cost (a few seconds) is paid once per machine.
 """
+
 from __future__ import annotations
 
 import time
@@ -70,8 +71,29 @@ def _route_leaf(nodes, num_nodes, coords, i, cell):
     return -code - 1
 
 
-def _leaf_q_agents(nodes, num_nodes, coords, move, reward, target_offset, start_cell, episodes_left, q, visits,
-                   to_beat, bound, num_leaves, num_actions, horizon, epsilon, gamma, seed, racing, total, raced):
+def _leaf_q_agents(
+    nodes,
+    num_nodes,
+    coords,
+    move,
+    reward,
+    target_offset,
+    start_cell,
+    episodes_left,
+    q,
+    visits,
+    to_beat,
+    bound,
+    num_leaves,
+    num_actions,
+    horizon,
+    epsilon,
+    gamma,
+    seed,
+    racing,
+    total,
+    raced,
+):
     n = start_cell.shape[0]
     for i in prange(n):
         left = episodes_left[i]
@@ -135,8 +157,22 @@ def _leaf_q_agents(nodes, num_nodes, coords, move, reward, target_offset, start_
         total[i] = tot
 
 
-def _greedy_walk_agents(nodes, num_nodes, coords, move, reward, target_offset, start_cell, goal_cell, valid,
-                        leaf_action, horizon, num_actions, ret, steps):
+def _greedy_walk_agents(
+    nodes,
+    num_nodes,
+    coords,
+    move,
+    reward,
+    target_offset,
+    start_cell,
+    goal_cell,
+    valid,
+    leaf_action,
+    horizon,
+    num_actions,
+    ret,
+    steps,
+):
     n = start_cell.shape[0]
     for i in prange(n):
         steps[i] = -1
@@ -186,10 +222,45 @@ def _kernels():
         # Compile (or load from the cache) with the exact argument types of real calls.
         i64, f32 = np.zeros(1, np.int64), np.zeros(1, np.float32)
         nodes, coords = np.zeros((1, 1, 5), np.int64), np.zeros((1, 1), np.int64)
-        learn(nodes, i64, coords, i64, f32, i64, i64, i64, f32.copy(), f32.copy(), f32, f32, 1, 1, 1,
-              np.float32(0.0), np.float32(0.0), np.uint64(0), False, f32.copy(), np.zeros(1, np.bool_))
-        walk(nodes, i64, coords, i64, f32, i64, i64, i64, np.zeros(1, np.bool_), np.zeros((1, 1), np.int64), 1, 1,
-             f32.copy(), i64.copy())
+        learn(
+            nodes,
+            i64,
+            coords,
+            i64,
+            f32,
+            i64,
+            i64,
+            i64,
+            f32.copy(),
+            f32.copy(),
+            f32,
+            f32,
+            1,
+            1,
+            1,
+            np.float32(0.0),
+            np.float32(0.0),
+            np.uint64(0),
+            False,
+            f32.copy(),
+            np.zeros(1, np.bool_),
+        )
+        walk(
+            nodes,
+            i64,
+            coords,
+            i64,
+            f32,
+            i64,
+            i64,
+            i64,
+            np.zeros(1, np.bool_),
+            np.zeros((1, 1), np.int64),
+            1,
+            1,
+            f32.copy(),
+            i64.copy(),
+        )
         _STATE["compile_seconds"] = time.perf_counter() - t0
         torch.set_num_threads(torch_threads)
         _STATE["kernel"] = (learn, walk)
@@ -272,13 +343,22 @@ def leaf_q_learning(
         ([3.0], [[1.0, 0.0]])
     """
     n = start_cell.shape[0]
-    _check(nodes=(nodes, np.int64, 3), num_nodes=(num_nodes, np.int64, 1), coords=(coords, np.int64, 2),
-           move=(move, np.int64, 1), reward=(reward, np.float32, 1), target_offset=(target_offset, np.int64, 1),
-           start_cell=(start_cell, np.int64, 1), episodes_left=(episodes_left, np.int64, 1), q=(q, np.float32, 2))
+    _check(
+        nodes=(nodes, np.int64, 3),
+        num_nodes=(num_nodes, np.int64, 1),
+        coords=(coords, np.int64, 2),
+        move=(move, np.int64, 1),
+        reward=(reward, np.float32, 1),
+        target_offset=(target_offset, np.int64, 1),
+        start_cell=(start_cell, np.int64, 1),
+        episodes_left=(episodes_left, np.int64, 1),
+        q=(q, np.float32, 2),
+    )
     num_actions = q.shape[1]
     if nodes.shape[0] != n or q.shape[0] % max(n, 1) or (n == 0 and q.shape[0]):
-        raise ValueError(f"nodes [N, C, 5] and q [N * L, A] must match start_cell's N={n}, got "
-                         f"{nodes.shape} and {q.shape}.")
+        raise ValueError(
+            f"nodes [N, C, 5] and q [N * L, A] must match start_cell's N={n}, got {nodes.shape} and {q.shape}."
+        )
     if move.shape[0] != coords.shape[0] * num_actions:
         raise ValueError(f"move must have G * A = {coords.shape[0] * num_actions} entries, got {move.shape[0]}.")
     racing = to_beat is not None
@@ -291,9 +371,29 @@ def leaf_q_learning(
     raced = np.zeros(n, np.bool_)
     visits = np.zeros(q.size, np.float32)
     learn, _ = _kernels()
-    learn(nodes, num_nodes, coords, move, reward, target_offset, start_cell, episodes_left, q.reshape(-1), visits,
-          to_beat, bound, q.shape[0] // max(n, 1), int(num_actions), int(horizon), np.float32(epsilon),
-          np.float32(gamma), np.uint64(int(seed) % (1 << 64)), bool(racing), total, raced)
+    learn(
+        nodes,
+        num_nodes,
+        coords,
+        move,
+        reward,
+        target_offset,
+        start_cell,
+        episodes_left,
+        q.reshape(-1),
+        visits,
+        to_beat,
+        bound,
+        q.shape[0] // max(n, 1),
+        int(num_actions),
+        int(horizon),
+        np.float32(epsilon),
+        np.float32(gamma),
+        np.uint64(int(seed) % (1 << 64)),
+        bool(racing),
+        total,
+        raced,
+    )
     return total, raced
 
 
@@ -336,16 +436,38 @@ def greedy_walk(
         ([0.9], [2])
     """
     n = start_cell.shape[0]
-    _check(nodes=(nodes, np.int64, 3), num_nodes=(num_nodes, np.int64, 1), coords=(coords, np.int64, 2),
-           move=(move, np.int64, 1), reward=(reward, np.float32, 1), target_offset=(target_offset, np.int64, 1),
-           start_cell=(start_cell, np.int64, 1), goal_cell=(goal_cell, np.int64, 1), valid=(valid, np.bool_, 1),
-           leaf_action=(leaf_action, np.int64, 2))
+    _check(
+        nodes=(nodes, np.int64, 3),
+        num_nodes=(num_nodes, np.int64, 1),
+        coords=(coords, np.int64, 2),
+        move=(move, np.int64, 1),
+        reward=(reward, np.float32, 1),
+        target_offset=(target_offset, np.int64, 1),
+        start_cell=(start_cell, np.int64, 1),
+        goal_cell=(goal_cell, np.int64, 1),
+        valid=(valid, np.bool_, 1),
+        leaf_action=(leaf_action, np.int64, 2),
+    )
     if leaf_action.shape[0] != n or nodes.shape[0] != n:
         raise ValueError(f"nodes and leaf_action must have N={n} rows, got {nodes.shape} and {leaf_action.shape}.")
     num_actions = move.shape[0] // max(coords.shape[0], 1)
     ret = np.zeros(n, np.float32)
     steps = np.zeros(n, np.int64)
     _, walk = _kernels()
-    walk(nodes, num_nodes, coords, move, reward, target_offset, start_cell, goal_cell, valid, leaf_action,
-         int(horizon), int(num_actions), ret, steps)
+    walk(
+        nodes,
+        num_nodes,
+        coords,
+        move,
+        reward,
+        target_offset,
+        start_cell,
+        goal_cell,
+        valid,
+        leaf_action,
+        int(horizon),
+        int(num_actions),
+        ret,
+        steps,
+    )
     return ret, steps

@@ -1,5 +1,6 @@
 """The genetic operators of the warm-up's grammatical evolution (paper Table 1; DESIGN 4.4), batched
 over ``K`` independent populations of ``P`` genotypes ``[K, P, L]``."""
+
 from __future__ import annotations
 
 import torch

@@ -12,6 +12,7 @@ Q-learning then learns as for any other individual (the tree only fixes the regi
 share of the population with it gives the evolution a tree that can walk a shortest path; the
 rest of the population stays random, and selection decides.
 """
+
 from __future__ import annotations
 
 import torch

@@ -1,4 +1,5 @@
 """Binary decision trees as fixed-capacity tensors (DESIGN 4.6)."""
+
 from __future__ import annotations
 
 import os
@@ -171,8 +172,13 @@ class DecisionTree(nn.Module):
             raise ValueError(f"input_dim must be positive, got {input_dim}.")
         num_actions = 2 * input_dim if num_actions is None else int(num_actions)
         tensors = dict(
-            feature=feature, comparison=comparison, threshold=threshold, left=left, right=right,
-            leaf_action=leaf_action, num_nodes=num_nodes,
+            feature=feature,
+            comparison=comparison,
+            threshold=threshold,
+            left=left,
+            right=right,
+            leaf_action=leaf_action,
+            num_nodes=num_nodes,
         )
         tensors = {k: torch.as_tensor(v) for k, v in tensors.items()}
         for name, value in tensors.items():
@@ -215,8 +221,15 @@ class DecisionTree(nn.Module):
     ) -> "DecisionTree":
         """A tree with one track per row of mapped genotypes ``arrays [K, C]``."""
         return cls(
-            arrays.feature, arrays.comparison, arrays.threshold, arrays.left, arrays.right,
-            leaf_action, arrays.num_nodes, input_dim=input_dim, num_actions=num_actions,
+            arrays.feature,
+            arrays.comparison,
+            arrays.threshold,
+            arrays.left,
+            arrays.right,
+            leaf_action,
+            arrays.num_nodes,
+            input_dim=input_dim,
+            num_actions=num_actions,
         )
 
     @property
@@ -254,8 +267,13 @@ class DecisionTree(nn.Module):
         flat_cells = cells.reshape(-1, self.input_dim).to(torch.long)
         flat_track = track.reshape(-1)
         leaf = route_to_leaf(
-            flat_cells, self.feature[flat_track], self.comparison[flat_track], self.threshold[flat_track],
-            self.left[flat_track], self.right[flat_track], self.num_nodes[flat_track],
+            flat_cells,
+            self.feature[flat_track],
+            self.comparison[flat_track],
+            self.threshold[flat_track],
+            self.left[flat_track],
+            self.right[flat_track],
+            self.num_nodes[flat_track],
         )
         return leaf.reshape(batch)
 
@@ -278,8 +296,12 @@ class DecisionTree(nn.Module):
     def _nodes(self, track: int):
         k = self._check_track(track)
         return (
-            self.feature[k].tolist(), self.comparison[k].tolist(), self.threshold[k].tolist(),
-            self.left[k].tolist(), self.right[k].tolist(), self.leaf_action[k].tolist(),
+            self.feature[k].tolist(),
+            self.comparison[k].tolist(),
+            self.threshold[k].tolist(),
+            self.left[k].tolist(),
+            self.right[k].tolist(),
+            self.leaf_action[k].tolist(),
             int(self.num_nodes[k]),
         )
 
@@ -336,7 +358,9 @@ class DecisionTree(nn.Module):
             if code < 0:
                 positions[me] = (counter[0], -depth)
                 counter[0] += 1
-                labels[me] = f"leaf {-code - 1}\n{ACTION_NAMES[leaf_action[-code - 1]] if self.num_actions <= 6 else leaf_action[-code - 1]}"
+                labels[me] = (
+                    f"leaf {-code - 1}\n{ACTION_NAMES[leaf_action[-code - 1]] if self.num_actions <= 6 else leaf_action[-code - 1]}"
+                )
                 return me
             a = layout(left[code], depth + 1)
             b = layout(right[code], depth + 1)
@@ -357,7 +381,13 @@ class DecisionTree(nn.Module):
         for key, (x, y) in positions.items():
             is_leaf = labels[key].startswith("leaf")
             ax.text(
-                x, y, labels[key], ha="center", va="center", fontsize=8, zorder=2,
+                x,
+                y,
+                labels[key],
+                ha="center",
+                va="center",
+                fontsize=8,
+                zorder=2,
                 bbox=dict(boxstyle="round", fc="#d9f2d9" if is_leaf else "#dde7f7", ec="0.3"),
             )
         ax.set_axis_off()
@@ -400,7 +430,8 @@ class DecisionTree(nn.Module):
         try:
             return cls(
                 *(payload[name] for name in _BUFFERS),
-                input_dim=int(payload["input_dim"]), num_actions=int(payload["num_actions"]),
+                input_dim=int(payload["input_dim"]),
+                num_actions=int(payload["num_actions"]),
             )
         except (ValueError, TypeError) as err:
             raise ValueError(f"{os.fspath(path)!r} holds an inconsistent DecisionTree: {err}") from err

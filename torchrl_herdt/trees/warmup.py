@@ -1,4 +1,5 @@
 """Warm-up entry points: sample (start, target) pairs from a goal env and evolve trees."""
+
 from __future__ import annotations
 
 import dataclasses
