@@ -9,6 +9,12 @@ object's position (``GoalTask.has_object``: Push, Slide, PickAndPlace) also how 
 object moved >= 1 cm and, on the Fetch tasks, the gripper-object distance; a task without an
 object (Reach, the point mass, the mazes) has no object statistics.
 
+Every loss the recipe trains (``loss=ddpg|td3|sac``) is inspected with the weights it trained:
+the Q is the one HERDT's curriculum reads (``td3`` and ``sac``: the minimum over the Q heads
+the loss trains, see :func:`recipes.run_folder.load_trained_networks`), and a SAC actor plays
+its deterministic action (the tanh of its Gaussian's location, as the training's tests do),
+which the output says.
+
 Usage::
 
     python recipes/inspect_policy.py benchmarks/runs/push-standard/FetchPush-her-seed0 --episodes 20 --seed 123
@@ -27,7 +33,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from recipes.config import saved_config
-from recipes.utils import make_networks
+from recipes.run_folder import CHECKPOINT_FILE, load_trained_networks
 from torchrl_herdt.checkpoint import load_checkpoint
 from torchrl_herdt.envs.fetch import FETCH_TASKS
 from torchrl_herdt.envs.tasks import GoalTask, get_task
@@ -52,11 +58,12 @@ def _fetch_layout(task: GoalTask) -> bool:
     return task.name in FETCH_TASKS or (task.gym_id or "").startswith("Fetch")
 
 
-def inspect_policy(run: Path, *, episodes: int = 20, seed: int = 123) -> dict[str, float]:
+def inspect_policy(run: Path, *, episodes: int = 20, seed: int = 123) -> dict[str, float | int | str]:
     """The statistics :func:`main` prints, by name, for the run folder ``run``.
 
     Every task has ``goal_distance_{start,min,end}`` and ``random_goal_distance_{min,end}``
-    (means over the episodes), ``success``, ``q_env_goal`` and ``q_stay``; a task with an object
+    (means over the episodes), ``success``, ``q_env_goal`` and ``q_stay`` (the trained Q, the
+    minimum over ``q_heads`` heads), and the run's ``loss`` and ``cycle``; a task with an object
     (``GoalTask.has_object``) also ``object_moved``, and on Fetch the gripper-object distances
     ``gripper_object_{start,min,end}`` and ``random_gripper_object_{min,end}``.
 
@@ -68,14 +75,14 @@ def inspect_policy(run: Path, *, episodes: int = 20, seed: int = 123) -> dict[st
         seed (int, optional): the env's seed (the trained and the random policy play the same
             episodes). Defaults to ``123``.
     """
-    ckpt = load_checkpoint(Path(run) / "checkpoint.pt")
-    cfg = ckpt["config"]
-    task = get_task(cfg["task"])
-    env = task.make(cfg["goal_distribution"], num_envs=episodes)
-    # the run's own networks: its normaliser clip shapes what the actor sees
-    actor, critic, _ = make_networks(saved_config(cfg), env)
-    actor.load_state_dict(ckpt["actor"])
-    critic.load_state_dict(ckpt["critic"])
+    ckpt = load_checkpoint(Path(run) / CHECKPOINT_FILE)
+    # the configuration that wrote these weights (the run's config.yaml holds the same loss)
+    cfg = saved_config(ckpt["config"])
+    task = get_task(cfg.task)
+    env = task.make(cfg.goal_distribution, num_envs=episodes)
+    # the run's own networks (its normaliser clip shapes what the actor sees), with the weights
+    # its loss trained: TD3's and SAC's Q heads are the loss's copies, not make_networks' modules
+    actor, q_value = load_trained_networks(ckpt, env)
 
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -90,11 +97,11 @@ def inspect_policy(run: Path, *, episodes: int = 20, seed: int = 123) -> dict[st
     d, d_rand = goal_distance(trained), goal_distance(random)
     first = trained[:, 0].clone()
     stay = first.clone().set("desired_goal", first["achieved_goal"])
-    with torch.no_grad():
-        q_env = critic(actor(first))["state_action_value"].mean().item()
-        q_stay = critic(actor(stay))["state_action_value"].mean().item()
+    q_env, q_stay = q_value(first).mean().item(), q_value(stay).mean().item()
     stats = {
         "cycle": ckpt["cycle"],
+        "loss": cfg.loss,
+        "q_heads": getattr(q_value.loss, "num_qvalue_nets", 1),
         "goal_distance_start": start.mean().item(),
         "goal_distance_min": torch.minimum(d.min(1).values, start).mean().item(),
         "goal_distance_end": d[:, -1].mean().item(),
@@ -119,12 +126,15 @@ def inspect_policy(run: Path, *, episodes: int = 20, seed: int = 123) -> dict[st
     return stats
 
 
-def report(stats: dict[str, float]) -> list[str]:
+def report(stats: dict[str, float | int | str]) -> list[str]:
     """The lines :func:`main` prints for :func:`inspect_policy`'s statistics: the object's only
-    where the task has one."""
+    where the task has one; which action a SAC actor played, and what a Q over several heads is."""
     s = stats
     achieved = "the object" if "object_moved" in s else "the achieved goal"
-    lines = [
+    lines = []
+    if s.get("loss") == "sac":
+        lines.append("policy: SAC's deterministic action (the tanh of its Gaussian's location), not a sample")
+    lines += [
         f"distance from {achieved} to the goal: start {s['goal_distance_start']:.3f}, min {s['goal_distance_min']:.3f}, "
         f"end {s['goal_distance_end']:.3f}",
         f"random policy, same episodes: min {s['random_goal_distance_min']:.3f}, end {s['random_goal_distance_end']:.3f}",
@@ -140,9 +150,14 @@ def report(stats: dict[str, float]) -> list[str]:
     stay = "the object's own position" if "object_moved" in s else "where it starts"
     lines += [
         f"success: {s['success']:.2f}",
-        f"critic Q at the first state: env goal {s['q_env_goal']:.3f}, goal = {stay} {s['q_stay']:.3f}",
+        f"critic Q at the first state{_heads(s.get('q_heads', 1))}: env goal {s['q_env_goal']:.3f}, "
+        f"goal = {stay} {s['q_stay']:.3f}",
     ]
     return lines
+
+
+def _heads(q_heads: int) -> str:
+    return f" (min over the loss's {q_heads} trained Q heads)" if q_heads > 1 else ""
 
 
 def main(argv=None) -> None:

@@ -4,7 +4,9 @@ A cycle's test in training plays ``test_rollouts`` episodes (20 in the long runs
 time). At 20 a policy that succeeds 80% of the time still tests 0.9 (18 of 20) once in five
 cycles, so "the first cycle at 0.9" comes early by chance. A run started (or resumed) with
 ``keep_policies=true`` keeps each tested cycle's actor weights under ``policies/``; this
-script plays them again on ``--rollouts`` fresh deterministic episodes on the task's own
+script loads them into the run's own actor (its ``loss``'s: DDPG's and TD3's deterministic one,
+SAC's stochastic one, which plays its deterministic action as in the training's tests) and
+plays them again on ``--rollouts`` fresh deterministic episodes on the task's own
 goals (the training's batched test env; episodes of their own random stream, none of them
 the training's test episodes, so the retest is independent of that test) and writes
 ``retest.csv`` beside ``metrics.csv``: ``cycle, env_steps, rollouts, success_rate, seed``

@@ -4,7 +4,8 @@ A run folder (``out_dir``) holds:
 
 - ``config.yaml``: the run's :class:`~recipes.config.Config` (:func:`write_config`, :func:`read_config`);
 - ``metrics.csv``: one row per cycle (:func:`write_metrics`, :func:`read_metrics`);
-- ``checkpoint.pt`` and ``replay_buffer-<cycle>/``: everything a resume restores (:func:`save_run`);
+- ``checkpoint.pt`` and ``replay_buffer-<cycle>/``: everything a resume restores (:func:`save_run`;
+  its components by key: :func:`checkpoint_components`; its trained networks: :func:`load_trained_networks`);
 - ``policies/cycle-<cycle>.pt``: the tested weights of each cycle with ``keep_policies=true``
   (:func:`policy_path`), and ``retest.csv``: their retests on more episodes (:func:`read_retest`);
 - with HERDT, ``warmup.pt``, ``warmup_summary.json`` and ``trees.pt`` (:func:`save_warmup`,
@@ -184,6 +185,89 @@ def open_run(cfg: Config) -> tuple[Path, dict | None]:
             raise CheckpointError(f"checkpoint {path} was written by another configuration: " + "; ".join(diffs))
     write_config(out_dir, cfg)
     return out_dir, ckpt
+
+
+def _loss_trains_the_critic(cfg: Config) -> bool:
+    # DDPG's loss trains the critic's own tensors; TD3's and SAC's train stacked copies of the
+    # Q heads (their ``qvalue_network_params``), leaving the heads with their initial weights
+    return cfg.loss == "ddpg"
+
+
+def checkpoint_components(cfg: Config, *, actor, critic, loss_module, optimizers: dict) -> dict:
+    """Everything of the learner whose state a run's checkpoint saves and a resume restores, by
+    checkpoint key: ``actor``, ``critic`` where it is the module the loss trains, ``loss`` and
+    the optimisers (:func:`recipes.utils.make_optimizers`'s keys).
+
+    ``loss=ddpg`` trains the critic in place: the checkpoint's ``critic`` is the trained critic,
+    as in every checkpoint of a DDPG run. ``loss=td3`` and ``loss=sac`` train copies of the Q
+    heads, which the ``loss`` entry saves (``qvalue_network_params``, stacked): the heads
+    :func:`~recipes.utils.make_networks` built are never trained, so the checkpoint has no
+    ``critic``. A TD3 or SAC checkpoint written before this rule (with the untrained heads under
+    ``critic``) resumes all the same: a resume restores the components listed here and does not
+    read that entry.
+
+    Args:
+        cfg (Config): the run's configuration (its ``loss``).
+
+    Keyword Args:
+        actor, critic, loss_module: :func:`~recipes.utils.make_networks`'s actor and critic and
+            :func:`~recipes.utils.make_loss`'s loss over them.
+        optimizers (dict): :func:`~recipes.utils.make_optimizers`'s optimisers, by key.
+
+    Examples:
+        >>> from recipes.config import Config
+        >>> from recipes.utils import make_base_env, make_loss, make_networks, make_optimizers
+        >>> cfg = Config(task="Point2D", goal_distribution="interval", loss="td3", hidden_size=8)
+        >>> env = make_base_env(cfg.task, cfg.goal_distribution)
+        >>> actor, critic, _ = make_networks(cfg, env)
+        >>> loss_module, _ = make_loss(cfg, actor, critic)
+        >>> components = checkpoint_components(
+        ...     cfg, actor=actor, critic=critic, loss_module=loss_module, optimizers=make_optimizers(cfg, loss_module)
+        ... )
+        >>> list(components)
+        ['actor', 'loss', 'actor_opt', 'critic_opt']
+    """
+    components = {"actor": actor}
+    if _loss_trains_the_critic(cfg):
+        components["critic"] = critic
+    return {**components, "loss": loss_module, **optimizers}
+
+
+def load_trained_networks(ckpt: dict, env, *, device=None):
+    """The actor a run's checkpoint saved and its Q with the critic weights the loss trained,
+    built as the recipe builds them (:func:`~recipes.utils.make_networks` and
+    :func:`~recipes.utils.make_loss` under the checkpoint's configuration, sized by ``env``).
+
+    The Q is a :class:`~torchrl_herdt.objectives.LossQValue` over the loss: ``Q(s, pi(s), g)``
+    at the actor's deterministic action (SAC's: the tanh of its Gaussian's location), read from
+    the checkpoint's ``critic`` for ``loss=ddpg`` and from its ``loss`` entry for ``td3`` and
+    ``sac`` (the minimum over the trained Q heads; see :func:`checkpoint_components`): the Q
+    that HERDT's curriculum reads during training.
+
+    Args:
+        ckpt (dict): a run's checkpoint (:func:`save_run`), or any dict with its ``config``,
+            ``actor`` and, by loss, ``critic`` or ``loss`` entries.
+        env (EnvBase): an env of the run's task: its specs size the networks.
+
+    Keyword Args:
+        device (torch.device, optional): where the networks live. Defaults to the CPU.
+
+    Returns:
+        ``(actor, q_value)``: the actor with the saved weights and the trained Q (one value per
+        batch entry of the tensordict it is called on).
+    """
+    from recipes.utils import make_loss, make_networks
+    from torchrl_herdt.objectives import LossQValue
+
+    cfg = saved_config(ckpt["config"])
+    actor, critic, _ = make_networks(cfg, env, device=device)
+    loss_module, _ = make_loss(cfg, actor, critic)
+    actor.load_state_dict(ckpt["actor"])
+    if _loss_trains_the_critic(cfg):
+        critic.load_state_dict(ckpt["critic"])  # in place: the loss reads the critic's own tensors
+    else:
+        loss_module.load_state_dict(ckpt["loss"])
+    return actor, LossQValue(loss_module)
 
 
 def save_run(out_dir: Path, cfg: Config, state: dict, rb) -> None:

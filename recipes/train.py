@@ -145,7 +145,9 @@ def train(cfg: Config) -> dict:
     logger = make_logger(cfg, out_dir, run_hash)
 
     # everything whose state a checkpoint saves and a resume restores, by checkpoint key
-    stateful = {"actor": actor, "critic": critic, "loss": loss_module, **optimizers}
+    stateful = run_folder.checkpoint_components(
+        cfg, actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers
+    )
     if curriculum is not None:
         stateful["curriculum"] = curriculum
     history: list[dict] = []

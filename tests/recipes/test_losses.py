@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 
 import pytest
 import torch
 
+from recipes import run_folder
 from recipes.config import Config, config_differences, saved_config
 from tests.recipes.tiny_config import read_rows, run_tiny
+from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
 
 POINT = ("task=Point2D", "goal_distribution=interval")
 
@@ -77,3 +80,51 @@ def test_resume_under_each_loss(tmp_path, loss):
 
     with pytest.raises(CheckpointError, match=f"loss: checkpoint has '{loss}'"):  # another loss is refused, by name
         run_tiny(tmp_path, *common[:-1], "loss=ddpg", "cycles=4", "resume=true")
+
+
+@pytest.mark.parametrize("loss", ["ddpg", "td3", "sac"])
+def test_a_checkpoint_saves_the_critic_only_where_the_loss_trains_it(loss):
+    from recipes.utils import make_base_env, make_loss, make_networks, make_optimizers
+
+    cfg = Config(task="Point2D", goal_distribution="interval", loss=loss, hidden_size=8)
+    env = make_base_env(cfg.task, cfg.goal_distribution)
+    actor, critic, _ = make_networks(cfg, env)
+    env.close()
+    loss_module, _ = make_loss(cfg, actor, critic)
+    optimizers = make_optimizers(cfg, loss_module)
+    components = run_folder.checkpoint_components(
+        cfg, actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers
+    )
+    # the critic module is what the critic's optimiser steps for DDPG only; TD3 and SAC step the loss's copies
+    stepped = {p.data_ptr() for group in optimizers["critic_opt"].param_groups for p in group["params"]}
+    critic_is_trained = all(p.data_ptr() in stepped for p in critic.parameters())
+    assert critic_is_trained == (loss == "ddpg")
+    assert ("critic" in components) == critic_is_trained
+    assert components["actor"] is actor and components["loss"] is loss_module
+    assert all(components[key] is opt for key, opt in optimizers.items())
+    assert set(components) == {"actor", "loss", *optimizers} | ({"critic"} if critic_is_trained else set())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["td3", "sac"])
+def test_a_twin_critic_checkpoint_that_saved_the_untrained_heads_resumes_as_one_that_did_not(tmp_path, loss):
+    common = (*POINT, "algo=herdt", f"loss={loss}")
+    first, new = run_tiny(tmp_path, *common, name="new")
+    ckpt = load_checkpoint(new / run_folder.CHECKPOINT_FILE)
+    assert "critic" not in ckpt  # the Q heads make_networks built are never trained: not saved
+    assert {"actor", "loss", "critic_opt"} <= set(ckpt)
+    # the same checkpoint as the recipe wrote it before: the heads' initial weights under "critic"
+    old = tmp_path / "old"
+    shutil.copytree(new, old)
+    save_checkpoint(old / run_folder.CHECKPOINT_FILE, {**ckpt, "critic": first["critic"].state_dict()})
+    resumed = {name: run_tiny(tmp_path, *common, "cycles=3", "resume=true", name=name)[0] for name in ("new", "old")}
+    # one more cycle from either gives the same run: the old entry is not read
+    assert _state_equal(resumed["new"]["actor"].state_dict(), resumed["old"]["actor"].state_dict())
+    assert _state_equal(resumed["new"]["loss"].state_dict(), resumed["old"]["loss"].state_dict())
+    drop = ("train_time_s", "cycle_time_s", "wall_s")
+    rows = {
+        name: [{k: v for k, v in r.items() if k not in drop} for r in read_rows(tmp_path / name)] for name in resumed
+    }
+    assert len(rows["old"]) == 3 and rows["old"] == rows["new"]
+    # and the resumed run's checkpoint is in the new form
+    assert "critic" not in load_checkpoint(old / run_folder.CHECKPOINT_FILE)

@@ -13,6 +13,7 @@ from recipes.config import parse_config
 from recipes.utils import RETEST_STREAM, TEST_BATCH, TEST_STREAM, TRAIN_STREAM, episode_seed
 from torchrl_herdt.checkpoint import load_checkpoint
 from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.evaluation import success_rate
 from tests.recipes.tiny_config import read_rows, register_wide_point, run_tiny
 
 
@@ -56,6 +57,35 @@ def test_a_run_keeps_the_policies_it_tested_and_the_retest_plays_them_again(tmp_
     metrics = run_folder.read_metrics(run)
     assert metrics[-1][run_folder.RETEST_COLUMN] == rows[3]["success_rate"]
     assert metrics[0][run_folder.RETEST_COLUMN] == metrics[0]["success_rate"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["td3", "sac"])
+def test_the_retest_plays_the_kept_policies_of_a_twin_critic_run(tmp_path, monkeypatch, loss):
+    # a TD3 run keeps DDPG's actor, a SAC run its stochastic one: the retest builds the run's own
+    register_wide_point()
+    result, run = run_tiny(tmp_path, "task=WidePoint", "test_rollouts=4", f"loss={loss}", "keep_policies=true")
+    played = {}
+
+    def recording_success_rate(env, policy, *args, **kwargs):
+        played[kwargs["seed"]] = (type(policy), {k: v.clone() for k, v in policy.state_dict().items()})
+        return success_rate(env, policy, *args, **kwargs)
+
+    monkeypatch.setattr(retest, "success_rate", recording_success_rate)
+    rows = retest.retest(run, rollouts=16, level=0.0)
+    assert sorted(rows) == [1, 2] and all(row["rollouts"] == 16 for row in rows.values())
+    # the last kept policy is the run's final actor (its class and weights), played
+    # deterministically on the retest's episodes
+    kind, weights = played[rows[2]["seed"]]
+    final = result["actor"].state_dict()
+    assert kind is type(result["actor"]) and weights.keys() == final.keys()
+    assert all(torch.equal(weights[k], final[k]) for k in final)
+    task = get_task("WidePoint")
+    env = task.make(run_folder.read_config(run).goal_distribution, num_envs=16)
+    seed = episode_seed(run_folder.read_config(run), 1, RETEST_STREAM)
+    assert rows[2]["seed"] == seed
+    assert rows[2]["success_rate"] == round(success_rate(env, result["actor"], 16, task.episode_length, seed=seed), 4)
+    env.close()
 
 
 def test_the_retest_plays_none_of_the_training_test_episodes():
