@@ -107,7 +107,10 @@ class Config:
         "AntMaze_UMaze-v5) or any gymnasium goal env id",
     )
     algo: str = setting(
-        "her", "her (DDPG + HER) or herdt (adds the warm-up and the curriculum)", choices=("her", "herdt")
+        "her",
+        "her (DDPG + HER), herdt (adds the warm-up and the curriculum) or hgg (HER with Hindsight Goal "
+        "Generation's goals: achieved goals matched to each cycle's episodes, Ren et al. 2019)",
+        choices=("her", "herdt", "hgg"),
     )
     goal_distribution: str = setting(
         "standard",
@@ -620,12 +623,12 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}."
         )
-    if cfg.algo == "herdt" and not envs_in_learner(cfg):
-        # the tracks' positions and the critic behind the feedback live in the learner
+    if cfg.algo in ("herdt", "hgg") and not envs_in_learner(cfg):
+        # HERDT's tracks and HGG's pool live in the learner, with the critic that scores their goals
         where = f"collector={cfg.collector}" if cfg.collector != "single" else f"collection={cfg.collection}"
+        name = {"herdt": "HERDT's curriculum", "hgg": "HGG's goal generation"}[cfg.algo]
         raise ValueError(
-            f"{where} runs algo=her only: HERDT's curriculum steps with the env in this process "
-            "(collector=single collection=sync)."
+            f"{where} runs algo=her only: {name} steps with the env in this process (collector=single collection=sync)."
         )
     if cfg.collector != "single":
         if cfg.collector_workers < 1 or cfg.num_envs % cfg.collector_workers:
@@ -684,10 +687,14 @@ _RESUMABLE = (
 )
 
 
+#: The algorithms the ``herdt.*`` settings do not touch (HGG's goals come from its pool, not from trees).
+_ALGOS_WITHOUT_CURRICULUM = ("her", "hgg")
+
+
 def run_defining_settings(d: dict[str, Any]) -> dict[str, Any]:
     """The flattened settings of a config dict that define a run's results."""
     d = {k: v for k, v in d.items() if k not in _RESUMABLE}
-    if d.get("algo") == "her":  # curriculum settings do not touch a HER run
+    if d.get("algo") in _ALGOS_WITHOUT_CURRICULUM:  # the herdt.* settings touch a HERDT run only
         d.pop("herdt", None)
     flat = {}
     for key, value in d.items():
@@ -713,8 +720,8 @@ def _setting_differences(stored: dict[str, Any], cfg: Config) -> list[tuple[str,
     differs from a stored config; ``kind`` is ``"changed"``, ``"added"`` (``stored`` predates
     the setting and ``cfg`` leaves its default) or ``"removed"`` (no longer a setting).
 
-    The curriculum settings of a side whose ``algo`` is ``her`` are not compared: they do not
-    touch a HER run, and ``algo`` itself is the difference there.
+    The curriculum settings of a side whose ``algo`` is not ``herdt`` are not compared: they do
+    not touch a HER or HGG run, and ``algo`` itself is the difference there.
     """
     old = run_defining_settings(stored)
     new = run_defining_settings(dataclasses.asdict(cfg))
@@ -723,11 +730,11 @@ def _setting_differences(stored: dict[str, Any], cfg: Config) -> list[tuple[str,
     diffs = []
     for key in sorted(set(old) | set(new)):
         if key not in new:
-            if key not in valid and not (key.startswith("herdt.") and cfg.algo == "her"):
+            if key not in valid and not (key.startswith("herdt.") and cfg.algo in _ALGOS_WITHOUT_CURRICULUM):
                 diffs.append((key, "removed", old[key], None))
         elif key not in old:
-            dropped_for_her = key.startswith("herdt.") and stored.get("algo") == "her"
-            if not dropped_for_her and new[key] != default.get(key):
+            dropped_for_algo = key.startswith("herdt.") and stored.get("algo") in _ALGOS_WITHOUT_CURRICULUM
+            if not dropped_for_algo and new[key] != default.get(key):
                 diffs.append((key, "added", default.get(key), new[key]))
         elif old[key] != new[key]:
             diffs.append((key, "changed", old[key], new[key]))

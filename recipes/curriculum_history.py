@@ -5,6 +5,9 @@ A training run writes one ``curriculum-<cycle>.pt`` per cycle (the episodes' row
 tracks' starts and targets). Publishing a run (``recipes/sweep.py --publish``) keeps all of it in
 one small ``curriculum.npz``, so the Fig. 3 analogue and its table redraw from the committed data
 (``benchmarks/figures.py``). :func:`read_curriculum` reads either form.
+
+An HGG run (``algo=hgg``) writes the same kind of record of where its goals go: one
+``hgg_goals-<cycle>.pt`` per cycle (:func:`save_hgg_goals`, :func:`read_hgg_goals`).
 """
 
 from __future__ import annotations
@@ -140,4 +143,59 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
     }
     return CurriculumHistory(
         cycle=np.concatenate(cycle), **column, starts=warm["starts"].numpy(), targets=warm["targets"].numpy()
+    )
+
+
+# --------------------------------------------------------------------------- HGG's goals
+#: An HGG run's goals of one cycle, in its run folder (``cycle`` counted from 1).
+HGG_GOALS_FILE = "hgg_goals-{cycle:05d}.pt"
+
+
+@dataclass(frozen=True)
+class HGGGoalHistory:
+    """Every training episode's goal under ``algo=hgg``, in the order the episodes were reset:
+    the data of an HGG run's Fig. 3 analogue.
+
+    ``cycle`` and ``from_pool`` (the goal came from the achieved-goal pool; ``False``: the pool
+    had nothing to offer, the env's own goal was handed out) are ``[E]``; ``goal`` (what the
+    episode pursued), ``desired`` (the env's goal it was matched against) and ``initial`` (the
+    achieved goal at the episode's reset) are ``[E, D]``.
+    """
+
+    cycle: np.ndarray
+    goal: np.ndarray
+    desired: np.ndarray
+    initial: np.ndarray
+    from_pool: np.ndarray
+
+    @property
+    def cycles(self) -> int:
+        """The last cycle with episodes (0 when there are none)."""
+        return int(self.cycle.max()) if self.cycle.size else 0
+
+
+def save_hgg_goals(run_dir: Path, cycle: int, plan) -> None:
+    """Writes the goals HGG planned for a cycle's episodes (a ``TensorDict`` of batch ``[N]``
+    with ``goal``, ``desired_goal``, ``initial_achieved_goal`` and ``trajectory``, the pool's
+    trajectory each goal came from, ``-1`` for none); :func:`read_hgg_goals` reads them back."""
+    torch.save(plan.to_dict(), Path(run_dir) / HGG_GOALS_FILE.format(cycle=cycle))
+
+
+def read_hgg_goals(run_dir: Path) -> HGGGoalHistory | None:
+    """The goals an HGG run handed out, cycle by cycle; ``None`` for a run folder without any."""
+    files = sorted(Path(run_dir).glob(HGG_GOALS_FILE.replace("{cycle:05d}", "*")))
+    if not files:
+        return None
+    per_cycle = [torch.load(f, weights_only=True) for f in files]
+    cycle = [np.full(len(rows["trajectory"]), int(f.stem.split("-")[1])) for f, rows in zip(files, per_cycle)]
+
+    def column(key: str) -> np.ndarray:
+        return torch.cat([rows[key] for rows in per_cycle]).numpy()
+
+    return HGGGoalHistory(
+        cycle=np.concatenate(cycle),
+        goal=column("goal"),
+        desired=column("desired_goal"),
+        initial=column("initial_achieved_goal"),
+        from_pool=column("trajectory") >= 0,
     )

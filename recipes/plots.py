@@ -1,10 +1,11 @@
-"""Figures of the recipes: training curves, the curriculum (Fig. 3), GE convergence (Fig. 4),
-success bands over seeds (Figs. 6-8)."""
+"""Figures of the recipes: training curves, the curriculum (Fig. 3; and its analogue for HGG's
+goals), GE convergence (Fig. 4), success bands over seeds (Figs. 6-8)."""
 
 from __future__ import annotations
 
 import math
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -47,6 +48,31 @@ def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str =
     plt.close(fig)
 
 
+@dataclass(frozen=True)
+class GoalLayers:
+    """What the layers of a goals figure (:func:`goals_figure`) are called, and their marker sizes."""
+
+    targets: str
+    starts: str
+    goals: str
+    fallback: str
+    target_size: float = 30
+    start_size: float = 12
+
+
+#: HERDT's curriculum: one start and one target per track, the goals made along the tracks.
+CURRICULUM_LAYERS = GoalLayers("track targets", "track starts", "curriculum goals", "env goals (after hand-over)")
+#: HGG: every episode's desired goal and start (many points), the goals taken from the pool.
+HGG_LAYERS = GoalLayers(
+    "desired goals (the env's)",
+    "achieved goals at reset",
+    "HGG goals",
+    "env goals (empty pool)",
+    target_size=10,
+    start_size=8,
+)
+
+
 def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> None:
     """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; the tracks' targets
     in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`). The x-y
@@ -60,52 +86,84 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> 
 
 def curriculum_figure(history, *, title: str = "curriculum goals") -> Figure:
     """The figure :func:`plot_curriculum` saves, left open for the caller (who closes it)."""
-    in_air = history.goal.shape[1] == 3 and np.ptp(np.concatenate([history.goal[:, 2], history.targets[:, 2]])) > 0.01
+    return goals_figure(
+        history.goal,
+        history.cycle,
+        targets=history.targets,
+        starts=history.starts,
+        fallback=history.handover,
+        layers=CURRICULUM_LAYERS,
+        title=title,
+    )
+
+
+def plot_hgg_goals(history, path: Path, *, title: str = "HGG goals") -> None:
+    """The Fig. 3 analogue of an HGG run: every goal the pool gave an episode, coloured by cycle,
+    over the episodes' desired goals (grey) and starts (``history``: a
+    :class:`recipes.curriculum_history.HGGGoalHistory`); laid out as :func:`plot_curriculum`."""
+    fig = goals_figure(
+        history.goal,
+        history.cycle,
+        targets=history.desired,
+        starts=history.initial,
+        fallback=~history.from_pool,
+        layers=HGG_LAYERS,
+        title=title,
+    )
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def goals_figure(
+    goals: np.ndarray,
+    cycles: np.ndarray,
+    *,
+    targets: np.ndarray,
+    starts: np.ndarray,
+    fallback: np.ndarray,
+    layers: GoalLayers,
+    title: str,
+) -> Figure:
+    """Goals ``[E, D]`` handed out, coloured by their ``cycles`` ``[E]``, over ``targets`` and
+    ``starts``; the episodes that got the env's goal instead (``fallback`` ``[E]``) as rings. The
+    x-y plane, and the height against y beside it where goals or targets leave the plane by
+    more than a centimetre. Left open for the caller (who closes it)."""
+    in_air = goals.shape[1] == 3 and np.ptp(np.concatenate([goals[:, 2], targets[:, 2]])) > 0.01
     axes_pairs = [(0, 1), (1, 2)] if in_air else [(0, 1)]
     fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
+    last = max(int(cycles.max()) if cycles.size else 0, 2)
     for ax, pair in zip(axes[0], axes_pairs):
-        sc = _curriculum_projection(ax, history, pair)
+        ax.scatter(*targets[:, pair].T, c="0.6", s=layers.target_size, marker="s", label=layers.targets)
+        ax.scatter(*starts[:, pair].T, c="k", s=layers.start_size, marker="x", label=layers.starts)
+        sc = ax.scatter(
+            *goals[~fallback][:, pair].T,
+            c=cycles[~fallback],
+            cmap="coolwarm_r",
+            s=8,
+            alpha=0.8,
+            vmin=1,
+            vmax=last,
+            label=layers.goals,
+        )
+        if fallback.any():
+            ax.scatter(
+                *goals[fallback][:, pair].T,
+                facecolors="none",
+                edgecolors="0.4",
+                s=14,
+                linewidths=0.6,
+                label=layers.fallback,
+            )
+        names = "xyz"
+        ax.set_xlabel(f"{names[pair[0]]} (m)")
+        ax.set_ylabel(f"{names[pair[1]]} (m)")
+        ax.set_aspect("equal", adjustable="datalim")
     colorbar = fig.colorbar(sc, ax=list(axes[0]), label="cycle")
     colorbar.locator = MaxNLocator(integer=True)  # cycles are whole numbers: no tick at cycle 1.5
     colorbar.update_ticks()
     axes[0][0].legend(loc="best", fontsize=8)
     fig.suptitle(textwrap.fill(title, 48 * len(axes_pairs)), fontsize=9)
     return fig
-
-
-def _curriculum_projection(ax, history, pair: tuple[int, int]):
-    """One projection of :func:`plot_curriculum`; returns the goals' scatter (for the colour bar)."""
-    cycles, handover = history.cycle, history.handover
-    points, targets, starts = history.goal[:, pair], history.targets[:, pair], history.starts[:, pair]
-    ax.scatter(targets[:, 0], targets[:, 1], c="0.6", s=30, marker="s", label="track targets")
-    ax.scatter(starts[:, 0], starts[:, 1], c="k", s=12, marker="x", label="track starts")
-    cur = ~handover
-    sc = ax.scatter(
-        points[cur, 0],
-        points[cur, 1],
-        c=cycles[cur],
-        cmap="coolwarm_r",
-        s=8,
-        alpha=0.8,
-        vmin=1,
-        vmax=max(history.cycles, 2),
-        label="curriculum goals",
-    )
-    if handover.any():
-        ax.scatter(
-            points[handover, 0],
-            points[handover, 1],
-            facecolors="none",
-            edgecolors="0.4",
-            s=14,
-            linewidths=0.6,
-            label="env goals (after hand-over)",
-        )
-    names = "xyz"
-    ax.set_xlabel(f"{names[pair[0]]} (m)")
-    ax.set_ylabel(f"{names[pair[1]]} (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    return sc
 
 
 def plot_warmup_convergence(warmup_file: Path, path: Path, *, track: int | None = None) -> None:

@@ -1,4 +1,4 @@
-"""Train DDPG + HER or HERDT on a goal task: the whole loop, top to bottom.
+"""Train DDPG + HER, HERDT or HGG on a goal task: the whole loop, top to bottom.
 
 Usage::
 
@@ -11,7 +11,9 @@ One cycle (the paper's "epoch", DESIGN 4.10) is ``episodes_per_cycle`` training 
 episodes on the task's own goals. The first ``warmup_steps`` steps fill the replay buffer
 with random actions before any update. ``algo=herdt`` adds the warm-up stage (decision
 trees evolved for ``herdt.num_tracks`` start/target pairs of the task) and the curriculum
-transform; everything else is identical, so HER and HERDT compare fairly.
+transform; ``algo=hgg`` adds Hindsight Goal Generation's goals (each cycle's episodes matched
+to the pool of achieved-goal trajectories). Everything else is identical, so HER, HERDT and HGG
+compare fairly.
 
 The run folder holds ``metrics.csv`` (and tensorboard files with ``logger=tensorboard``), ``checkpoint.pt`` (written after
 every cycle; ``resume=true`` continues from it exactly), the replay buffer, the trees and
@@ -44,9 +46,10 @@ import time
 
 import torch
 
-from recipes import run_folder
+from recipes import plots, run_folder
 from recipes.collectors import make_collector, next_round
 from recipes.config import Config, config_hash, envs_in_learner, exit_with_error
+from recipes.curriculum_history import read_hgg_goals, save_hgg_goals
 from recipes.interrupts import caused_by_interrupt, interrupts_deferred, report_interrupt
 from recipes.utils import (
     TEST_BATCH,
@@ -54,9 +57,11 @@ from recipes.utils import (
     TRAIN_STREAM,
     CycleMetrics,
     episode_seed,
+    hgg_metrics,
     make_base_env,
     make_curriculum,
     make_exploration,
+    make_hgg,
     make_logger,
     make_loss,
     make_networks,
@@ -64,12 +69,14 @@ from recipes.utils import (
     make_replay_buffer,
     make_train_env,
     make_update,
+    plan_hgg_cycle,
     record_tests,
     rng_state,
     run_warmup,
     saved_weights_success,
     seed_everything,
     set_rng_state,
+    start_hgg_round,
     store,
 )
 from torchrl_herdt.checkpoint import CheckpointError
@@ -99,8 +106,9 @@ def train(cfg: Config) -> dict:
     update = make_update(loss_module, *optimizers.values(), compile=cfg.compile, backend=cfg.compile_backend)
     rb = make_replay_buffer(cfg, task, goal_dim, device)
 
-    # environments: the curriculum (HERDT) sits on the training env only; collector=multiprocess|
-    # distributed|ray and collection=async build the training envs in their workers
+    # environments: the curriculum (HERDT) or the goal generation (HGG) sits on the training env
+    # only; collector=multiprocess|distributed|ray and collection=async build the training envs
+    # in their workers
     train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, TRAIN_STREAM)
     train_env = make_train_env(cfg, train_seed) if envs_in_learner(cfg) else None
     # one batched env for the test episodes: a policy call and a TorchRL step per time step
@@ -115,6 +123,14 @@ def train(cfg: Config) -> dict:
     if cfg.algo == "herdt":
         warmup = run_warmup(cfg, out_dir)[:4] if ckpt is None else run_folder.load_warmup(out_dir)
         curriculum = make_curriculum(cfg, *warmup, actor, critic, loss_module=loss_module)
+    planning_env = None
+    if cfg.algo == "hgg":
+        # an env of the training env's kind whose seeded resets tell each cycle's plan where its
+        # episodes will start (the training env's rounds are reset with the same seeds)
+        with torch.random.fork_rng(devices=[]):
+            planning_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
+        curriculum = make_hgg(cfg, task, planning_env, loss_module)
+    if curriculum is not None:
         # in place on a TransformedEnv, a new TransformedEnv around any other env
         train_env = train_env.append_transform(curriculum)
 
@@ -190,8 +206,16 @@ def train(cfg: Config) -> dict:
     for cycle in cycles:
         t0 = time.perf_counter()
         metrics = CycleMetrics(has_object=task.has_object)
-        for _ in range(cfg.episodes_per_cycle // cfg.num_envs):
+        # HGG matches the pool to all of the cycle's episodes before the first; the pool takes
+        # them in after the last
+        hgg_plan = plan_hgg_cycle(cfg, curriculum, planning_env, cycle) if planning_env is not None else None
+        played = []
+        for round_index in range(cfg.episodes_per_cycle // cfg.num_envs):
+            if hgg_plan is not None:
+                start_hgg_round(cfg, curriculum, train_env, collector, cycle, round_index)
             batch = next_round(collected, collector, cfg, task.episode_length)
+            if hgg_plan is not None:
+                played.append(batch)
             env_steps += batch.numel()
             metrics.add_round(batch, normalizer)
             store(batch, rb, normalizer, cfg.normalizer_feed)
@@ -222,7 +246,12 @@ def train(cfg: Config) -> dict:
             "cycle_time_s": round(time.perf_counter() - t0, 2),
             "wall_s": round(time.perf_counter() - wall_start, 1),
         }
-        if curriculum is not None:
+        if hgg_plan is not None:
+            for batch in played:
+                curriculum.add_episodes(batch)
+            row.update(hgg_metrics(curriculum, hgg_plan))
+            save_hgg_goals(out_dir, cycle + 1, hgg_plan)
+        elif curriculum is not None:
             goals = curriculum.pop_issued_goals()
             row["curriculum_done"] = int(curriculum.track_done.sum())
             row["curriculum_q"] = round(float(goals["q"].nanmean()), 4) if goals.numel() else float("nan")
@@ -259,6 +288,8 @@ def train(cfg: Config) -> dict:
         evaluator.close()
     if test_env is not None:
         test_env.close()
+    if planning_env is not None:
+        planning_env.close()
     if start_cycle >= cfg.cycles:
         # a resume with nothing left to do: the figures are the finished run's already
         print(
@@ -266,6 +297,9 @@ def train(cfg: Config) -> dict:
         )
     else:
         run_folder.write_figures(cfg, out_dir, history)
+        hgg_goals = read_hgg_goals(out_dir) if cfg.algo == "hgg" else None
+        if hgg_goals is not None:
+            plots.plot_hgg_goals(hgg_goals, out_dir / "curriculum.png", title=f"{cfg.task} HGG goals, seed {cfg.seed}")
     return {
         "history": history,
         "out_dir": str(out_dir),

@@ -439,3 +439,110 @@ def _trained_q_value(loss_module) -> LossQValue:
     if loss_module is None:
         raise ValueError("a twin-critic loss's curriculum reads the Q heads the loss trains: pass loss_module=.")
     return LossQValue(loss_module)
+
+
+# --------------------------------------------------------------------------- Hindsight Goal Generation (algo=hgg)
+#: Where an HGG cycle's rounds take the seeds of their resets among the cycle's seeds
+#: (:func:`episode_seed`): ``episodes_per_cycle`` consecutive ones from here on, clear of the
+#: training, test and retest streams.
+HGG_STREAM = 4_000
+#: The resets HGG's ``max_dis`` (the largest distance between achieved and desired goal at a
+#: reset) is taken over, as in the authors' code; and the seed they start from (beside the
+#: warm-up's ``seed + 50_000``).
+MAX_DIS_RESETS = 1_000
+MAX_DIS_SEED = 60_000
+
+
+def hgg_round_seeds(cfg: Config, cycle: int) -> list[int]:
+    """The seed of each round's reset in HGG cycle ``cycle`` (counted from 0). A round's
+    ``num_envs`` copies draw their episodes from it, as a batched env's copies do."""
+    first = episode_seed(cfg, cycle, HGG_STREAM)
+    return [first + r * cfg.num_envs for r in range(cfg.episodes_per_cycle // cfg.num_envs)]
+
+
+def seeded_resets(env: EnvBase, seeds) -> tuple[torch.Tensor, torch.Tensor]:
+    """The achieved and desired goals at ``env``'s reset after each seed, ``[len(seeds) * copies, G]``
+    each (the seeds in order, a reset's copies in the order of their batch index)."""
+    achieved, desired = [], []
+    for seed in seeds:
+        env.set_seed(seed)
+        reset = env.reset()
+        dim = reset["desired_goal"].shape[-1]
+        achieved.append(reset["achieved_goal"].reshape(-1, dim))
+        desired.append(reset["desired_goal"].reshape(-1, dim))
+    return torch.cat(achieved), torch.cat(desired)
+
+
+def largest_reset_distance(env: EnvBase, *, seed: int, resets: int = MAX_DIS_RESETS) -> float:
+    """HGG's ``max_dis``: the largest distance between achieved and desired goal over ``resets``
+    seeded resets of ``env`` (a batched env's copies count one each)."""
+    env.set_seed(seed)
+    distances = []
+    while sum(d.numel() for d in distances) < resets:
+        reset = env.reset()
+        distances.append(torch.linalg.vector_norm(reset["achieved_goal"] - reset["desired_goal"], dim=-1).reshape(-1))
+    return float(torch.cat(distances)[:resets].max())
+
+
+def make_hgg(cfg: Config, task: GoalTask, planning_env: EnvBase, loss_module):
+    """HGG's :class:`~torchrl_herdt.transforms.HGGGoalTransform` with the authors' settings (a pool
+    of 1000 trajectories that moved more than 1 cm, ``c = 3``, ``L = 5``, noise of the task's
+    success threshold on x and y), ``max_dis`` measured on ``planning_env`` (an env of the
+    training env's task, goal distribution and copies), and the value ``V(s, g) = Q(s, pi(s, g), g)``
+    of the critic the loss trains (the min over the Q heads for ``td3`` and ``sac``)."""
+    from torchrl_herdt.transforms.hgg import HGGGoalTransform
+
+    q = _trained_q_value(loss_module)
+
+    def value(observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        td = TensorDict(observation=observation, desired_goal=goal, batch_size=goal.shape[:1])
+        return q(td.to(q.device) if q.device is not None else td).to(goal.device)
+
+    return HGGGoalTransform(
+        largest_reset_distance(planning_env, seed=cfg.seed + MAX_DIS_SEED),
+        value_fn=value,
+        gamma=cfg.gamma,
+        threshold=task.threshold,
+        seed=cfg.seed,
+    )
+
+
+def plan_hgg_cycle(cfg: Config, hgg, planning_env: EnvBase, cycle: int) -> TensorDict:
+    """Plans HGG cycle ``cycle``'s goals (counted from 0) before its first episode, as the authors
+    do for each batch of episodes: ``planning_env`` draws the resets every round will start from
+    (:func:`hgg_round_seeds`), and the pool is matched to all of the cycle's episodes at once.
+
+    Returns the plan, one row per episode in reset order (batch ``[episodes_per_cycle]``):
+    ``goal``, ``desired_goal``, ``initial_achieved_goal`` and ``trajectory`` (the pool's
+    trajectory the goal came from, ``-1``: the env's goal)."""
+    initial, desired = seeded_resets(planning_env, hgg_round_seeds(cfg, cycle))
+    goals = hgg.plan(initial, desired)
+    return TensorDict(
+        goal=goals,
+        desired_goal=desired,
+        initial_achieved_goal=initial,
+        trajectory=hgg.planned_trajectory.clone(),
+        batch_size=goals.shape[:1],
+    )
+
+
+def start_hgg_round(cfg: Config, hgg, train_env: EnvBase, collector, cycle: int, round_index: int) -> None:
+    """Starts a round of an HGG cycle from the resets its plan was made for: the training env
+    is seeded with the round's seed and the collector resets it, handing out the round's goals.
+
+    The collector reset its envs at the end of the last round already (the episodes it started
+    there are never played): the hand-out goes back to this round's first goal."""
+    train_env.set_seed(hgg_round_seeds(cfg, cycle)[round_index])
+    hgg.seek(round_index * cfg.num_envs)
+    collector.reset()
+
+
+def hgg_metrics(hgg, plan: TensorDict) -> dict:
+    """A cycle's HGG columns: the trajectories in the pool, the share of the cycle's episodes
+    that got a goal from it, and the mean distance from their goals to the env's goals."""
+    to_desired = torch.linalg.vector_norm(plan["goal"] - plan["desired_goal"], dim=-1)
+    return {
+        "hgg_pool": len(hgg.pool),
+        "hgg_from_pool": round(float((plan["trajectory"] >= 0).float().mean()), 4),
+        "hgg_to_desired": round(float(to_desired.mean()), 4),
+    }

@@ -58,7 +58,7 @@ def test_optional_options_accept_none_and_every_choice():
 
 def test_help_lists_each_options_values():
     text = help_text()
-    assert "{her|herdt}" in text and "{cell|distance}" in text and "{episode|buffer}" in text
+    assert "{her|herdt|hgg}" in text and "{cell|distance}" in text and "{episode|buffer}" in text
 
 
 def test_job_folder_names_fit_a_folder_and_stay_stable_and_distinct():

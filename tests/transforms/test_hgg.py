@@ -267,3 +267,20 @@ def test_state_dict_round_trip_gives_the_same_plan_and_hand_out():
     # the next plan (noise included) is the same
     assert torch.equal(fresh.plan(a0, g), t.plan(a0, g))
     assert "pool=4/50" in repr(fresh) and "c=3.0" in repr(fresh)
+
+
+def test_seek_hands_the_plan_out_again_from_where_it_is_told():
+    # a collector's reset at the end of its batch takes goals whose episodes are never played
+    env, t = planned_env()
+    goals = t.plan(torch.rand(8, 2) - 1.0, torch.rand(8, 2))
+    env.reset()
+    env.reset()
+    assert t.remaining == 0
+    t.seek(4)
+    assert t.remaining == 4
+    assert torch.equal(env.reset()["desired_goal"], goals[4:])
+    t.seek(0)
+    assert torch.equal(env.reset()["desired_goal"], goals[:4])
+    for bad in (-1, 9, 2.0, True):
+        with pytest.raises(ValueError, match="index must be an int in"):
+            t.seek(bad)

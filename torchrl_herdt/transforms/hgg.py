@@ -117,7 +117,8 @@ class HGGGoalTransform(GoalOverrideTransform):
     episodes the env's own desired goals (no noise).
 
     Resets hand the planned goals out in order (envs that reset together take consecutive
-    goals in the order of their flattened batch index). Once the plan is spent, a reset plans
+    goals in the order of their flattened batch index; :meth:`seek` moves where the hand-out
+    stands, for a caller that throws resets away). Once the plan is spent, a reset plans
     for its own resetting episodes (their real ``a0`` and ``g``) if ``plan_at_reset``, else
     keeps the env's goals and counts them in ``unplanned_episodes``. ``desired_goal`` is the
     handed-out goal for the whole episode, the env's own goal is kept under ``env_goal_key``,
@@ -301,6 +302,23 @@ class HGGGoalTransform(GoalOverrideTransform):
     def remaining(self) -> int:
         """Planned goals not handed out yet."""
         return self.planned_goals.shape[0] - int(self.next_goal)
+
+    def seek(self, index: int) -> "HGGGoalTransform":
+        """Makes planned goal ``index`` the next one a reset hands out; returns ``self``.
+
+        For a caller that throws away resets: a collector resets its envs at the end of its
+        batch, and a caller that resets them again before the next batch (with seeds of its
+        own) seeks back to the goals those discarded episodes took.
+
+        Args:
+            index (int): in ``[0, len(planned_goals)]`` (the length: the plan is spent).
+        """
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index <= self.planned_goals.shape[0]:
+            raise ValueError(
+                f"index must be an int in [0, {self.planned_goals.shape[0]}] (the plan's goals), got {index!r}."
+            )
+        self.next_goal.fill_(index)
+        return self
 
     def freeze(self) -> "HGGGoalTransform":
         """Passes the env's goals through and keeps the plan; returns ``self``."""
