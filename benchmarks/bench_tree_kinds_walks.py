@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
@@ -53,7 +52,7 @@ def compare(task: str, seed: int) -> str:
         cfg = parse_config(
             [f"task={task}", "goal_distribution=interval", "algo=herdt", f"seed={seed}", f"herdt.tree={kind}"]
         )
-        grid, trees, starts, targets, _ = run_warmup(cfg, Path(tempfile.mkdtemp()))
+        grid, trees, starts, targets, _, _ = run_warmup(cfg)
         policies[kind] = TreePolicy(trees, grid, target_key="target" if kind == "goal_conditioned" else None)
     goal = grid.to_cell(targets[:, : grid.dim])
     walks = {kind: walk(policies[kind], grid, starts, targets) for kind in KINDS}

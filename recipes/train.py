@@ -121,7 +121,11 @@ def train(cfg: Config) -> dict:
         test_env = make_test_env() if cfg.evaluation == "sync" else None
     curriculum = None
     if cfg.algo == "herdt":
-        warmup = run_warmup(cfg, out_dir)[:4] if ckpt is None else run_folder.load_warmup(out_dir)
+        if ckpt is None:
+            *warmup, result, summary = run_warmup(cfg)
+            run_folder.save_warmup(out_dir, summary, *warmup, result)
+        else:
+            warmup = run_folder.load_warmup(out_dir)
         curriculum = make_curriculum(cfg, *warmup, actor, critic, loss_module=loss_module)
     planning_env = None
     if cfg.algo == "hgg":

@@ -350,10 +350,11 @@ def make_logger(cfg: Config, out_dir: Path, run_hash: str):
 
 
 # --------------------------------------------------------------------------- warm-up and curriculum (HERDT)
-def run_warmup(cfg: Config, out_dir: Path):
-    """Samples the tracks' start/target pairs from the task and evolves one tree per track;
-    writes the products into the run folder (:func:`recipes.run_folder.save_warmup`)."""
-    from recipes.run_folder import save_warmup
+def run_warmup(cfg: Config):
+    """Samples the tracks' start/target pairs from the task and evolves one tree per track:
+    ``(grid, trees, starts, targets, result, summary)``, what
+    :func:`recipes.run_folder.save_warmup` writes into the run folder (``summary``: how many
+    trees reach their targets, how directly, in how many seconds)."""
     from torchrl_herdt.trees import EvolutionConfig
     from torchrl_herdt.trees.goal_grid import GoalGrid
     from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
@@ -403,8 +404,7 @@ def run_warmup(cfg: Config, out_dir: Path):
         "seconds": round(time.perf_counter() - t0, 2),
     }
     print(f"warm-up: {summary['trees']} trees, {summary['reach_rate']:.0%} reach their targets, {summary['seconds']} s")
-    save_warmup(out_dir, summary, grid, trees, starts, targets, result)
-    return grid, trees, starts, targets, result
+    return grid, trees, starts, targets, result, summary
 
 
 def make_curriculum(cfg: Config, grid, trees, starts, targets, actor, critic, *, loss_module=None):
