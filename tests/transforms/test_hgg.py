@@ -169,7 +169,7 @@ def test_pool_padding_and_fallback_to_the_env_goals():
     a0, g = torch.zeros(3, 2), torch.tensor([[1.0, 0.0], [1.0, 0.1], [1.0, -0.1]])
     padded = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=10, noise=0.0, seed=0)
     unpadded = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=10, noise=0.0, seed=0, pad_pool=False)
-    # an empty pool: every episode keeps its env goal, noise-free
+    # an empty pool: every episode keeps its env goal (noise 0 here; the next test: with noise)
     assert torch.equal(padded.plan(a0, g), g)
     assert padded.planned_trajectory.tolist() == [-1, -1, -1]
     for t in (padded, unpadded):
@@ -190,6 +190,13 @@ def test_noise_is_on_the_first_coordinates_with_the_threshold_std():
     goals = t.plan(torch.zeros(n, 3), torch.tensor([1.0, 0.0, 0.0]).expand(n, 3))
     offsets = goals - torch.tensor([1.0, 0.0, 0.0])
     assert torch.all(offsets[:, 2] == 0)
+    assert offsets[:, :2].std(0).tolist() == pytest.approx([0.05, 0.05], rel=0.15)
+    # an empty pool stands for the desired goals themselves, sampled with the same noise
+    # (the authors' first cycle): the env's goals plus noise on the table plane only
+    empty = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=n, threshold=0.05, seed=0)
+    desired = torch.rand(n, 3)
+    offsets = empty.plan(torch.zeros(n, 3), desired) - desired
+    assert empty.planned_trajectory.eq(-1).all() and torch.all(offsets[:, 2] == 0)
     assert offsets[:, :2].std(0).tolist() == pytest.approx([0.05, 0.05], rel=0.15)
 
 

@@ -113,8 +113,9 @@ class HGGGoalTransform(GoalOverrideTransform):
     While the pool holds fewer trajectories than the pool size, it is padded as the authors'
     code does (``pad_pool=True``): the trajectories repeat cyclically up to ``pool_size``, so
     one trajectory can serve several episodes. An empty pool (no episode has moved the object
-    yet), or ``pad_pool=False`` with fewer trajectories than episodes, leaves the unmatched
-    episodes the env's own desired goals (no noise).
+    yet) plans the env's own desired goals with the same noise, as the authors' code does;
+    ``pad_pool=False`` with fewer trajectories than episodes leaves the unmatched episodes the
+    env's own desired goals (no noise).
 
     Resets hand the planned goals out in order (envs that reset together take consecutive
     goals in the order of their flattened batch index; :meth:`seek` moves where the hand-out
@@ -390,6 +391,8 @@ class HGGGoalTransform(GoalOverrideTransform):
             episodes = ok.nonzero().squeeze(-1)
             goals[episodes] = achieved[trajectory[episodes], step[trajectory[episodes], episodes]]
             goals[episodes, : noise.shape[1]] += noise[episodes]
+        elif n:  # the authors' empty pool is the desired goals themselves, sampled with the same noise
+            goals[:, : noise.shape[1]] += noise
         self.rng_state = self._rng.get_state()
         self.planned_goals = goals
         self.planned_trajectory = trajectory
