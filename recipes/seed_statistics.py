@@ -2,7 +2,8 @@ r"""Statistics over a handful of seeds: what the paper's table reports per task,
 
 - :func:`censored_quantiles`: the median and quartiles of the cycles or env steps to a test-success
   level, where a seed that never got there counts at its budget (censored, not dropped) and a
-  quantile that rests on such a seed is flagged: the true one is later.
+  quantile that rests on such a seed is flagged: the true one is later (:func:`censored_median`:
+  the median alone, ``inf`` where flagged).
 - :func:`ratio_of_medians`: the speed-up ``median(slower arm) / median(faster arm)`` in env steps to
   a level, with a percentile-bootstrap interval that resamples the seeds within each arm
   (:class:`RatioEstimate` says whether censoring makes it a lower or an upper bound);
@@ -77,6 +78,22 @@ def censored_quantiles(
     # every censored entry moved beyond every value: a quantile that moves with them rests on one
     later = values + censored * (2.0 * np.abs(values).max() + 1.0)
     return at_budget, np.percentile(later, q, axis=axis) != at_budget
+
+
+def censored_median(values: Sequence[float] | np.ndarray, censored: Sequence[bool] | np.ndarray) -> float:
+    """The median of :func:`censored_quantiles` over one set of seeds, ``inf`` where it rests on a
+    censored entry (the true median is later: "not reached" where at least half the seeds did not get there).
+
+    Args:
+        values (array): the event times, censored ones at their budget, ``[n]``.
+        censored (array of bool): the entries that are budgets, ``[n]``.
+
+    Examples:
+        >>> censored_median([3, 5, 80], [False, False, True]), censored_median([3, 80], [False, True])
+        (5.0, inf)
+    """
+    (median,), (flagged,) = censored_quantiles(values, censored, [50.0])
+    return float("inf") if flagged else float(median)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ from omegaconf import OmegaConf
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes import plots  # noqa: E402
+from recipes import plots, seed_statistics  # noqa: E402
 from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum  # noqa: E402
 from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table  # noqa: E402
 from recipes.run_folder import (  # noqa: E402
@@ -268,17 +268,18 @@ def _last_tested(rows: list[dict], success: str = "success_rate") -> float:
 
 
 def _censored_median(hits, index: int) -> float:
-    """Median over seeds of entry ``index`` of :func:`first_cycle_at`'s hits; seeds that never
-    got there count as later than any that did (``inf`` when most did not)."""
-    return float(np.median([h[index] if h is not None else np.inf for h in hits]))
+    """Median over seeds of entry ``index`` of :func:`first_cycle_at`'s hits, seeds that never got there counted
+    later than any that did (:func:`~recipes.seed_statistics.censored_median`: ``inf`` when at least half did not)."""
+    later = max((h[index] for h in hits if h is not None), default=0.0) + 1.0  # a miss's budget plays no part
+    return seed_statistics.censored_median([later if h is None else h[index] for h in hits], [h is None for h in hits])
 
 
 def _median_or_miss(hits, index: int, n_cycles: int, digits: int | None = None) -> str:
+    if any(h is not None and np.isnan(h[index]) for h in hits):
+        return "-"  # runs that predate the wall_s column
     med = _censored_median(hits, index)
     if np.isinf(med):
         return f"not reached in {n_cycles}"
-    if np.isnan(med):
-        return "-"  # runs that predate the wall_s column
     return f"{med:g}" if digits is None else f"{med:.{digits}f}"
 
 

@@ -44,6 +44,17 @@ def test_censored_quantiles_run_along_an_axis_and_refuse_nan():
         stats.censored_quantiles([30, np.nan], [False, True])
 
 
+def test_the_censored_median_is_infinite_where_it_rests_on_a_seed_that_never_got_there():
+    # what recipes/sweep.py's table prints as "not reached": the median of censored_quantiles, inf where flagged
+    assert stats.censored_median([30, 40, 80], [False, False, True]) == 40.0
+    assert stats.censored_median([10, 20, 30, 40], [False] * 4) == 25.0
+    assert stats.censored_median([30, 80, 80], [False, True, True]) == np.inf
+    assert stats.censored_median([10, 20, 80, 80], [False, False, True, True]) == np.inf  # half of an even count
+    assert stats.censored_median([50, 60, 70], [True, False, False]) == np.inf  # a budget short of a hit
+    with pytest.raises(ValueError, match="NaN"):
+        stats.censored_median([30, np.nan], [False, False])
+
+
 # --------------------------------------------------------------------------- the ratio and its interval
 def _lognormal_steps(rng, median, seeds):
     return np.exp(rng.normal(np.log(median), 0.3, seeds))

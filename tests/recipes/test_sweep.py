@@ -192,6 +192,10 @@ def test_cycles_to_level_is_a_censored_median():
     assert sweep._median_or_miss(hits, 2, 3, digits=0) == "3"
     hits = [sweep.first_cycle_at(r, 0.9) for r in (reached, never, never)]
     assert sweep._median_or_miss(hits, 0, 3) == "not reached in 3"
+    # half the seeds short of the level: the median rests on one of them (the paper table's "> x")
+    hits = [sweep.first_cycle_at(r, 0.5) for r in (reached, never)]
+    assert sweep._median_or_miss(hits, 0, 3) == "not reached in 3"
+    assert sweep._median_or_miss(hits * 2 + [hits[0]], 1, 3) == "200"
     # runs without the wall_s column: no wall time, not a miss
     old_run = [{k: v for k, v in row.items() if k != "wall_s"} for row in reached]
     assert sweep._median_or_miss([sweep.first_cycle_at(old_run, 0.5)], 2, 3, digits=0) == "-"

@@ -165,6 +165,30 @@ def test_buffer_sampling_invariants(strategy):
         assert ((counts - expected).abs() < 5 * expected.sqrt() + 1).all()
 
 
+@pytest.mark.parametrize("strategy", ["future", "final", "episode"])
+def test_a_relabel_draws_the_mask_and_the_goal_offsets_and_nothing_else(strategy):
+    # a committed run replays only while every draw stays where it was (tests/recipes/test_replay.py):
+    # n uniforms for the mask, then n integers for the goal offsets; the goal lookups draw nothing
+    def next_draws(relabel):
+        torch.manual_seed(3)
+        relabel()
+        return torch.rand(4)
+
+    def mask_and_offsets(n):
+        torch.rand(n)
+        torch.randint(2**62, (n,))
+
+    batch = episodes([3, 5, 4], interleave=True)
+    in_batch = HERRelabelTransform(strategy=strategy, her_ratio=0.5)
+    assert torch.equal(next_draws(lambda: in_batch(batch.clone())), next_draws(lambda: mask_and_offsets(12)))
+    from_storage = HERRelabelTransform(strategy=strategy, her_ratio=0.5)
+    rb = make_her_replay_buffer(from_storage, capacity=10, batch_size=16)
+    rb.extend(batch)  # 12 rows in 10 slots: "episode" meets overwritten heads and takes its fallback lookup
+    rows = rb.storage[torch.arange(16) % 10]  # stored rows carry their slot and bookkeeping, as a sample does
+    assert rows.get(from_storage.bookkeeping_key, None) is not None and rows.get("index", None) is not None
+    assert torch.equal(next_draws(lambda: from_storage(rows)), next_draws(lambda: mask_and_offsets(16)))
+
+
 def test_her_ratio_respected_and_untouched_rows():
     her = HERRelabelTransform(her_ratio=0.3, recompute_reward=False)
     rb = make_her_replay_buffer(her, capacity=500, batch_size=20_000)

@@ -10,10 +10,10 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import Composite, Unbounded
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.modules.tree_curriculum import TreeCurriculum
+from torchrl_herdt.transforms._critic_feedback import check_feedback_networks, default_value_key, goal_values
 from torchrl_herdt.transforms._goal_override import GoalOverrideTransform, keys_of, set_like
 
 __all__ = ["CurriculumGoalTransform"]
@@ -21,14 +21,6 @@ __all__ = ["CurriculumGoalTransform"]
 # Private key under which the curriculum goal travels past the base env during a step
 # (see ``_inv_call``): the base env always sees its own goal, whatever it reads.
 _STASH_KEY = "_curriculum_goal"
-
-
-def _module_device(module) -> torch.device | None:
-    for tensor in module.parameters():
-        return tensor.device
-    for tensor in module.buffers():
-        return tensor.device
-    return None
 
 
 def _from_curriculum(name: str) -> property:
@@ -318,23 +310,9 @@ class CurriculumGoalTransform(GoalOverrideTransform):
             value_fn (callable, optional): ``value_fn(tensordict) -> Q`` per env (see the
                 class's ``value_fn``); exclusive with ``actor``/``critic``.
         """
-        if value_fn is not None:
-            if actor is not None or critic is not None:
-                raise ValueError("pass either value_fn or actor and critic, not both.")
-            if not callable(value_fn):
-                raise TypeError(f"value_fn must be callable, got {type(value_fn).__name__}.")
-        elif self.feedback and (actor is None or critic is None):
-            raise ValueError(
-                "feedback=True needs both an actor and a critic (got "
-                f"actor={type(actor).__name__}, critic={type(critic).__name__}), or a value_fn; pass them or "
-                "set feedback=False."
-            )
-        for name, net in (("actor", actor), ("critic", critic)):
-            if net is not None and not callable(net):
-                raise TypeError(f"{name} must be a callable TensorDictModule, got {type(net).__name__}.")
+        check_feedback_networks(actor, critic, value_fn, feedback=self.feedback)
         if value_key is None:
-            out_keys = list(getattr(critic, "out_keys", []) or [])
-            value_key = out_keys[0] if len(out_keys) == 1 else "state_action_value"
+            value_key = default_value_key(critic)
         # nn.Module.__setattr__ would register them as submodules; keep plain references.
         self.__dict__["_actor"] = actor
         self.__dict__["_critic"] = critic
@@ -371,46 +349,15 @@ class CurriculumGoalTransform(GoalOverrideTransform):
     # ------------------------------------------------------------------ feedback
     def _critic_value(self, td_s0: TensorDictBase, kappa: torch.Tensor) -> torch.Tensor:
         """Q = critic(s0, actor(s0, kappa), kappa) (or ``value_fn`` of it), shape [m]."""
-        value_fn = self.value_fn
-        td = td_s0.clone(False)
-        td.set(self.desired_goal_key, kappa)
-        if value_fn is not None:
-            nets, device = (("value_fn", value_fn),), getattr(value_fn, "device", None)
-        else:
-            nets = (("actor", self.actor), ("critic", self.critic))
-            device = _module_device(self.critic) if isinstance(self.critic, nn.Module) else None
-        if device is not None and td.device != device:
-            td = td.to(device)
-        q = None
-        for name, net in nets:
-            missing = [k for k in getattr(net, "in_keys", []) if unravel_key(k) not in keys_of(td)]
-            if missing:
-                raise KeyError(
-                    f"the {name} reads {missing}, missing from the env's reset output (keys: "
-                    f"{sorted(map(str, keys_of(td)))}): the networks do not fit the env."
-                )
-            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-                out = net(td)
-            if value_fn is not None:
-                q = out
-            elif isinstance(out, TensorDictBase):
-                td = out
-        if value_fn is None:
-            q = td.get(self.value_key, None)
-        m = kappa.shape[0]
-        if q is None:
-            raise KeyError(f"the critic did not write {self.value_key!r} (value_key).")
-        if not isinstance(q, torch.Tensor):
-            raise TypeError(f"value_fn must return a tensor of Q-values, got {type(q).__name__}.")
-        if q.shape not in (torch.Size([m, 1]), torch.Size([m])):
-            raise ValueError(
-                f"the {'value_fn' if value_fn is not None else 'critic'}'s Q ({self.value_key!r}) has shape {tuple(q.shape)}, expected "
-                f"[{m}, 1] (one Q per resetting env)."
-            )
-        q = q.reshape(m).to(device=kappa.device, dtype=kappa.dtype)
-        if torch.isnan(q).any():
-            raise ValueError(f"the critic returned NaN Q-values for curriculum goals {kappa[torch.isnan(q)].tolist()}.")
-        return q
+        return goal_values(
+            td_s0,
+            kappa,
+            goal_key=self.desired_goal_key,
+            actor=self.actor,
+            critic=self.critic,
+            value_fn=self.value_fn,
+            value_key=self.value_key,
+        )
 
     # ------------------------------------------------------------------ env hooks
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

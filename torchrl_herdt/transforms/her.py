@@ -23,16 +23,10 @@ goal reward function. It works in two places:
     storage slot under ``"index"`` and writes a batch to consecutive slots (modulo the
     capacity), so an episode occupies slots ``s0, s0 + 1, ... (mod capacity)``.
   - On ``rb.sample()`` the transform's ``forward`` receives rows that carry ``"index"`` and
-    the bookkeeping. For a row at slot ``s`` the ``future`` goal is
-    ``("next", "achieved_goal")`` at slot ``(s + k) mod capacity`` with ``k`` uniform in
-    ``[0, steps_left]`` (i.e. ``ag_{t+1..T}``, exactly as the original HER), gathered
-    straight from the storage's tensor for that one key: a few small tensor ops per batch,
-    no episode cache, nothing rebuilt after an ``extend``.
-  - When the circular storage wraps, it overwrites the oldest episode from its first step
-    on, so the rows left of a partly overwritten episode are a suffix of it and their
-    future windows stay inside it. ``final`` and ``future`` therefore never need a check;
-    ``episode`` (which also looks backwards) compares the gathered row's episode id with
-    the sample's and falls back to a ``future`` draw on the rare mismatch.
+    the bookkeeping, and gathers each row's relabel goal straight from the storage: no
+    episode cache, nothing rebuilt after an ``extend``
+    (:mod:`torchrl_herdt.transforms._her_goal_sampling` holds the gather and why a wrapped
+    storage needs no check).
   - Everything the sampler needs lives in the storage, so the buffer's ``state_dict`` /
     ``dumps`` save it; the held-back rows and the episode counter are part of the
     transform's ``state_dict`` (which the buffer saves with it).
@@ -66,7 +60,7 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.storages import Storage
@@ -74,14 +68,9 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_herdt.episodes import episode_layout, next_key, row_done, row_traj
 from torchrl_herdt.goals import SparseGoalReward
+from torchrl_herdt.transforms._her_goal_sampling import HER_STRATEGIES, RAND_HIGH, goals_from_storage, goals_in_batch
 
 __all__ = ["HERRelabelTransform"]
-
-#: HER relabelling strategies: a later achieved goal of the episode, its last one, or any of its.
-HER_STRATEGIES = ("future", "final", "episode")
-
-
-_RAND_HIGH = 2**62
 
 
 def _masked(mask: torch.Tensor, new: torch.Tensor, old: torch.Tensor, column: torch.Tensor) -> torch.Tensor:
@@ -370,18 +359,6 @@ class HERRelabelTransform(Transform):
             td.set(self.next_success_key, _masked(mask, new_success, success, column))
         return td
 
-    def _draw_offsets(self, step: torch.Tensor, steps_left: torch.Tensor, bits: torch.Tensor) -> torch.Tensor:
-        """Offsets (in rows of the episode) of each row's relabel goal; vectorised.
-
-        ``bits`` are uniform integers in ``[0, 2**62)``: ``bits % k`` is uniform in ``[0, k)``
-        up to a bias below ``k / 2**62`` (float draws would be biased by ``~k / 2**24``).
-        """
-        if self.strategy == "final":
-            return steps_left
-        if self.strategy == "future":
-            return bits % (steps_left + 1)
-        return bits % (step + steps_left + 1) - step
-
     def _sample_from_storage(self, td: TensorDictBase, info: torch.Tensor) -> TensorDictBase:
         storage = self.storage
         if storage is None:
@@ -397,29 +374,17 @@ class HERRelabelTransform(Transform):
                 "use a TensorDictReplayBuffer (its TensorDictRoundRobinWriter writes it)."
             )
         n = td.shape[0]
-        steps_left = info[:, 1]
-        step = info[:, 0] if self.strategy == "episode" else None
         mask = torch.rand(n, device=index.device) < self.her_ratio
-        bits = torch.randint(_RAND_HIGH, (n,), device=index.device)
-        capacity = storage.max_size
-        slot = (index + self._draw_offsets(step, steps_left, bits)) % capacity
-        data = getattr(storage, "_storage", None)  # TensorStorage's tensordict: gather one key
-        if is_tensor_collection(data):
-
-            def gather(key, where):
-                return data.get(key)[where]
-        else:  # any other storage: gather rows, then the key
-
-            def gather(key, where):
-                return storage.get(where).get(key)
-
-        goal = gather(self.next_achieved_goal_key, slot)
-        if self.strategy == "episode":
-            # Only the episode at the write cursor can have lost its head to newer data;
-            # rows of that episode fall back to a future goal (always inside the episode).
-            same = gather(self.bookkeeping_key, slot)[:, 2] == info[:, 2]
-            future = (index + bits % (steps_left + 1)) % capacity
-            goal = torch.where(same.unsqueeze(-1), goal, gather(self.next_achieved_goal_key, future))
+        bits = torch.randint(RAND_HIGH, (n,), device=index.device)
+        goal = goals_from_storage(
+            storage,
+            index,
+            info,
+            self.strategy,
+            bits,
+            goal_key=self.next_achieved_goal_key,
+            bookkeeping_key=self.bookkeeping_key,
+        )
         if td.device is not None and goal.device != td.device:
             goal = goal.to(td.device)
         return self._relabel(td, goal, mask)
@@ -427,13 +392,10 @@ class HERRelabelTransform(Transform):
     def _sample_in_batch(self, td: TensorDictBase) -> TensorDictBase:
         n = td.shape[0]
         layout = episode_layout(self._flat_done(td), self._flat_traj(td))
-        perm = layout["perm"]
-        mask = torch.rand(n, device=perm.device) < self.her_ratio
-        bits = torch.randint(_RAND_HIGH, (n,), device=perm.device)
-        offsets = self._draw_offsets(layout["step"], layout["steps_left"], bits)
-        source = torch.empty_like(perm)
-        source[perm] = perm[torch.arange(n, device=perm.device) + offsets]
-        goal = td.get(self.next_achieved_goal_key)[source]
+        device = layout["perm"].device
+        mask = torch.rand(n, device=device) < self.her_ratio
+        bits = torch.randint(RAND_HIGH, (n,), device=device)
+        goal = goals_in_batch(td.get(self.next_achieved_goal_key), layout, self.strategy, bits)
         return self._relabel(td, goal, mask)
 
     # ------------------------------------------------------------------ Transform API
