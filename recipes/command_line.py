@@ -119,10 +119,9 @@ def cli_config(argv: Sequence[str]) -> Config | None:
 #: goal distributions). The registry imports torch, so the command line is checked against
 #: this copy; the tests check it against the registry.
 BUILTIN_TASKS: dict[str, tuple[Optional[str], tuple[str, ...]]] = {
-    **{
-        name: (f"{name}-v4", ("standard", "interval"))
-        for name in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace")
-    },
+    **{name: (f"{name}-v4", ("standard", "interval")) for name in ("FetchReach", "FetchSlide")},
+    # the tasks with an obstacle scene (torchrl_herdt/envs/obstacle.py)
+    **{name: (f"{name}-v4", ("standard", "interval", "obstacle")) for name in ("FetchPush", "FetchPickAndPlace")},
     "Point2D": (None, ("standard", "interval")),
     "Point3D": (None, ("standard", "interval")),
     "PointMaze_UMaze-v3": ("PointMaze_UMaze-v3", ("standard",)),

@@ -114,8 +114,9 @@ class Config:
     )
     goal_distribution: str = setting(
         "standard",
-        "standard (the env's) or interval (the HGG protocol the paper uses)",
-        choices=("standard", "interval"),
+        "standard (the env's), interval (the HGG protocol the paper uses) or obstacle (the interval setting "
+        "with a fixed box between the object and its goals; FetchPush, FetchPickAndPlace)",
+        choices=("standard", "interval", "obstacle"),
     )
     seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
     # a cycle (the paper's epoch) = episodes_per_cycle episodes, updates after each round

@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
@@ -73,18 +74,19 @@ HGG_LAYERS = GoalLayers(
 )
 
 
-def plot_curriculum(history, path: Path, *, title: str = "curriculum goals") -> None:
+def plot_curriculum(history, path: Path, *, title: str = "curriculum goals", obstacles=()) -> None:
     """Fig. 3 analogue: every curriculum goal handed out, coloured by cycle; the tracks' targets
     in grey (``history``: a :class:`recipes.curriculum_history.CurriculumHistory`). The x-y
     plane of the table, and beside it the height against y where the goals or targets leave
     the table's plane by more than a centimetre (PickAndPlace's and Reach's targets lie in the air).
-    The figure is :func:`curriculum_figure`'s."""
-    fig = curriculum_figure(history, title=title)
+    The figure is :func:`curriculum_figure`'s; ``obstacles`` (boxes with ``low`` and ``high``
+    corners, :class:`~torchrl_herdt.envs.obstacle.ObstacleBox`) are drawn in each plane."""
+    fig = curriculum_figure(history, title=title, obstacles=obstacles)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def curriculum_figure(history, *, title: str = "curriculum goals") -> Figure:
+def curriculum_figure(history, *, title: str = "curriculum goals", obstacles=()) -> Figure:
     """The figure :func:`plot_curriculum` saves, left open for the caller (who closes it)."""
     return goals_figure(
         history.goal,
@@ -94,10 +96,11 @@ def curriculum_figure(history, *, title: str = "curriculum goals") -> Figure:
         fallback=history.handover,
         layers=CURRICULUM_LAYERS,
         title=title,
+        obstacles=obstacles,
     )
 
 
-def plot_hgg_goals(history, path: Path, *, title: str = "HGG goals") -> None:
+def plot_hgg_goals(history, path: Path, *, title: str = "HGG goals", obstacles=()) -> None:
     """The Fig. 3 analogue of an HGG run: every goal the pool gave an episode, coloured by cycle,
     over the episodes' desired goals (grey) and starts (``history``: a
     :class:`recipes.curriculum_history.HGGGoalHistory`); laid out as :func:`plot_curriculum`."""
@@ -109,6 +112,7 @@ def plot_hgg_goals(history, path: Path, *, title: str = "HGG goals") -> None:
         fallback=~history.from_pool,
         layers=HGG_LAYERS,
         title=title,
+        obstacles=obstacles,
     )
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -123,16 +127,25 @@ def goals_figure(
     fallback: np.ndarray,
     layers: GoalLayers,
     title: str,
+    obstacles=(),
 ) -> Figure:
     """Goals ``[E, D]`` handed out, coloured by their ``cycles`` ``[E]``, over ``targets`` and
     ``starts``; the episodes that got the env's goal instead (``fallback`` ``[E]``) as rings. The
     x-y plane, and the height against y beside it where goals or targets leave the plane by
-    more than a centimetre. Left open for the caller (who closes it)."""
+    more than a centimetre; each of ``obstacles`` (a box with ``low`` and ``high`` corners) as a
+    hatched rectangle in each plane. Left open for the caller (who closes it)."""
     in_air = goals.shape[1] == 3 and np.ptp(np.concatenate([goals[:, 2], targets[:, 2]])) > 0.01
     axes_pairs = [(0, 1), (1, 2)] if in_air else [(0, 1)]
     fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
     last = max(int(cycles.max()) if cycles.size else 0, 2)
     for ax, pair in zip(axes[0], axes_pairs):
+        for k, box in enumerate(obstacles):
+            low, high = np.asarray(box.low)[list(pair)], np.asarray(box.high)[list(pair)]
+            ax.add_patch(
+                Rectangle(
+                    low, *(high - low), facecolor="0.85", edgecolor="0.3", hatch="//", label=None if k else "obstacle"
+                )
+            )
         ax.scatter(*targets[:, pair].T, c="0.6", s=layers.target_size, marker="s", label=layers.targets)
         ax.scatter(*starts[:, pair].T, c="k", s=layers.start_size, marker="x", label=layers.starts)
         sc = ax.scatter(

@@ -30,6 +30,7 @@ from recipes import plots
 from recipes.config import Config, config_differences, default_out_dir, saved_config
 from recipes.curriculum_history import read_curriculum
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from torchrl_herdt.envs.tasks import get_task
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.csv"
@@ -374,7 +375,10 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
     curriculum = read_curriculum(out_dir)
     if curriculum is not None:
         plots.plot_curriculum(
-            curriculum, out_dir / "curriculum.png", title=f"{cfg.task} curriculum goals, seed {cfg.seed}"
+            curriculum,
+            out_dir / "curriculum.png",
+            title=f"{cfg.task} curriculum goals, seed {cfg.seed}",
+            obstacles=get_task(cfg.task).obstacles_of(cfg.goal_distribution),
         )
     grid, trees = load_warmup(out_dir)[:2]
     cells = f"thresholds count {grid.describe_cells()}"

@@ -303,7 +303,12 @@ def train(cfg: Config) -> dict:
         run_folder.write_figures(cfg, out_dir, history)
         hgg_goals = read_hgg_goals(out_dir) if cfg.algo == "hgg" else None
         if hgg_goals is not None:
-            plots.plot_hgg_goals(hgg_goals, out_dir / "curriculum.png", title=f"{cfg.task} HGG goals, seed {cfg.seed}")
+            plots.plot_hgg_goals(
+                hgg_goals,
+                out_dir / "curriculum.png",
+                title=f"{cfg.task} HGG goals, seed {cfg.seed}",
+                obstacles=task.obstacles_of(cfg.goal_distribution),
+            )
     return {
         "history": history,
         "out_dir": str(out_dir),

@@ -357,7 +357,7 @@ def run_warmup(cfg: Config):
     trees reach their targets, how directly, in how many seconds)."""
     from torchrl_herdt.trees import EvolutionConfig
     from torchrl_herdt.trees.goal_grid import GoalGrid
-    from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
+    from torchrl_herdt.trees.warmup import blocked_cells_for_pairs, grid_for_pairs, sample_start_target_pairs, warm_up
 
     h = cfg.herdt
     task = get_task(cfg.task)
@@ -366,6 +366,7 @@ def run_warmup(cfg: Config):
     starts, targets = sample_start_target_pairs(env, h.num_tracks)  # full goal space [K, G]
     env.close()
     dims = task.grid_dims
+    obstacles = task.obstacles_of(cfg.goal_distribution)  # their cells are blocked: the trees walk around
     grid_kind = h.grid or task.grid
     if grid_kind == "authors":
         grid = GoalGrid.authors_preset(dims, cells=h.grid_cells)
@@ -385,12 +386,17 @@ def run_warmup(cfg: Config):
         # one tree over cells relative to the target, evolved on all tracks' pairs at once
         from torchrl_herdt.trees.goal_conditioned import evolve_goal_conditioned_tree
 
+        blocked = blocked_cells_for_pairs(grid, obstacles, starts[:, :dims], targets[:, :dims]) if obstacles else None
         result = evolve_goal_conditioned_tree(
-            grid.to_cell(starts[:, :dims]), grid.to_cell(targets[:, :dims]), config=evo_cfg, seed=cfg.seed
+            grid.to_cell(starts[:, :dims]),
+            grid.to_cell(targets[:, :dims]),
+            config=evo_cfg,
+            seed=cfg.seed,
+            blocked=blocked,
         )
         trees = result.tree
     else:
-        result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed)
+        result = warm_up(starts[:, :dims], targets[:, :dims], grid, config=evo_cfg, seed=cfg.seed, obstacles=obstacles)
         trees = result.trees
     # the curriculum is only as good as its trees: say how many reach their targets, how directly
     reached = result.reached

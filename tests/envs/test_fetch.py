@@ -14,6 +14,13 @@ from torchrl_herdt.envs.fetch import (
 )
 
 TASKS = sorted(FETCH_TASKS)
+#: (task, goal distribution) pairs make_fetch_env offers: "obstacle" only where there is one
+OFFERED = [
+    (task, dist)
+    for task in TASKS
+    for dist in GOAL_DISTRIBUTIONS
+    if dist != "obstacle" or task in ("FetchPush", "FetchPickAndPlace")
+]
 pytestmark = pytest.mark.fetch
 
 
@@ -26,10 +33,19 @@ def test_import_does_not_need_mujoco():
         "sys.modules['mujoco'] = None\n"
         "import torchrl_herdt.envs.fetch as fetch\n"
         "import torchrl_herdt.envs.interval_goals\n"
+        "import torchrl_herdt.envs.obstacle\n"
+        "import torchrl_herdt.envs.tasks as tasks\n"
         "assert 'gymnasium_robotics' not in sys.modules\n"
+        "assert tasks.get_task('FetchPush').obstacles_of('obstacle')[0].centre == (1.25, 0.7, 0.44)\n"
         "assert fetch.FETCH_TASKS['FetchPush'].grid_dims == 2\n"
         "try:\n"
         "    fetch.make_fetch_env('FetchPush')\n"
+        "except ImportError as err:\n"
+        "    assert 'gymnasium-robotics' in str(err), err\n"
+        "else:\n"
+        "    raise AssertionError('no ImportError')\n"
+        "try:\n"
+        "    fetch.make_fetch_env('FetchPush', goal_distribution='obstacle')\n"
         "except ImportError as err:\n"
         "    assert 'gymnasium-robotics' in str(err), err\n"
         "else:\n"
@@ -65,15 +81,10 @@ def test_bad_names():
 @pytest.fixture(scope="module")
 def envs():
     # One env per (task, distribution), shared by the tests of this module (creation costs).
-    return {
-        (task, dist): make_fetch_env(task, goal_distribution=dist, seed=0)
-        for task in TASKS
-        for dist in GOAL_DISTRIBUTIONS
-    }
+    return {(task, dist): make_fetch_env(task, goal_distribution=dist, seed=0) for task, dist in OFFERED}
 
 
-@pytest.mark.parametrize("dist", GOAL_DISTRIBUTIONS)
-@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("task, dist", OFFERED)
 def test_specs_keys_and_truncation(envs, task, dist):
     from torchrl.envs.utils import check_env_specs
 
@@ -179,7 +190,7 @@ def test_interval_reach():
 def test_interval_differs_from_standard(envs):
     # The standard distribution spreads Push goals in y; the interval one fixes y.
     ys = {}
-    for dist in GOAL_DISTRIBUTIONS:
+    for dist in ("standard", "interval"):
         env = envs["FetchPush", dist]
         ys[dist] = torch.stack([env.reset()["desired_goal"][1] for _ in range(20)])
     assert ys["interval"].std() < 1e-6 < ys["standard"].std()

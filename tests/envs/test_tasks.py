@@ -18,7 +18,12 @@ def test_fetch_entries_read_the_fetch_facts():
             info.grid_dims,
             info.curriculum_step,
         )
-        assert task.grid == "authors" and task.goal_distributions == ("standard", "interval")
+        assert task.grid == "authors"
+        # the interval setting everywhere; the obstacle scene where the authors have one
+        with_obstacle = ("standard", "interval", "obstacle")
+        assert task.goal_distributions == (
+            with_obstacle if name in ("FetchPush", "FetchPickAndPlace") else with_obstacle[:2]
+        )
 
 
 def test_point_entries_make_batched_envs_without_mujoco():

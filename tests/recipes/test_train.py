@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 
@@ -188,6 +189,26 @@ def test_fetch_push_herdt_run(tmp_path):
         high = torch.maximum(warm["starts"][track], warm["targets"][track])
         assert bool(((goal >= low - 1e-6) & (goal <= high + 1e-6)).all())
     assert (out / "tree.png").stat().st_size > 0 and (out / "curriculum.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+@pytest.mark.fetch
+def test_fetch_push_obstacle_herdt_run_hands_out_no_goal_inside_the_box(tmp_path):
+    pytest.importorskip("gymnasium_robotics")
+    from torchrl_herdt.envs.tasks import get_task
+
+    _, out = run_tiny(
+        tmp_path, "task=FetchPush", "goal_distribution=obstacle", "algo=herdt", "cycles=1", "episodes_per_cycle=4"
+    )
+    (box,) = get_task("FetchPush").obstacles_of("obstacle")
+    goals = torch.load(out / "curriculum-00001.pt", weights_only=True)["goal"]
+    assert goals.shape[0] == 4
+    # the trees walk a grid whose box cells are blocked: no curriculum goal lies inside the box
+    low, high = torch.tensor(box.low), torch.tensor(box.high)
+    assert not ((goals >= low) & (goals <= high)).all(-1).any()
+    summary = json.loads((out / "warmup_summary.json").read_text())
+    assert summary["trees"] == 4 and summary["reach_rate"] > 0
+    assert (out / "curriculum.png").stat().st_size > 0
 
 
 def _assert_goals_in_track_boxes(out, goals):

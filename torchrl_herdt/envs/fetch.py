@@ -23,8 +23,9 @@ __all__ = [
     "make_fetch_env",
 ]
 
-#: Names accepted by ``make_fetch_env(goal_distribution=...)``.
-GOAL_DISTRIBUTIONS: tuple[str, ...] = ("standard", "interval")
+#: Names accepted by ``make_fetch_env(goal_distribution=...)`` (``"obstacle"`` only by the
+#: tasks of :data:`~torchrl_herdt.envs.obstacle.FETCH_OBSTACLES`: Push and PickAndPlace).
+GOAL_DISTRIBUTIONS: tuple[str, ...] = ("standard", "interval", "obstacle")
 
 
 @dataclass(frozen=True)
@@ -111,13 +112,17 @@ def make_fetch_env(
       of the gripper and the goal lies on the far side); see
       :mod:`torchrl_herdt.envs.interval_goals` for the formulas. Its gymnasium id is
       ``"torchrl_herdt/Fetch<Task>Interval-v4"``.
+    - ``"obstacle"`` (Push and PickAndPlace): the interval setting with a fixed box on the
+      table between the object's start and its goals (see
+      :mod:`torchrl_herdt.envs.obstacle`); gymnasium id
+      ``"torchrl_herdt/Fetch<Task>Obstacle-v4"``.
 
     Args:
         task (str): ``"FetchReach"``, ``"FetchPush"``, ``"FetchSlide"`` or
             ``"FetchPickAndPlace"``, or the corresponding ``"-v4"`` id.
 
     Keyword Args:
-        goal_distribution (str, optional): ``"standard"`` or ``"interval"``. Defaults to
+        goal_distribution (str, optional): one of :data:`GOAL_DISTRIBUTIONS`. Defaults to
             ``"standard"``.
         seed (int, optional): if given, the env is seeded with ``env.set_seed(seed)``
             (which seeds the simulator's ``np_random`` through ``reset(seed=...)``; with
@@ -134,7 +139,8 @@ def make_fetch_env(
         :class:`~torchrl.envs.TransformedEnv` around a batched ``GymWrapper``.
 
     Raises:
-        ValueError: for an unknown task or goal distribution, or ``num_envs < 1``.
+        ValueError: for an unknown task or goal distribution (``"obstacle"`` for a task
+            without one), or ``num_envs < 1``.
         ImportError: if gymnasium-robotics or MuJoCo is missing.
 
     Examples:
@@ -152,6 +158,14 @@ def make_fetch_env(
         raise ValueError(
             f"Unknown goal_distribution {goal_distribution!r}; valid names are {list(GOAL_DISTRIBUTIONS)}."
         )
+    if goal_distribution == "obstacle":
+        from torchrl_herdt.envs.obstacle import FETCH_OBSTACLES
+
+        if info.env_id.removesuffix("-v4") not in FETCH_OBSTACLES:
+            raise ValueError(
+                f"{task} has no obstacle setting (goal_distribution='obstacle'); the tasks with one are "
+                f"{sorted(FETCH_OBSTACLES)}."
+            )
     try:
         gym = robotics_gym()
     except ImportError as err:
@@ -165,6 +179,11 @@ def make_fetch_env(
 
         register_interval_envs()
         env_id = interval_env_id(info.env_id)
+    elif goal_distribution == "obstacle":
+        from torchrl_herdt.envs.obstacle import obstacle_env_id, register_obstacle_envs
+
+        register_obstacle_envs()
+        env_id = obstacle_env_id(info.env_id)
     else:
         env_id = info.env_id
     if num_envs == 1:

@@ -2,8 +2,9 @@
 
 A :class:`GoalTask` names the env factory, the success threshold, the episode length, the
 goal dimensions the curriculum moves in, its step size, the info entry that reports
-success and the warm-up's default goal grid. The four Fetch tasks (their facts live in
-:data:`~torchrl_herdt.envs.fetch.FETCH_TASKS`), the pure-torch point mass and
+success, the warm-up's default goal grid and the obstacles in its scenes. The four Fetch
+tasks (their facts live in :data:`~torchrl_herdt.envs.fetch.FETCH_TASKS`; Push and
+PickAndPlace also have an ``"obstacle"`` setting), the pure-torch point mass and
 gymnasium-robotics' U-maze tasks are registered here; :func:`get_task` also accepts any
 other gymnasium goal env id (see :func:`gym_goal_task` for the defaults it then assumes),
 and :func:`register_task` adds a task of one's own.
@@ -13,16 +14,18 @@ Importing this module imports neither gymnasium nor MuJoCo: the factories do, wh
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 import torch
 from torchrl.envs import EnvBase
 
 from torchrl_herdt.envs.fetch import FETCH_TASKS, GOAL_DISTRIBUTIONS
+from torchrl_herdt.envs.obstacle import FETCH_OBSTACLES, ObstacleBox
 from torchrl_herdt.envs.robotics import robotics_gym
 
 __all__ = [
@@ -73,8 +76,16 @@ class GoalTask:
             Slide, PickAndPlace), not the agent's own (Reach, the point mass, the mazes):
             statistics about the object (did it move, towards the goal?) mean something only
             then. Defaults to ``False``.
+        obstacles (mapping, optional): goal distribution -> the fixed boxes
+            (:class:`~torchrl_herdt.envs.obstacle.ObstacleBox`) in that distribution's scene, in
+            goal coordinates; the warm-up blocks their cells of its grid. A distribution not in
+            it has none. Defaults to none.
 
     Examples:
+        >>> get_task("FetchPush").obstacles_of("obstacle")[0].centre
+        (1.25, 0.7, 0.44)
+        >>> get_task("FetchPush").obstacles_of("interval")
+        ()
         >>> task = get_task("Point2D")
         >>> task.threshold, task.episode_length, task.grid_dims
         (0.05, 50, 2)
@@ -94,6 +105,7 @@ class GoalTask:
     goal_distributions: tuple[str, ...] = ("standard",)
     gym_id: str | None = None
     has_object: bool = False
+    obstacles: Mapping[str, tuple[ObstacleBox, ...]] = dataclasses.field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid_dims <= self.goal_dim:
@@ -105,6 +117,21 @@ class GoalTask:
             raise ValueError(f"{self.name}: episode_length must be positive, got {self.episode_length}.")
         if self.grid not in GRID_KINDS:
             raise ValueError(f"{self.name}: grid must be one of {GRID_KINDS}, got {self.grid!r}.")
+        unknown = sorted(set(self.obstacles) - set(self.goal_distributions))
+        if unknown:
+            raise ValueError(
+                f"{self.name}: obstacles are given for {unknown}, which are not among its goal distributions "
+                f"{list(self.goal_distributions)}."
+            )
+
+    def obstacles_of(self, goal_distribution: str) -> tuple[ObstacleBox, ...]:
+        """The fixed boxes in the scene of ``goal_distribution`` (``()``: none).
+
+        Raises:
+            ValueError: for a goal distribution the task does not offer (:class:`UnknownTaskError`).
+        """
+        self.check_goal_distribution(goal_distribution)
+        return tuple(self.obstacles.get(goal_distribution, ()))
 
     def check_goal_distribution(self, goal_distribution: str) -> None:
         """Raises :class:`UnknownTaskError` for a goal distribution the task does not offer."""
@@ -397,7 +424,10 @@ def _make_point(dim: int, goal_distribution: str, num_envs: int, device) -> EnvB
 POINT_EPISODE_LENGTH = 50
 POINT_THRESHOLD = 0.05
 
+# the goal distributions of a Fetch task without an obstacle scene (Reach, Slide)
+_WITHOUT_OBSTACLE = tuple(d for d in GOAL_DISTRIBUTIONS if d != "obstacle")
 for _name, _info in FETCH_TASKS.items():
+    _has_obstacle = _name in FETCH_OBSTACLES
     register_task(
         GoalTask(
             name=_name,
@@ -408,9 +438,10 @@ for _name, _info in FETCH_TASKS.items():
             threshold=_info.threshold,
             episode_length=_info.max_episode_steps,
             grid="authors",
-            goal_distributions=GOAL_DISTRIBUTIONS,
+            goal_distributions=GOAL_DISTRIBUTIONS if _has_obstacle else _WITHOUT_OBSTACLE,
             gym_id=_info.env_id,
             has_object=_name != "FetchReach",  # Reach's achieved goal is the gripper's own position
+            obstacles={"obstacle": FETCH_OBSTACLES[_name]} if _has_obstacle else {},
         )
     )
 for _dim in (2, 3):

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 import torch
 
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
-from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns
+from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, optimal_returns, shortest_path_lengths
 from torchrl_herdt.trees.grammar import map_genotypes
+from torchrl_herdt.trees.grid_world import check_blocked
 from torchrl_herdt.trees.operators import breed
-from torchrl_herdt.trees.seeding import bracket_genotypes
+from torchrl_herdt.trees.seeding import bracket_genotypes, detour_genotypes, detour_plans
 from torchrl_herdt.trees.tree import DecisionTree
 
 __all__ = ["WarmupResult", "evolve_trees"]
@@ -71,6 +72,7 @@ def evolve_trees(
     *,
     config: EvolutionConfig | None = None,
     seed: int = 0,
+    blocked: torch.Tensor | None = None,
 ) -> WarmupResult:
     """Evolve one decision tree per (start, target) pair, all pairs and individuals together.
 
@@ -83,6 +85,12 @@ def evolve_trees(
     otherwise the tree with the best walk that reaches the target; otherwise its hall of fame. Pairs that reach the maximum fitness stop changing; the run stops when all
     pairs have (see ``config.early_stop``). Same seed, same inputs: same trees and history.
 
+    With ``blocked`` cells (an obstacle's) every grid world, walk and maximum return goes
+    around them, ``early_stop="shortest"`` waits for a walk as short as the shortest path
+    around them (:func:`~torchrl_herdt.trees.fitness.shortest_path_lengths`), and where a
+    pair has to go around one, half of its bracket-seeded trees are detour trees instead
+    (:func:`~torchrl_herdt.trees.seeding.detour_genotypes`).
+
     Args:
         starts (Tensor): long ``[K, D]`` start cells (D in {2, 3}).
         targets (Tensor): long ``[K, D]`` target cells.
@@ -90,6 +98,8 @@ def evolve_trees(
     Keyword Args:
         config (EvolutionConfig, optional): defaults to the authors' settings.
         seed (int, optional): seed of the evolution's own generator. Defaults to 0.
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters; no start or
+            target may lie in one. Defaults to ``None`` (none).
 
     Returns:
         :class:`WarmupResult`.
@@ -117,6 +127,15 @@ def evolve_trees(
     device = starts.device
     starts = starts.to(torch.long)
     targets = targets.to(torch.long)
+    if check_blocked(blocked, dim=dim, cells=cfg.cells) is not None:
+        blocked = blocked.to(device)
+        for name, value in (("starts", starts), ("targets", targets)):
+            inside = blocked[value.unbind(-1)]
+            if inside.any():
+                raise ValueError(
+                    f"{int(inside.sum())} of the {name} lie in blocked cells, e.g. {value[inside][0].tolist()}: "
+                    "no walk can start or end inside an obstacle."
+                )
     generator = torch.Generator(device=device)
     generator.manual_seed(int(seed))
     p, length = cfg.population_size, cfg.genotype_length
@@ -137,9 +156,10 @@ def evolve_trees(
             generator=generator,
             race_against=None if race_against is None else race_against.reshape(-1),
             best_return=best_possible[pair_index].repeat_interleave(p, 0),
+            blocked=blocked,
         )
         leaf_action = q.argmax(-1)
-        greedy_return, walk_reached, walk_steps = greedy_walk(arrays, leaf_action, s, g, config=cfg)
+        greedy_return, walk_reached, walk_steps = greedy_walk(arrays, leaf_action, s, g, config=cfg, blocked=blocked)
         # Walks that miss the target rank below every walk that reaches it.
         greedy_return = torch.where(raced | ~walk_reached, float("-inf"), greedy_return)
         return (
@@ -150,11 +170,12 @@ def evolve_trees(
         )
 
     best_possible = optimal_returns(
-        starts, targets, cells=cfg.cells, episode_length=cfg.episode_length, reward=cfg.reward
+        starts, targets, cells=cfg.cells, episode_length=cfg.episode_length, reward=cfg.reward, blocked=blocked
     )
     tol = 1e-4
-    # no obstacles: a shortest walk takes the Manhattan distance (0 steps: already there)
-    manhattan = (starts - targets).abs().sum(-1)
+    # a shortest walk: the Manhattan distance without obstacles, around them with (0 steps:
+    # already there; -1: none within the episode, which no walk can then match)
+    shortest = shortest_path_lengths(starts, targets, cells=cfg.cells, blocked=blocked, max_steps=cfg.episode_length)
     all_pairs = torch.arange(k, device=device)
     population = torch.randint(0, cfg.codon_max + 1, (k, p, length), generator=generator, device=device)
     seeded = round(cfg.bracket_share * p)
@@ -172,6 +193,25 @@ def evolve_trees(
             generator=generator,
         )
         population[:, :seeded] = brackets.view(k, seeded, length)
+        if blocked is not None:
+            # a bracket's walk stops at an obstacle in its way: where a pair has to go around
+            # one, half of its seeded trees split the grid at the obstacle's far side instead
+            has_plan, axis, comparison, far, waypoint = detour_plans(starts, targets, cells=cfg.cells, blocked=blocked)
+            planned = has_plan.nonzero().squeeze(-1)
+            detours = max(1, seeded // 2)
+            if planned.numel():
+                repeat = lambda x: x[planned].repeat_interleave(detours, 0)  # noqa: E731
+                population[planned, :detours] = detour_genotypes(
+                    repeat(axis),
+                    repeat(comparison),
+                    repeat(far),
+                    repeat(waypoint),
+                    repeat(targets),
+                    genotype_length=length,
+                    codon_max=cfg.codon_max,
+                    num_constants=cfg.num_constants,
+                    generator=generator,
+                ).view(planned.numel(), detours, length)
     pop_fit, pop_q, pop_greedy, pop_steps = evaluate(population, all_pairs)
 
     hof_fit, hof_i = pop_fit.max(1)
@@ -201,7 +241,8 @@ def evolve_trees(
         if cfg.early_stop == "none":
             return
         if cfg.early_stop == "shortest":
-            hit = (steps == manhattan[pair_index, None]) | (manhattan[pair_index, None] == 0)  # [Ka, P]
+            target_steps = shortest[pair_index, None]
+            hit = ((steps == target_steps) & (target_steps > 0)) | (target_steps == 0)  # [Ka, P]
         else:
             score = greedy if cfg.early_stop == "greedy" else fit
             hit = score >= best_possible[pair_index, None] - tol  # [Ka, P]
@@ -260,7 +301,7 @@ def evolve_trees(
         arrays = arrays._replace(num_nodes=torch.where(invalid, 0, arrays.num_nodes))
     trees = DecisionTree.from_tree_arrays(arrays, leaf_action, input_dim=dim, num_actions=num_actions)
     arrays = arrays._replace(valid=torch.ones_like(arrays.valid))
-    _, reached, steps = greedy_walk(arrays, leaf_action, starts, targets, config=cfg)
+    _, reached, steps = greedy_walk(arrays, leaf_action, starts, targets, config=cfg, blocked=blocked)
     return WarmupResult(
         trees=trees,
         history=torch.stack(history, 1),

@@ -4,7 +4,9 @@ Everything is batched over ``N`` trees: the ``N`` grid agents, their epsilon-gre
 actions and their Q-learning updates run either in a compiled kernel where every agent is its
 own loop (``backend="numba"``, :mod:`torchrl_herdt.trees.leaf_q_kernel`) or as one loop of
 tensor steps over all agents (``backend="torch"``, any device). Both backends move and reward
-through the same tables, built from :func:`~torchrl_herdt.trees.grid_world.grid_world_step`.
+through the same tables, built from :func:`~torchrl_herdt.trees.grid_world.grid_world_step`;
+a grid's blocked cells (``blocked=``, an obstacle's) are in its move table, where a move into
+one stays put, so both backends, the walks and the optimal returns honour them alike.
 """
 
 from __future__ import annotations
@@ -14,10 +16,16 @@ import torch
 from torchrl_herdt.trees import leaf_q_kernel
 from torchrl_herdt.trees.evolution_config import EVALUATION_BACKENDS, EvolutionConfig
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes  # noqa: F401 (map_genotypes: the examples)
-from torchrl_herdt.trees.grid_world import DEFAULT_GRID_REWARD, default_episode_length, grid_reward, grid_world_step
+from torchrl_herdt.trees.grid_world import (
+    DEFAULT_GRID_REWARD,
+    check_blocked,
+    default_episode_length,
+    grid_reward,
+    grid_world_step,
+)
 from torchrl_herdt.trees.tree import leaf_boxes
 
-__all__ = ["evaluate_trees", "greedy_walk", "optimal_returns", "q_learning_update"]
+__all__ = ["evaluate_trees", "greedy_walk", "optimal_returns", "q_learning_update", "shortest_path_lengths"]
 
 
 class _LeafLookup:
@@ -74,23 +82,25 @@ def _grid_cells(dim: int, cells: int, device) -> torch.Tensor:
     return torch.stack([a.reshape(-1) for a in axes], -1)
 
 
-def _next_cells(dim: int, cells: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+def _next_cells(dim: int, cells: int, device, blocked=None) -> tuple[torch.Tensor, torch.Tensor]:
     """``(next cell [G, A, D], states [G, D])``: :func:`grid_world_step` from every cell with every action."""
     states = _grid_cells(dim, cells, device)
     num_actions = 2 * dim
     position = states[:, None, :].expand(-1, num_actions, -1)
     action = torch.arange(num_actions, device=device).expand(states.shape[0], -1)
-    nxt, _, _ = grid_world_step(position, action, position, cells=cells)  # the target is irrelevant to the move
+    # the target is irrelevant to the move
+    nxt, _, _ = grid_world_step(position, action, position, cells=cells, blocked=blocked)
     return nxt, states
 
 
-def _move_table(dim: int, cells: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+def _move_table(dim: int, cells: int, device, blocked=None) -> tuple[torch.Tensor, torch.Tensor]:
     """Next cell id of every (cell id, action), flattened ``[G * A]``, and the cells ``[G, D]``.
 
     Built from :func:`grid_world_step`, the one implementation of a grid move: the torch
-    backend, the numba kernel and :func:`optimal_returns` all move through this table.
+    backend, the numba kernel and :func:`optimal_returns` all move through this table
+    (``blocked``: bool ``[cells] * dim``, cells a move stays out of).
     """
-    nxt, states = _next_cells(dim, cells, device)
+    nxt, states = _next_cells(dim, cells, device, blocked)
     return _cell_ids(nxt, cells).reshape(-1), states
 
 
@@ -152,6 +162,7 @@ def evaluate_trees(
     generator: torch.Generator | None = None,
     race_against: torch.Tensor | None = None,
     best_return: torch.Tensor | None = None,
+    blocked: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Fitness of ``N`` trees by leaf Q-learning in their grid worlds, all at once.
 
@@ -190,6 +201,8 @@ def evaluate_trees(
         race_against (Tensor, optional): ``[N]`` fitness to beat (``-inf``: no racing).
         best_return (Tensor, optional): ``[N]`` maximum episode return (:func:`optimal_returns`);
             defaults to 1 (the reward bound).
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters (an obstacle's;
+            a move into one stays put). Defaults to ``None`` (none).
 
     Returns:
         ``(fitness [N], q [N, C + 1, A], raced bool [N])``.
@@ -211,7 +224,7 @@ def evaluate_trees(
     num_leaves = arrays.feature.shape[1] + 1
     nl = n * num_leaves
     backend = _resolve_backend(config.backend, device)
-    move, states = _move_table(dim, cells, device)
+    move, states = _move_table(dim, cells, device, check_blocked(blocked, dim=dim, cells=cells))
     reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
 
     low, high = float(config.q_init[0]), float(config.q_init[1])
@@ -373,6 +386,7 @@ def greedy_walk(
     targets: torch.Tensor,
     *,
     config: EvolutionConfig,
+    blocked: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Deterministic walk of ``N`` trees (leaf actions ``[N, C + 1]``) from their starts.
 
@@ -383,6 +397,8 @@ def greedy_walk(
 
     Keyword Args:
         config (EvolutionConfig): a resolved config (cells, episode length, reward).
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters. Defaults to
+            ``None`` (none).
 
     Returns:
         ``(episode_return [N], reached bool [N], steps long [N])``; steps is -1 if the target
@@ -401,8 +417,9 @@ def greedy_walk(
     n, dim = starts.shape
     device = starts.device
     num_leaves = arrays.feature.shape[1] + 1
+    blocked = check_blocked(blocked, dim=dim, cells=config.cells)
     if _resolve_backend(config.backend, device) == "numba":
-        move, states = _move_table(dim, config.cells, device)
+        move, states = _move_table(dim, config.cells, device, blocked)
         reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
         nodes, num_nodes = _packed_nodes(arrays)
         ret, steps = leaf_q_kernel.greedy_walk(
@@ -421,7 +438,7 @@ def greedy_walk(
         steps = torch.from_numpy(steps)
         return torch.from_numpy(ret), steps >= 0, steps
     lookup = _LeafLookup(arrays, dim=dim, cells=config.cells, num_leaves=num_leaves)
-    move, _ = _move_table(dim, config.cells, device)
+    move, _ = _move_table(dim, config.cells, device, blocked)
     actions = leaf_action.reshape(-1)
     cell = _cell_ids(starts, config.cells)
     goal = _cell_ids(targets, config.cells)
@@ -452,6 +469,7 @@ def optimal_returns(
     cells: int = 20,
     episode_length: int | None = None,
     reward: str = DEFAULT_GRID_REWARD,
+    blocked: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Maximum possible episode return of each (start, target) pair (finite-horizon DP).
 
@@ -464,6 +482,8 @@ def optimal_returns(
         cells (int, optional): cells per dimension. Defaults to 20.
         episode_length (int, optional): horizon; defaults to 100 (2-D) / 50 (3-D).
         reward (str, optional): see :data:`~torchrl_herdt.trees.grid_world.GRID_REWARDS`.
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters. Defaults to
+            ``None`` (none).
 
     Returns:
         ``[K]`` float32.
@@ -477,7 +497,7 @@ def optimal_returns(
     k, dim = starts.shape
     horizon = default_episode_length(dim) if episode_length is None else episode_length
     device = starts.device
-    nxt, states = _next_cells(dim, cells, device)  # [G, A, D]
+    nxt, states = _next_cells(dim, cells, device, check_blocked(blocked, dim=dim, cells=cells))  # [G, A, D]
     nxt_index = _cell_ids(nxt, cells)  # [G, A]
     r, reached = grid_reward(nxt[None], targets[:, None, None, :], reward=reward)  # [K, G, A]
     value = torch.zeros(k, states.shape[0], device=device)
@@ -485,3 +505,64 @@ def optimal_returns(
         cont = value[:, nxt_index]  # [K, G, A]
         value = torch.where(reached, r, r + cont).amax(-1)
     return value[torch.arange(k, device=device), _cell_ids(starts, cells)]
+
+
+def shortest_path_lengths(
+    starts: torch.Tensor,
+    targets: torch.Tensor,
+    *,
+    cells: int = 20,
+    blocked: torch.Tensor | None = None,
+    max_steps: int | None = None,
+) -> torch.Tensor:
+    """Fewest grid moves from each start to its target, walking around blocked cells.
+
+    Breadth-first from every target at once: each round lowers a cell's distance to one more
+    than the least of its neighbours' (through the move table, so a move into a blocked cell
+    is no move). Without blocked cells it is the Manhattan distance.
+
+    Args:
+        starts, targets (Tensor): long ``[K, D]`` cells.
+
+    Keyword Args:
+        cells (int, optional): cells per dimension. Defaults to 20.
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters. Defaults to
+            ``None`` (none: the Manhattan distance, computed directly).
+        max_steps (int, optional): search no further (an episode's length); a target further
+            away, or walled off, gets -1. Defaults to ``cells ** D`` (no limit).
+
+    Returns:
+        long ``[K]``: the number of moves, 0 where a start is its target, -1 where there is none.
+
+    Examples:
+        >>> wall = torch.zeros(5, 5, dtype=torch.bool)
+        >>> wall[1:, 2] = True  # a wall across y = 2, open at x = 0
+        >>> shortest_path_lengths(torch.tensor([[3, 0]]), torch.tensor([[3, 4]]), cells=5, blocked=wall)
+        tensor([10])
+    """
+    k, dim = starts.shape
+    manhattan = (starts - targets).abs().sum(-1)
+    limit = cells**dim if max_steps is None else int(max_steps)
+    if check_blocked(blocked, dim=dim, cells=cells) is None:
+        return torch.where(manhattan <= limit, manhattan, -1)
+    distance = _target_distances(targets, cells=cells, blocked=blocked, limit=limit)
+    found = distance[torch.arange(k, device=starts.device), _cell_ids(starts, cells)]
+    return torch.where(found <= limit, found, -1)
+
+
+def _target_distances(targets: torch.Tensor, *, cells: int, blocked: torch.Tensor, limit: int) -> torch.Tensor:
+    """Fewest moves from every cell to each target, long ``[K, G]`` (``G + 1`` where more than
+    ``limit`` or none): breadth-first from all targets at once through the move table."""
+    k, dim = targets.shape
+    nxt, _ = _next_cells(dim, cells, targets.device, blocked)
+    neighbours = _cell_ids(nxt, cells)  # [G, A]
+    distance = torch.full((k, cells**dim), cells**dim + 1, dtype=torch.long, device=targets.device)
+    distance[torch.arange(k, device=targets.device), _cell_ids(targets, cells)] = 0
+    for _ in range(limit):
+        # moves between open cells are reversible (a blocked move stays put), so the distance
+        # to the target is the distance from it
+        updated = torch.minimum(distance, distance[:, neighbours].amin(-1) + 1)
+        if torch.equal(updated, distance):
+            break
+        distance = updated
+    return distance

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import torch
 
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
-from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk
+from torchrl_herdt.trees.fitness import evaluate_trees, greedy_walk, shortest_path_lengths
 from torchrl_herdt.trees.grammar import TreeArrays, map_genotypes
+from torchrl_herdt.trees.grid_world import check_blocked
 from torchrl_herdt.trees.operators import breed
 from torchrl_herdt.trees.seeding import bracket_genotypes
 from torchrl_herdt.trees.tree import DecisionTree
@@ -83,6 +84,7 @@ def evolve_goal_conditioned_tree(
     *,
     config: EvolutionConfig | None = None,
     seed: int = 0,
+    blocked: torch.Tensor | None = None,
 ) -> GoalConditionedResult:
     """Evolve one tree over relative cells that walks every (start, target) pair ``[M, D]``.
 
@@ -91,7 +93,10 @@ def evolve_goal_conditioned_tree(
     offspring replaces its parent only if its mean fitness over the pairs is strictly better.
     ``config.bracket_share`` seeds that share of the initial population with the bracket
     around relative cell ``cells - 1`` (the target); the evolution stops once a tree walks every
-    pair in its Manhattan number of steps (``early_stop != "none"``).
+    pair in its fewest steps (``early_stop != "none"``): the Manhattan distance, or the shortest
+    path around the ``blocked`` cells. The tree reads only cells relative to the target, so it
+    cannot see where an obstacle is; the per-pair trees of
+    :func:`~torchrl_herdt.trees.evolution.evolve_trees` can.
 
     Args:
         starts, targets (Tensor): long ``[M, D]`` cells in ``[0, config.cells)``.
@@ -100,6 +105,8 @@ def evolve_goal_conditioned_tree(
         config (EvolutionConfig, optional): its ``num_constants`` is replaced by
             ``2 cells - 1``; racing is not used. Defaults to ``EvolutionConfig()``.
         seed (int): the random seed.
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move enters (see
+            :func:`~torchrl_herdt.trees.grid_world.grid_world_step`). Defaults to ``None`` (none).
 
     Examples:
         >>> starts = torch.tensor([[2, 3], [15, 4], [9, 17]])
@@ -127,11 +134,12 @@ def evolve_goal_conditioned_tree(
     starts, targets = starts.long(), targets.long()
     generator = torch.Generator(device=starts.device).manual_seed(int(seed))
     p, length = cfg.population_size, cfg.genotype_length
-    manhattan = (starts - targets).abs().sum(-1)
-    at_target = manhattan == 0  # nothing to walk: counts as walked
+    blocked = check_blocked(blocked, dim=dim, cells=cells)
+    fewest = shortest_path_lengths(starts, targets, cells=cells, blocked=blocked, max_steps=cfg.episode_length)
+    at_target = fewest == 0  # nothing to walk: counts as walked
 
     def all_shortest(steps: torch.Tensor) -> torch.Tensor:
-        return ((steps == manhattan) | at_target).all(-1)
+        return (((steps == fewest) & (fewest > 0)) | at_target).all(-1)
 
     def score(genotypes: torch.Tensor):
         """``(mean fitness [P], leaf actions [P, C + 1], walks shortest [P], steps [P, M])``."""
@@ -140,10 +148,12 @@ def evolve_goal_conditioned_tree(
         expand = lambda x: x.repeat_interleave(m, 0)  # noqa: E731  (individual-major, pair-minor rows)
         pair_starts, pair_targets = starts.repeat(n, 1), targets.repeat(n, 1)
         per_pair = shift_to_targets(TreeArrays(*map(expand, arrays)), pair_targets, cells)
-        fitness, q, _ = evaluate_trees(per_pair, pair_starts, pair_targets, config=cfg, generator=generator)
+        fitness, q, _ = evaluate_trees(
+            per_pair, pair_starts, pair_targets, config=cfg, generator=generator, blocked=blocked
+        )
         votes = torch.nn.functional.one_hot(q.argmax(-1), q.shape[-1]).view(n, m, -1, q.shape[-1]).sum(1)
         leaf_action = votes.argmax(-1)  # [P, C + 1]: the pairs' majority
-        _, _, steps = greedy_walk(per_pair, expand(leaf_action), pair_starts, pair_targets, config=cfg)
+        _, _, steps = greedy_walk(per_pair, expand(leaf_action), pair_starts, pair_targets, config=cfg, blocked=blocked)
         steps = steps.view(n, m)
         mean_fitness = torch.where(arrays.valid, fitness.view(n, m).mean(1), float("-inf"))
         return mean_fitness, leaf_action, all_shortest(steps), steps
@@ -201,10 +211,16 @@ def evolve_goal_conditioned_tree(
 
 
 def walk_goal_conditioned(
-    tree: DecisionTree, starts: torch.Tensor, targets: torch.Tensor, *, config: EvolutionConfig | None = None
+    tree: DecisionTree,
+    starts: torch.Tensor,
+    targets: torch.Tensor,
+    *,
+    config: EvolutionConfig | None = None,
+    blocked: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(reached bool [M], steps long [M])``: the deterministic walks of a goal-conditioned tree
-    (one track) from ``starts`` to ``targets`` (long ``[M, D]``), with no further learning.
+    (one track) from ``starts`` to ``targets`` (long ``[M, D]``), with no further learning,
+    through the grid's ``blocked`` cells if any (bool ``[cells] * D``).
 
     Examples:
         >>> starts, targets = torch.tensor([[2, 3], [15, 4]]), torch.tensor([[12, 9], [4, 14]])
@@ -227,5 +243,7 @@ def walk_goal_conditioned(
         valid=torch.ones(m, dtype=torch.bool, device=num_nodes.device),
     )
     per_pair = shift_to_targets(arrays, targets, cfg.cells)
-    _, reached, steps = greedy_walk(per_pair, tree.leaf_action.expand(m, -1), starts, targets, config=cfg)
+    _, reached, steps = greedy_walk(
+        per_pair, tree.leaf_action.expand(m, -1), starts, targets, config=cfg, blocked=blocked
+    )
     return reached, steps

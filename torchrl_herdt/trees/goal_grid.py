@@ -160,6 +160,54 @@ class GoalGrid(nn.Module):
         dtype = cell.dtype if cell.is_floating_point() else torch.get_default_dtype()
         return position.to(dtype)
 
+    def cells_in_boxes(self, boxes, *, margin: float = 0.0) -> torch.Tensor:
+        """The cells an obstacle occupies: bool ``[cells] * D``, True where a cell overlaps a box.
+
+        A cell is blocked when its extent and a box's overlap with positive volume (touching
+        faces do not count); only the grid's ``D`` leading coordinates of a box are read, so a
+        3-D obstacle blocks its footprint on a 2-D table grid. Feed the mask to the grid world
+        (:class:`~torchrl_herdt.trees.grid_world.GridWorld`, ``blocked=``) or to the warm-up.
+
+        Args:
+            boxes (iterable): axis-aligned boxes in goal coordinates, each an object with
+                ``low`` and ``high`` corners (such as
+                :class:`~torchrl_herdt.envs.obstacle.ObstacleBox`) or a ``(low, high)`` pair.
+
+        Keyword Args:
+            margin (float, optional): grow every box by this much on each side first (e.g. the
+                half-width of the object the goals are the positions of). Defaults to ``0``.
+
+        Examples:
+            >>> grid = GoalGrid.authors_preset(2)  # 10 cm cells, cell c covers (c - 1, c] / 10
+            >>> blocked = grid.cells_in_boxes([((1.15, 0.675, 0.40), (1.35, 0.725, 0.48))])
+            >>> blocked.nonzero().tolist()
+            [[12, 7], [12, 8], [13, 7], [13, 8], [14, 7], [14, 8]]
+        """
+        if not margin >= 0:
+            raise ValueError(f"margin must be non-negative, got {margin!r}.")
+        blocked = torch.zeros((self._cells,) * self.dim, dtype=torch.bool, device=self.low.device)
+        index = torch.arange(self._cells, device=self.low.device, dtype=torch.float64)
+        # each cell's extent along every axis, [D, cells] (ceil rounding: cell c ends at low + c * size)
+        start = index + (0.0 if self.rounding == "floor" else -1.0)
+        lo = self.low[:, None] + start * self.cell_size[:, None]
+        hi = lo + self.cell_size[:, None]
+        for box in boxes:
+            low, high = (box.low, box.high) if hasattr(box, "low") else box
+            low_t, high_t = _as_vector(low, "a box's low"), _as_vector(high, "a box's high")
+            if low_t.numel() < self.dim or high_t.numel() < self.dim:
+                raise ValueError(f"a box must have at least {self.dim} coordinates, got {low_t.tolist()}.")
+            low_t, high_t = low_t[: self.dim] - margin, high_t[: self.dim] + margin
+            if not (high_t > low_t).all():
+                raise ValueError(f"a box's high must lie above its low, got {low_t.tolist()} and {high_t.tolist()}.")
+            # the box overlaps cell c along axis d when lo < high and hi > low; a cell is
+            # blocked where that holds along every axis (the outer product of the axes' masks)
+            overlap = (lo < high_t[:, None]) & (hi > low_t[:, None])  # [D, cells]
+            mask = overlap[0]
+            for d in range(1, self.dim):
+                mask = mask.unsqueeze(-1) & overlap[d]
+            blocked |= mask
+        return blocked
+
     def describe_cells(self, *, unit: str = "m") -> str:
         """In words, what a tree's threshold (a cell number) stands for in goal space: the cells'
         size along each axis and the grid's origin.

@@ -1,4 +1,9 @@
-"""Batched grid world of the warm-up stage (paper Sect. 3.1, Table 2, Eq. 5; DESIGN 4.3)."""
+"""Batched grid world of the warm-up stage (paper Sect. 3.1, Table 2, Eq. 5; DESIGN 4.3).
+
+A grid may have blocked cells (an obstacle's, see
+:meth:`~torchrl_herdt.trees.goal_grid.GoalGrid.cells_in_boxes`): a move into one stays put,
+as a move off the border does, so the evolved trees learn to walk around it.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import torch
 __all__ = [
     "ACTION_DIRECTIONS",
     "GRID_REWARDS",
+    "check_blocked",
     "default_episode_length",
     "grid_reward",
     "grid_world_step",
@@ -67,6 +73,29 @@ def grid_reward(position: torch.Tensor, target: torch.Tensor, *, reward: str = D
     return torch.where(reached, torch.ones_like(value), value), reached
 
 
+def check_blocked(blocked: torch.Tensor | None, *, dim: int, cells: int) -> torch.Tensor | None:
+    """Checks a blocked-cell mask: ``None`` (no obstacle) or bool ``[cells] * dim``, indexed by cell.
+
+    Returns:
+        the mask (unchanged), or ``None``.
+
+    Raises:
+        TypeError: if it is not a bool tensor.
+        ValueError: if its shape is not ``(cells,) * dim``.
+
+    Examples:
+        >>> check_blocked(torch.zeros(20, 20, dtype=torch.bool), dim=2, cells=20).shape
+        torch.Size([20, 20])
+    """
+    if blocked is None:
+        return None
+    if not isinstance(blocked, torch.Tensor) or blocked.dtype != torch.bool:
+        raise TypeError(f"blocked must be a bool tensor, got {getattr(blocked, 'dtype', type(blocked).__name__)}.")
+    if tuple(blocked.shape) != (cells,) * dim:
+        raise ValueError(f"blocked must have shape {(cells,) * dim} (one entry per cell), got {tuple(blocked.shape)}.")
+    return blocked
+
+
 def grid_world_step(
     position: torch.Tensor,
     action: torch.Tensor,
@@ -74,8 +103,12 @@ def grid_world_step(
     *,
     cells: int = 20,
     reward: str = DEFAULT_GRID_REWARD,
+    blocked: torch.Tensor | None = None,
 ):
     """One step of many grid worlds at once: move one cell, clip at the border, reward.
+
+    A move into a blocked cell stays put (the agent does not move, and is rewarded for the
+    cell it stays in), as a move off the border does.
 
     Args:
         position (Tensor): long cells ``[*B, D]`` with D in {2, 3}.
@@ -86,6 +119,8 @@ def grid_world_step(
         cells (int, optional): cells per dimension; moves are clipped to ``[0, cells - 1]``.
             Defaults to ``20``.
         reward (str, optional): see :func:`grid_reward`.
+        blocked (Tensor, optional): bool ``[cells] * D``, the cells no move may enter (see
+            :func:`check_blocked`). Defaults to ``None`` (none).
 
     Returns:
         ``(next_position long [*B, D], reward float32 [*B], reached bool [*B])``.
@@ -95,6 +130,11 @@ def grid_world_step(
         >>> grid_world_step(pos, torch.tensor([1, 0]), torch.tensor([[3, 3], [6, 5]]))[0]
         tensor([[0, 0],
                 [6, 5]])
+        >>> wall = torch.zeros(20, 20, dtype=torch.bool)
+        >>> wall[6, 5] = True
+        >>> grid_world_step(pos, torch.tensor([1, 0]), torch.tensor([[3, 3], [6, 5]]), blocked=wall)[0]
+        tensor([[0, 0],
+                [5, 5]])
     """
     dim = position.shape[-1]
     if dim not in (2, 3):
@@ -106,6 +146,9 @@ def grid_world_step(
         )
     directions = ACTION_DIRECTIONS.to(position.device)[: 2 * dim, :dim]
     next_position = (position + directions[action]).clamp_(0, cells - 1)
+    if check_blocked(blocked, dim=dim, cells=cells) is not None:
+        into_wall = blocked.to(position.device)[next_position.unbind(-1)]
+        next_position = torch.where(into_wall.unsqueeze(-1), position, next_position)
     value, reached = grid_reward(next_position, target, reward=reward)
     return next_position, value, reached
 
@@ -116,7 +159,8 @@ class GridWorld:
     Each of the ``N`` worlds has its own start and target cell; an episode ends when the agent
     reaches its target (``terminated``) or after ``episode_length`` steps (``truncated``).
     Finished worlds are reset to their start automatically by :meth:`step` when
-    ``auto_reset=True``. Built from robot (start, target) pairs through a
+    ``auto_reset=True``. All worlds share one map of blocked cells (``blocked``), which no
+    move enters. Built from robot (start, target) pairs through a
     :class:`~torchrl_herdt.trees.goal_grid.GoalGrid` with :meth:`from_positions`.
 
     Args:
@@ -129,6 +173,8 @@ class GridWorld:
         reward (str, optional): one of :data:`GRID_REWARDS`. Defaults to :data:`DEFAULT_GRID_REWARD`.
         auto_reset (bool, optional): reset finished worlds inside :meth:`step`. Defaults to
             ``False``.
+        blocked (Tensor, optional): bool ``[cells] * D`` cells no move may enter; no start or
+            target may lie in one. Defaults to ``None`` (none).
 
     Examples:
         >>> world = GridWorld(torch.tensor([[0, 0]]), torch.tensor([[1, 0]]))
@@ -148,6 +194,7 @@ class GridWorld:
         episode_length: int | None = None,
         reward: str = DEFAULT_GRID_REWARD,
         auto_reset: bool = False,
+        blocked: torch.Tensor | None = None,
     ) -> None:
         starts = torch.as_tensor(starts)
         targets = torch.as_tensor(targets)
@@ -168,6 +215,15 @@ class GridWorld:
                 )
         if reward not in GRID_REWARDS:
             raise ValueError(f"reward must be one of {GRID_REWARDS}, got {reward!r}.")
+        if check_blocked(blocked, dim=starts.shape[-1], cells=cells) is not None:
+            blocked = blocked.to(starts.device)
+            for name, value in (("start", starts), ("target", targets)):
+                inside = blocked[value.long().unbind(-1)]
+                if inside.any():
+                    raise ValueError(
+                        f"{int(inside.sum())} {name} cell(s) lie in blocked cells, e.g. {value[inside][0].tolist()}."
+                    )
+        self.blocked = blocked
         self.dim = starts.shape[-1]
         if episode_length is None:
             episode_length = default_episode_length(self.dim)
@@ -206,7 +262,7 @@ class GridWorld:
         """Apply ``action long [N]``; returns a dict of ``position``, ``reward``, ``terminated``,
         ``truncated`` and ``done`` (``[N]``), plus ``next_position`` before any auto-reset."""
         next_position, value, reached = grid_world_step(
-            self.position, action, self.targets, cells=self.cells, reward=self.reward
+            self.position, action, self.targets, cells=self.cells, reward=self.reward, blocked=self.blocked
         )
         self.step_count = self.step_count + 1
         truncated = (self.step_count >= self.episode_length) & ~reached
@@ -227,5 +283,6 @@ class GridWorld:
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(batch_size={self.batch_size}, dim={self.dim}, cells={self.cells}, "
-            f"episode_length={self.episode_length}, reward={self.reward!r}, auto_reset={self.auto_reset})"
+            f"episode_length={self.episode_length}, reward={self.reward!r}, auto_reset={self.auto_reset}, "
+            f"blocked_cells={0 if self.blocked is None else int(self.blocked.sum())})"
         )

@@ -11,6 +11,11 @@ result depends on ``(seed, i, s)`` only -- not on the thread schedule, the numbe
 or whether other agents were raced. One 64-bit draw per step gives both the exploration coin
 (its top 24 bits) and the random action (its low 32 bits, Lemire's multiply-shift).
 
+Agents move only through the ``move`` table (next cell of every cell and action), which the
+caller builds from the grid step (:func:`torchrl_herdt.trees.fitness._move_table`, one tensor
+op over all cells): a grid's blocked cells are in it, a move into one leading back to the cell
+it left, so the kernel honours an obstacle with no per-step test.
+
 numba is imported lazily: the package works without it (:func:`numba_available` is then
 ``False`` and :func:`evaluate_trees` uses the torch backend). The kernel is compiled with
 ``cache=True``, so the compile cost (a few seconds) is paid once per machine.
@@ -312,7 +317,8 @@ def leaf_q_learning(
             then child, else child) per internal node; a child ``< 0`` is leaf ``-(child + 1)``.
         num_nodes (ndarray): int64 ``[N]`` internal nodes (0: the single leaf 0).
         coords (ndarray): int64 ``[G, D]`` coordinates of every cell id.
-        move (ndarray): int64 ``[G * A]`` next cell of every (cell, action).
+        move (ndarray): int64 ``[G * A]`` next cell of every (cell, action) (the cell itself
+            where a move is blocked, by the border or an obstacle).
         reward (ndarray): float32 ``[U * G]`` reward of arriving at a cell, per distinct target.
         target_offset (ndarray): int64 ``[N]`` offset of each agent's target in ``reward``.
         start_cell (ndarray): int64 ``[N]``.

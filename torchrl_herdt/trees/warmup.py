@@ -11,7 +11,7 @@ from torchrl_herdt.trees.evolution import WarmupResult, evolve_trees
 from torchrl_herdt.trees.evolution_config import EvolutionConfig
 from torchrl_herdt.trees.goal_grid import GoalGrid
 
-__all__ = ["sample_start_target_pairs", "warm_up", "grid_for_pairs"]
+__all__ = ["blocked_cells_for_pairs", "sample_start_target_pairs", "warm_up", "grid_for_pairs"]
 
 
 def sample_start_target_pairs(
@@ -75,6 +75,41 @@ def grid_for_pairs(starts: torch.Tensor, targets: torch.Tensor, *, cells: int = 
     return GoalGrid.from_bounds(low - margin, high + margin, cells=cells)
 
 
+def blocked_cells_for_pairs(
+    grid: GoalGrid, obstacles, starts: torch.Tensor, targets: torch.Tensor, *, margin: float = 0.0
+) -> torch.Tensor | None:
+    """The grid cells the ``obstacles`` occupy, less those of the pairs' own starts and targets.
+
+    A start or target is where an object was seen (or is to be put), so its cell is open even
+    where a coarse cell also overlaps an obstacle's edge.
+
+    Args:
+        grid (GoalGrid): the mapping.
+        obstacles (iterable): boxes, as :meth:`GoalGrid.cells_in_boxes` takes them.
+        starts, targets (Tensor): positions ``[K, grid.dim]``.
+
+    Keyword Args:
+        margin (float, optional): see :meth:`GoalGrid.cells_in_boxes`. Defaults to ``0``.
+
+    Returns:
+        bool ``[cells] * D``, or ``None`` when there are no obstacles.
+
+    Examples:
+        >>> grid = GoalGrid([0.0, 0.0], 0.1)
+        >>> wall = [((0.0, 0.5), (1.5, 0.6))]  # a wall across y = 0.55, open at x >= 1.5
+        >>> blocked = blocked_cells_for_pairs(grid, wall, torch.tensor([[0.05, 0.25]]), torch.tensor([[0.05, 0.85]]))
+        >>> blocked.sum(0)[5].item(), blocked[15:, 5].any().item()
+        (15, False)
+    """
+    obstacles = list(obstacles)
+    if not obstacles:
+        return None
+    blocked = grid.cells_in_boxes(obstacles, margin=margin)
+    for cells in (grid.to_cell(starts), grid.to_cell(targets)):
+        blocked[cells.unbind(-1)] = False
+    return blocked
+
+
 def warm_up(
     starts: torch.Tensor,
     targets: torch.Tensor,
@@ -82,8 +117,12 @@ def warm_up(
     *,
     config: EvolutionConfig | None = None,
     seed: int = 0,
+    obstacles=(),
 ) -> WarmupResult:
     """Map continuous (start, target) pairs ``[K, D]`` through ``grid`` and evolve their trees.
+
+    With ``obstacles`` the grid's cells they occupy are blocked (a move into one stays put;
+    :func:`blocked_cells_for_pairs`), so the trees walk around them.
 
     Args:
         starts, targets (Tensor): positions ``[K, grid.dim]``.
@@ -92,6 +131,9 @@ def warm_up(
     Keyword Args:
         config (EvolutionConfig, optional): authors' defaults if omitted.
         seed (int, optional): evolution seed. Defaults to 0.
+        obstacles (iterable, optional): boxes in goal coordinates, as
+            :meth:`GoalGrid.cells_in_boxes` takes them (a task's
+            ``task.obstacles_of(goal_distribution)``). Defaults to none.
 
     Returns:
         :class:`~torchrl_herdt.trees.evolution.WarmupResult`.
@@ -109,4 +151,5 @@ def warm_up(
             f"{tuple(starts.shape)} and {tuple(targets.shape)}; select coordinates with dims=."
         )
     config = dataclasses.replace(config, cells=grid.cells)
-    return evolve_trees(grid.to_cell(starts), grid.to_cell(targets), config=config, seed=seed)
+    blocked = blocked_cells_for_pairs(grid, obstacles, starts, targets)
+    return evolve_trees(grid.to_cell(starts), grid.to_cell(targets), config=config, seed=seed, blocked=blocked)

@@ -1,0 +1,265 @@
+"""The obstacle tasks: the interval goal setting with a fixed box on the table in between.
+
+HERDT's obstacle scenes put a box on the table between the object's start region and its
+goal region, so that a push straight at the goal stops at the box: the object has to go
+around it (or, for PickAndPlace, over it). The scenes here are gymnasium-robotics' own Fetch
+models with one body added when the env builds its simulation: the env's XML is loaded into a
+:class:`mujoco.MjSpec`, a fixed body with a box geom is added to the world, and the spec is
+compiled. Object and goal are drawn as in the interval setting
+(:mod:`torchrl_herdt.envs.interval_goals`).
+
+For Push and PickAndPlace the box is centred at (1.25, 0.70, 0.44) m with half-sizes
+(0.10, 0.025, 0.04) m, as in the authors' scenes. In the interval setting the object starts
+at y = 0.599 m with x in [1.21, 1.51] m (Push; [1.19, 1.49] m PickAndPlace) and the goals lie
+at y = 0.899 m over the same x: the box's y extent, [0.675, 0.725] m, lies between the two,
+and its x extent, [1.15, 1.35] m, covers the left half of both, so about half of the straight
+pushes are blocked and the way round is past the box's right end. It stands on the table top
+(z = 0.40 m) and is 8 cm high.
+
+This module imports neither gymnasium-robotics nor MuJoCo at import time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torchrl_herdt.envs.robotics import robotics_gym
+
+__all__ = [
+    "FETCH_OBSTACLES",
+    "ObstacleBox",
+    "ObstacleMixin",
+    "make_obstacle_fetch_env",
+    "obstacle_env_class",
+    "obstacle_env_id",
+    "register_obstacle_envs",
+]
+
+
+@dataclass(frozen=True)
+class ObstacleBox:
+    """An axis-aligned box fixed in the world (metres).
+
+    Args:
+        centre (tuple of float): the box's centre ``(x, y, z)``.
+        half_size (tuple of float): half its extent along each axis, all positive.
+
+    Keyword Args:
+        mass (float, optional): the geom's mass, as the scene states it. The box's body has no
+            joint, so it is welded to the world and its mass moves nothing. Defaults to ``1000``.
+        name (str, optional): the MuJoCo name of its body and geom. Defaults to ``"obstacle0"``.
+
+    Examples:
+        >>> box = ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04))
+        >>> [round(v, 3) for v in box.low], [round(v, 3) for v in box.high]
+        ([1.15, 0.675, 0.4], [1.35, 0.725, 0.48])
+        >>> box.contains((1.30, 0.70, 0.45)), box.contains((1.40, 0.70, 0.45))
+        (True, False)
+    """
+
+    centre: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+    mass: float = 1000.0
+    name: str = "obstacle0"
+
+    def __post_init__(self) -> None:
+        centre = tuple(float(v) for v in self.centre)
+        half_size = tuple(float(v) for v in self.half_size)
+        if len(centre) != 3 or len(half_size) != 3:
+            raise ValueError(f"centre and half_size must have 3 entries, got {centre} and {half_size}.")
+        if not all(v > 0 for v in half_size):
+            raise ValueError(f"half_size must be positive, got {half_size}.")
+        if not self.mass > 0:
+            raise ValueError(f"mass must be positive, got {self.mass}.")
+        # frozen: normalised once, here
+        object.__setattr__(self, "centre", centre)
+        object.__setattr__(self, "half_size", half_size)
+
+    @property
+    def low(self) -> tuple[float, float, float]:
+        """The corner with the smallest coordinates."""
+        return tuple(c - h for c, h in zip(self.centre, self.half_size))
+
+    @property
+    def high(self) -> tuple[float, float, float]:
+        """The corner with the largest coordinates."""
+        return tuple(c + h for c, h in zip(self.centre, self.half_size))
+
+    def contains(self, point, *, margin: float = 0.0) -> bool:
+        """Whether ``point`` (its first 3 coordinates) lies in the box grown by ``margin``."""
+        return all(lo - margin <= float(p) <= hi + margin for p, lo, hi in zip(point, self.low, self.high))
+
+
+#: The obstacle of each Fetch task that has an obstacle setting (the authors' box for Push and
+#: PickAndPlace; Slide and Reach have none).
+FETCH_OBSTACLES: dict[str, tuple[ObstacleBox, ...]] = {
+    "FetchPush": (ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04)),),
+    "FetchPickAndPlace": (ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04)),),
+}
+
+_NAMESPACE = "torchrl_herdt"
+_VERSION = "v4"
+_CLASSES: dict[str, type] = {}
+_OBSTACLE_RGBA = (0.35, 0.35, 0.45, 1.0)
+
+
+class _EditedModelLoader:
+    """The mujoco module, except that ``MjModel.from_xml_path`` returns an edited model.
+
+    gymnasium-robotics' ``MujocoRobotEnv._initialize_simulation`` loads its model with
+    ``self._mujoco.MjModel.from_xml_path(self.fullpath)`` and then sets the simulation up from
+    it; standing in for ``self._mujoco`` during that call hands it the model with the
+    obstacles, and everything else it does stays the library's own.
+    """
+
+    def __init__(self, mujoco, load):
+        self._mujoco = mujoco
+        self.MjModel = type("MjModel", (), {"from_xml_path": staticmethod(load)})
+
+    def __getattr__(self, name):
+        return getattr(self._mujoco, name)
+
+
+class ObstacleMixin:
+    """Adds fixed boxes to a MuJoCo Fetch env's model when it builds its simulation.
+
+    Mix it in front of a gymnasium-robotics ``MujocoFetch*Env`` class (here in front of the
+    interval class, see :func:`obstacle_env_class`). The model is the env's own XML loaded
+    into a :class:`mujoco.MjSpec` with one jointless body per box added to the world body
+    (a box geom of the box's size and mass, default contact settings), then compiled.
+
+    Class attributes:
+        obstacles (tuple of ObstacleBox): the boxes to add.
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> _ = register_obstacle_envs()
+        >>> fetch = gym.make("torchrl_herdt/FetchPushObstacle-v4").unwrapped
+        >>> fetch.model.body("obstacle0").pos.tolist()
+        [1.25, 0.7, 0.44]
+    """
+
+    obstacles: tuple[ObstacleBox, ...] = ()
+
+    def _model_with_obstacles(self, path: str):
+        mujoco = self._mujoco
+        spec = mujoco.MjSpec.from_file(path)
+        for box in self.obstacles:
+            body = spec.worldbody.add_body(name=box.name, pos=list(box.centre))
+            body.add_geom(
+                name=box.name,
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=list(box.half_size),
+                mass=box.mass,
+                rgba=list(_OBSTACLE_RGBA),
+            )
+        return spec.compile()
+
+    def _initialize_simulation(self):
+        mujoco = self._mujoco
+        self._mujoco = _EditedModelLoader(mujoco, self._model_with_obstacles)
+        try:
+            super()._initialize_simulation()
+        finally:
+            self._mujoco = mujoco
+
+
+def _base_name(task: str) -> str:
+    name = task[: -len("-" + _VERSION)] if task.endswith("-" + _VERSION) else task
+    if name not in FETCH_OBSTACLES:
+        raise ValueError(
+            f"{task!r} has no obstacle setting; the Fetch tasks with one are {sorted(FETCH_OBSTACLES)} "
+            f"(optionally with the '-{_VERSION}' suffix)."
+        )
+    return name
+
+
+def obstacle_env_id(task: str) -> str:
+    """The gymnasium id of the obstacle variant of a Fetch task.
+
+    Args:
+        task (str): ``"FetchPush"`` or ``"FetchPickAndPlace"`` (optionally with ``"-v4"``).
+
+    Raises:
+        ValueError: for a task without an obstacle setting.
+
+    Examples:
+        >>> obstacle_env_id("FetchPush-v4")
+        'torchrl_herdt/FetchPushObstacle-v4'
+    """
+    return f"{_NAMESPACE}/{_base_name(task)}Obstacle-{_VERSION}"
+
+
+def obstacle_env_class(task: str) -> type:
+    """The interval ``MujocoFetch*Env`` class of ``task`` with its obstacle in the scene.
+
+    Imports gymnasium-robotics on first use; the class is built once and cached.
+
+    Args:
+        task (str): a Fetch task with an obstacle setting (see :func:`obstacle_env_id`).
+
+    Examples:
+        >>> cls = obstacle_env_class("FetchPickAndPlace")
+        >>> cls.obstacles == FETCH_OBSTACLES["FetchPickAndPlace"], cls.interval_layout
+        (True, 'push')
+    """
+    name = _base_name(task)
+    cls = _CLASSES.get(name)
+    if cls is None:
+        from torchrl_herdt.envs.interval_goals import interval_env_class
+
+        base = interval_env_class(name)
+        cls = type(
+            f"Obstacle{base.__name__}",
+            (ObstacleMixin, base),
+            {"obstacles": FETCH_OBSTACLES[name], "__module__": __name__},
+        )
+        _CLASSES[name] = cls
+    return cls
+
+
+def make_obstacle_fetch_env(task: str, **kwargs):
+    """Instantiates the obstacle variant of a Fetch task (the gymnasium entry point).
+
+    Args:
+        task (str): a Fetch task with an obstacle setting (see :func:`obstacle_env_id`).
+
+    Keyword Args:
+        **kwargs: forwarded to the gymnasium-robotics env constructor.
+
+    Examples:
+        >>> env = make_obstacle_fetch_env("FetchPush")
+        >>> obs, _ = env.reset(seed=0)
+        >>> bool(obs["achieved_goal"][1] < 0.675 < 0.725 < obs["desired_goal"][1])  # box in between
+        True
+    """
+    return obstacle_env_class(task)(**kwargs)
+
+
+def register_obstacle_envs() -> list[str]:
+    """Registers ``torchrl_herdt/Fetch<Task>Obstacle-v4`` with gymnasium (idempotent).
+
+    Each id has the constructor arguments and ``max_episode_steps`` (50) of the
+    gymnasium-robotics id it derives from.
+
+    Returns:
+        the registered ids.
+
+    Examples:
+        >>> register_obstacle_envs()
+        ['torchrl_herdt/FetchPushObstacle-v4', 'torchrl_herdt/FetchPickAndPlaceObstacle-v4']
+    """
+    gym = robotics_gym()
+    ids = []
+    for name in FETCH_OBSTACLES:
+        env_id = obstacle_env_id(name)
+        if env_id not in gym.registry:
+            base = gym.spec(f"{name}-{_VERSION}")
+            gym.register(
+                id=env_id,
+                entry_point=f"{__name__}:make_obstacle_fetch_env",
+                max_episode_steps=base.max_episode_steps,
+                kwargs={**base.kwargs, "task": name},
+            )
+        ids.append(env_id)
+    return ids
