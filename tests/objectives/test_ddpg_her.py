@@ -431,3 +431,125 @@ def test_buffers_stay_tied_after_casting_the_loss():
     assert loss.value_network_params.get(key).data_ptr() == online.data_ptr()
     out = loss(_batch(4).apply(lambda x: x.double() if x.is_floating_point() else x))
     assert out["loss_value"].dtype == torch.float64
+
+
+# ---------------------------------------------------------------------- the bound networks
+def _train(loss, batches, *, swapping: bool):
+    """Updates (both losses, Adam on both nets, a soft update every other one) through the
+    bound networks, or through DDPGLoss's swapping forward (``params.to_module`` per call)."""
+    from torchrl_herdt.objectives import ForeachSoftUpdate
+
+    updater = ForeachSoftUpdate(loss, tau=0.05)
+    opts = [
+        torch.optim.Adam(loss.actor_network_params.parameters(), lr=1e-2),
+        torch.optim.Adam(loss.value_network_params.parameters(), lr=1e-2),
+    ]
+    outs = []
+    for i, td in enumerate(batches):
+        out = DDPGLoss.forward(loss, td) if swapping else loss(td)
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
+        (out["loss_actor"] + out["loss_value"]).backward()
+        for opt in opts:
+            opt.step()
+        if i % 2:
+            updater.step()
+        outs.append((out.detach(), td["td_error"]))
+    return outs
+
+
+def _tensors(loss):
+    return [
+        t.detach()
+        for name in (
+            "actor_network_params",
+            "value_network_params",
+            "target_actor_network_params",
+            "target_value_network_params",
+        )
+        for t in getattr(loss, name).values(True, True)
+    ]
+
+
+@pytest.mark.parametrize("placement", ["target", "bootstrap"])
+def test_bound_networks_train_bit_for_bit_as_torchrl_swapping_path(placement):
+    # the loss evaluates copies of its networks that hold its parameters, instead of swapping
+    # them in per call: the same tensors, the same ops, so every loss, every td_error and every
+    # trained parameter must be the very same bits as through DDPGLoss's own forward
+    torch.manual_seed(0)
+    batches = [_batch(32, terminated=torch.rand(32, 1) < 0.2, truncated=torch.rand(32, 1) < 0.2) for _ in range(6)]
+    results = []
+    for swapping in (False, True):
+        torch.manual_seed(1)
+        actor, critic, normalizer = _nets()
+        normalizer.update(_batch(100))
+        loss = _loss(actor, critic, gamma=0.9, clip_placement=placement)
+        assert loss._bound_networks() is not None
+        results.append((_train(loss, [td.clone() for td in batches], swapping=swapping), _tensors(loss)))
+    (bound_outs, bound_params), (swap_outs, swap_params) = results
+    for (a, ea), (b, eb) in zip(bound_outs, swap_outs):
+        assert sorted(a.keys()) == sorted(b.keys())
+        for key in a.keys():
+            assert torch.equal(a[key], b[key]), key
+        assert torch.equal(ea, eb)
+    assert all(torch.equal(a, b) for a, b in zip(bound_params, swap_params))
+
+
+def test_bound_networks_follow_casts_loads_and_copies():
+    actor, critic, normalizer = _nets()
+    normalizer.update(_batch(100))
+    loss = _loss(actor, critic, gamma=0.9)
+    td = _batch(8)
+
+    def assert_same_as_swapping(loss, td):
+        want = DDPGLoss.forward(loss, td.clone())
+        got = loss(td.clone())
+        for key in ("loss_actor", "loss_value", "target_value", "td_error"):
+            assert torch.equal(got[key], want[key]), key
+
+    # a state dict loaded with assign=True replaces the parameter tensors
+    other = _loss(*_nets()[:2], gamma=0.9)
+    loss.load_state_dict(other.state_dict(), assign=True)
+    assert_same_as_swapping(loss, td)
+    assert torch.equal(loss(td.clone())["loss_value"], other(td.clone())["loss_value"])
+    # a deep copy trains its own parameters, not the original's
+    twin = copy.deepcopy(loss)
+    with torch.no_grad():
+        for p in twin.value_network_params.values(True, True):
+            p.mul_(2.0)
+    assert_same_as_swapping(twin, td)
+    assert not torch.equal(twin(td.clone())["loss_value"], loss(td.clone())["loss_value"])
+    assert_same_as_swapping(loss, td)
+    # a cast loss computes in the new dtype with the cast tensors
+    loss = loss.double()
+    td64 = td.apply(lambda x: x.double() if x.is_floating_point() else x)
+    assert loss(td64.clone())["loss_value"].dtype == torch.float64
+    assert_same_as_swapping(loss, td64)
+
+
+def test_networks_that_are_not_plain_modules_take_the_swapping_path():
+    from tensordict.nn import TensorDictSequential
+
+    actor, critic, normalizer = _nets()
+    normalizer.update(_batch(100))
+    wrapped = TensorDictSequential(critic)  # not a one-output TensorDictModule
+    loss = _loss(actor, wrapped, gamma=0.9)
+    assert loss._bound_networks() is None
+    plain = _loss(*(copy.deepcopy(m) for m in (actor, critic)), gamma=0.9)
+    td = _batch(8)
+    torch.testing.assert_close(loss(td.clone())["loss_value"], plain(td.clone())["loss_value"])
+
+
+def test_bound_networks_follow_the_networks_train_and_eval_modes():
+    actor, critic, normalizer = _nets()
+    normalizer.update(_batch(100))
+    critic.module.mlp.insert(1, torch.nn.Dropout(0.5))  # a layer whose output depends on the mode
+    loss = _loss(actor, critic, gamma=0.9)
+    td = _batch(16)
+    critic.eval()  # after the loss was built: its copies must follow
+    want = DDPGLoss.forward(loss, td.clone())
+    got = loss(td.clone())
+    for key in ("loss_actor", "loss_value", "target_value"):
+        assert torch.equal(got[key], want[key]), key
+    critic.train()
+    assert not torch.equal(loss(td.clone())["loss_value"], loss(td.clone())["loss_value"])  # dropout again

@@ -72,6 +72,7 @@ class ProportionalSampler(Sampler):
         self._priority = torch.zeros(self._max_capacity, dtype=torch.float64)
         self._max_priority = 1.0
         self._cumsum = None
+        self._total = 0.0  # the cumulative sum's last entry, read once per rebuild (not per draw)
 
     @property
     def default_priority(self) -> float:
@@ -117,10 +118,11 @@ class ProportionalSampler(Sampler):
         cumsum = self._cumsum
         if cumsum is None or cumsum.numel() != n:
             cumsum = self._cumsum = torch.cumsum(self._priority[:n] + self._eps, 0)
-        total = cumsum[-1]
-        if not total > 0:  # every priority 0 and eps 0: fall back to uniform
+            self._total = float(cumsum[-1])
+        if not self._total > 0:  # every priority 0 and eps 0: fall back to uniform
             return torch.randint(n, (batch_size,)), {}
-        mass = torch.rand(batch_size, dtype=torch.float64) * total
+        # float64 draws times a float64 total: the same product as with the total as a tensor
+        mass = torch.rand(batch_size, dtype=torch.float64).mul_(self._total)
         index = torch.searchsorted(cumsum, mass, right=True).clamp_max_(n - 1)
         return index, {}
 
@@ -138,6 +140,7 @@ class ProportionalSampler(Sampler):
         self._max_priority = float(state_dict["max_priority"])
         self._eps = float(state_dict["eps"])
         self._cumsum = None
+        self._total = 0.0
 
     def dumps(self, path) -> None:
         path = Path(path)

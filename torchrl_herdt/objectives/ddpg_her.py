@@ -5,14 +5,18 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey, unravel_key
+from torch import nn
 from torchrl.objectives import DDPGLoss
-from torchrl.objectives.utils import ValueEstimators
+from torchrl.objectives.utils import ValueEstimators, distance_loss
 from torchrl.objectives.value import TD0Estimator
+
+from torchrl_herdt.objectives._bound_modules import bind_module_copy
 
 __all__ = ["DEFAULT_GAMMA", "ClippedTD0Estimator", "HERDDPGLoss"]
 
@@ -80,6 +84,36 @@ class ClippedTD0Estimator(TD0Estimator):
         return value.clamp(low, high) if self.clip_placement == "target" else value
 
 
+class _BoundNetworks(NamedTuple):
+    """The five networks one DDPG update evaluates, each holding its parameters as its own."""
+
+    actor: nn.Module  # the online actor (its gradients train the actor)
+    critic: nn.Module  # the online critic (the critic loss)
+    detached_critic: nn.Module  # the online critic's values without gradients (the actor loss)
+    target_actor: nn.Module
+    target_critic: nn.Module
+    actor_in_keys: tuple  # what the actor reads, in its order
+    critic_in_keys: tuple  # what the critic reads; the action key stands for the actor's action
+
+
+def _plain_module(network) -> nn.Module | None:
+    """The ``nn.Module`` a plain one-output ``TensorDictModule`` calls with its in-keys' tensors."""
+    if (
+        isinstance(network, TensorDictModule)
+        and type(network).forward is TensorDictModule.forward
+        and isinstance(network.in_keys, list)
+        and len(network.out_keys) == 1
+    ):
+        return network.module
+    return None
+
+
+def _rebind_after_load(module, incompatible_keys) -> None:
+    # a load with assign=True replaces parameter tensors: the bound copies are made anew
+    module._erase_cache()
+    module._bound_networks()
+
+
 class HERDDPGLoss(DDPGLoss):
     """TorchRL's :class:`~torchrl.objectives.DDPGLoss` with the HER-paper extras.
 
@@ -101,6 +135,15 @@ class HERDDPGLoss(DDPGLoss):
     HER baselines convention) is ``torchrl.objectives.SoftUpdate(loss, tau=0.05)``
     (equivalently ``eps=0.95``): in torchrl 0.14.1 ``SoftUpdate`` does
     ``target.lerp_(source, tau)``.
+
+    The losses are computed with copies of the actor and critic that hold the loss's
+    parameters (online, detached and target) as their own, rather than by TorchRL's
+    ``params.to_module(network)`` swap around every call: the same tensors and the same
+    operations, so the same values and gradients bit for bit, at a fraction of the cost per
+    update (benchmarks/bench_recipe_update.py). The copies are made again after ``.to()``,
+    ``load_state_dict`` and a switch of a network's train/eval mode. Networks other than a
+    plain one-output ``TensorDictModule`` and value estimators other than TD(0) take
+    ``DDPGLoss``'s own path.
 
     Build the networks on their final device before creating the loss. Moving the loss
     afterwards with ``.to()`` moves its copies of the parameters but leaves the caller's
@@ -255,6 +298,7 @@ class HERDDPGLoss(DDPGLoss):
         # one flag per entry of _FINITE_CHECKS, set by compiled updates (not saved: a
         # checkpoint of a loss that has raised holds nothing to restore)
         self.register_buffer("_nonfinite_seen", torch.zeros(len(_FINITE_CHECKS), dtype=torch.bool), persistent=False)
+        self.register_load_state_dict_post_hook(_rebind_after_load)
         self._tie_target_buffers()
         # built now rather than at the first forward, so that a fresh loss's state_dict has
         # the same entries as a trained one's (a checkpoint loads into either)
@@ -290,11 +334,70 @@ class HERDDPGLoss(DDPGLoss):
                 if not isinstance(value, torch.nn.Parameter):
                     target.set(key, value)
         self._erase_cache()
+        self._bound_networks()
 
     def _apply(self, fn, *args, **kwargs):
         out = super()._apply(fn, *args, **kwargs)
         self._tie_target_buffers()
         return out
+
+    def __getstate__(self):
+        # the bound copies hold this loss's tensors: a copy or an unpickled loss binds its own
+        state = super().__getstate__()
+        return {key: value for key, value in state.items() if not key.startswith("_cache")}
+
+    def _bound_networks(self) -> _BoundNetworks | None:
+        """The networks bound to the loss's parameters, or ``None`` where the loss keeps
+        ``DDPGLoss``'s swapping path. Built eagerly (construction, ``.to()``, loading) so that
+        ``torch.compile`` finds them; dropped with TorchRL's ``_erase_cache``."""
+        nets = self.__dict__.get("_cache_bound_networks", False)
+        if nets is not False and nets is not None:
+            # the copies took the networks' train/eval modes: a network switched since is copied anew
+            if (
+                nets.actor.training != self.actor_network.training
+                or nets.critic.training != self.value_network.training
+            ):
+                nets = False
+        if nets is False:
+            if torch.compiler.is_compiling():  # deep copies cannot be traced: the swapping path
+                return None
+            nets = self.__dict__["_cache_bound_networks"] = self._bind_networks()
+        return nets
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        super()._forward_value_estimator_keys(**kwargs)
+        self.__dict__.pop("_cache_bound_networks", None)  # set_keys: checked again at the next forward
+
+    def _target_params(self, name: str):
+        # LossModule.__getattr__'s target parameters, without its warning about a missing
+        # updater (the bound copies are made before the caller has built one)
+        target = self._modules.get(f"target_{name}_params", None)
+        return target if target is not None else getattr(self, f"{name}_params").data
+
+    def _bind_networks(self) -> _BoundNetworks | None:
+        actor, critic = _plain_module(self.actor_network), _plain_module(self.value_network)
+        keys = self.tensor_keys
+        if (
+            actor is None
+            or critic is None
+            or self.actor_network.out_keys != [unravel_key(keys.action)]
+            or self.value_network.out_keys != [unravel_key(keys.state_action_value)]
+        ):
+            return None
+        bound = (
+            bind_module_copy(self.actor_network, self.actor_network_params),
+            bind_module_copy(self.value_network, self.value_network_params),
+            bind_module_copy(self.value_network, self._cached_detached_value_params),
+            bind_module_copy(self.actor_network, self._target_params("actor_network")),
+            bind_module_copy(self.value_network, self._target_params("value_network")),
+        )
+        if any(b is None for b in bound):
+            return None
+        return _BoundNetworks(
+            *(b.module for b in bound),
+            actor_in_keys=tuple(self.actor_network.in_keys),
+            critic_in_keys=tuple(self.value_network.in_keys),
+        )
 
     # ------------------------------------------------------------------ value estimator
     def make_value_estimator(self, value_type=None, **hyperparams):
@@ -392,6 +495,77 @@ class HERDDPGLoss(DDPGLoss):
         missing = [key for key in required if key not in keys]
         if missing:
             raise KeyError(f"HERDDPGLoss: the batch lacks the keys {missing}.")
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        """The critic and actor losses of a batch of transitions (``DDPGLoss.forward``'s output).
+
+        Also writes the squared TD error under ``tensor_keys.priority`` (``"td_error"``) into
+        ``tensordict``, as ``DDPGLoss`` does, for prioritised replay.
+        """
+        nets = self._bound_networks()
+        if nets is None or not isinstance(self.value_estimator, TD0Estimator):
+            return super().forward(tensordict)
+        return self._forward_bound(tensordict, nets)
+
+    def _forward_bound(self, tensordict: TensorDictBase, nets: _BoundNetworks) -> TensorDict:
+        # DDPGLoss.loss_value, then HERDDPGLoss.loss_actor, op for op, on the bound networks
+        if not torch.compiler.is_compiling():
+            self.raise_if_nonfinite(wait=False)  # earlier updates' checks that have completed
+        keys = self.tensor_keys
+        action_key = unravel_key(keys.action)
+        inputs = {key: tensordict.get(key, None) for key in {*nets.actor_in_keys, *nets.critic_in_keys}}
+        next_keys = {*nets.actor_in_keys, *(key for key in nets.critic_in_keys if key != action_key)}
+        next_inputs = {key: tensordict.get(("next", key), None) for key in next_keys}
+        if (
+            any(value is None for value in (*inputs.values(), *next_inputs.values()))
+            or tensordict.get(("next", keys.reward), None) is None
+            or tensordict.get(("next", keys.done), None) is None
+        ):
+            self._check_keys(tensordict)  # raises, naming every missing key
+        inputs = {key: value.detach() for key, value in inputs.items()}
+        weights = self._maybe_get_priority_weight(tensordict)
+
+        # critic loss: Q(s, a) against the (clipped) TD(0) target of the target networks
+        pred_value = nets.critic(*(inputs[key] for key in nets.critic_in_keys)).squeeze(-1)
+        with torch.no_grad():
+            next_action = nets.target_actor(*(next_inputs[key] for key in nets.actor_in_keys))
+            next_value = nets.target_critic(
+                *(next_action if key == action_key else next_inputs[key] for key in nets.critic_in_keys)
+            )
+            target_value = self.value_estimator.value_estimate(tensordict, next_value=next_value).squeeze(-1)
+        loss_value = distance_loss(pred_value, target_value, loss_function=self.loss_function)
+        with torch.no_grad():
+            td_error = (pred_value - target_value).pow(2)
+            if tensordict.device is not None:
+                td_error = td_error.to(tensordict.device)
+            tensordict.set(keys.priority, td_error, inplace=True)
+            pred_value_max, target_value_max = pred_value.max(), target_value.max()
+        loss_value = self._reduce_loss(loss_value, tensordict=tensordict, weights=weights)
+        self._check_finite(pred_value, 0)
+        self._check_finite(target_value, 1)
+
+        # actor loss: -Q(s, pi(s)) through the critic's values only, plus the action penalty
+        action = nets.actor(*(inputs[key] for key in nets.actor_in_keys))
+        value = nets.detached_critic(*(action if key == action_key else inputs[key] for key in nets.critic_in_keys))
+        loss_actor = -value.squeeze(-1)
+        penalty = (action / self.max_action).pow(2).mean(-1)
+        if self.action_l2:
+            loss_actor = loss_actor + self.action_l2 * penalty
+        loss_actor = self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights)
+        return TensorDict(
+            {
+                "loss_actor": loss_actor,
+                "loss_value": loss_value,
+                "td_error": td_error,
+                "pred_value": pred_value.detach(),
+                "target_value": target_value,
+                "target_value_max": target_value_max,
+                "pred_value_max": pred_value_max,
+                "action_penalty": penalty.detach().mean(),
+            },
+            batch_size=[],
+        )
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         # DDPGLoss's own critic loss; the clip lives in the value estimator
