@@ -16,8 +16,8 @@ from torchrl_herdt.checkpoint import CheckpointError
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["her", "herdt"])
-def test_point_run_writes_outputs(tmp_path, algo):
-    result, out = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", f"algo={algo}")
+def test_point_run_writes_outputs(finished_run, algo):
+    out = finished_run("task=Point2D", "goal_distribution=interval", f"algo={algo}")
     rows = read_rows(out)
     assert [int(r["cycle"]) for r in rows] == [1, 2]
     # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle
@@ -131,8 +131,8 @@ def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
 
 
 @pytest.mark.slow
-def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
-    run_tiny(tmp_path, "task=Point2D", "cycles=1")
+def test_resume_refuses_other_config_and_corrupt_file(tmp_path, finished_run):
+    finished_run("task=Point2D", "cycles=1")
     with pytest.raises(CheckpointError, match="another configuration"):
         run_tiny(tmp_path, "task=Point2D", "seed=3", "resume=true")
     (tmp_path / "run" / "checkpoint.pt").write_bytes(b"not a checkpoint")
@@ -141,8 +141,8 @@ def test_resume_refuses_other_config_and_corrupt_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_fresh_run_refuses_existing_folder(tmp_path):
-    run_tiny(tmp_path, "task=Point2D", "cycles=1")
+def test_fresh_run_refuses_existing_folder(tmp_path, finished_run):
+    finished_run("task=Point2D", "cycles=1")
     with pytest.raises(FileExistsError, match="resume=true"):
         run_tiny(tmp_path, "task=Point2D", "cycles=1")
 
@@ -440,8 +440,8 @@ def test_cli_bad_setting_is_one_line_and_exit_status_2(args, message):
 
 
 @pytest.mark.slow
-def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path):
-    run_tiny(tmp_path, "task=Point2D", "cycles=1")
+def test_cli_refuses_an_existing_run_folder_in_one_line(tmp_path, finished_run):
+    finished_run("task=Point2D", "cycles=1")
     proc = _cli("task=Point2D", f"out_dir={tmp_path / 'run'}", "progress=false")
     assert proc.returncode == 2 and "resume=true" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -498,8 +498,8 @@ def test_damaged_run_folders_name_the_file_and_what_to_do(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_finished_run_says_so_instead_of_redrawing(tmp_path, capsys):
-    run_tiny(tmp_path, "task=Point2D", "cycles=1")
+def test_a_finished_run_says_so_instead_of_redrawing(tmp_path, finished_run, capsys):
+    finished_run("task=Point2D", "cycles=1")
     curves = tmp_path / "run" / "curves.png"
     stamp = curves.stat().st_mtime_ns
     capsys.readouterr()
