@@ -25,25 +25,20 @@ import logging
 import platform
 import queue
 import statistics
-import sys
 import threading
 import time
-from pathlib import Path
 
 import torch
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from recipes.collectors import make_worker_env  # noqa: E402
-from recipes.utils import make_update, store  # noqa: E402
-from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
-from torchrl_herdt.goals import SparseGoalReward  # noqa: E402
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic  # noqa: E402
-from torchrl_herdt.modules.exploration import HERExploration  # noqa: E402
-from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss  # noqa: E402
-from torchrl_herdt.transforms.her import HERRelabelTransform  # noqa: E402
+from recipes.collectors import make_worker_env
+from recipes.utils import make_update, store
+from torchrl_herdt.data import make_her_replay_buffer
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.goals import SparseGoalReward
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+from torchrl_herdt.modules.exploration import HERExploration
+from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 TASK = "FetchPush"
 EPISODE = 50

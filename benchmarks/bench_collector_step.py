@@ -17,14 +17,9 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
-
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from torchrl_herdt.envs.fetch import make_fetch_env
 from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS

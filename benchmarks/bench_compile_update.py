@@ -30,10 +30,8 @@ import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import bench_ddpg_update as ddpg  # noqa: E402  (the shapes, the batch and the plain networks)
-from recipes.utils import make_update as make_recipe_update  # noqa: E402
+import bench_ddpg_update as ddpg  # the shapes, the batch and the plain networks (a sibling script)
+from recipes.utils import make_update as make_recipe_update
 
 
 def losses(net: ddpg.PlainUpdate, o, g, a, o2, g2, r, term):

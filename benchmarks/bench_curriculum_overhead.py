@@ -30,11 +30,6 @@ import time
 
 import torch
 
-try:
-    import torchrl_herdt  # noqa: F401
-except ImportError:  # run from a checkout without installing the package
-    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
-
 from torchrl.envs import Compose, TransformedEnv
 
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic

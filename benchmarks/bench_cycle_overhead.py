@@ -27,22 +27,17 @@ from __future__ import annotations
 import argparse
 import platform
 import resource
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_ddpg_update import PlainUpdate, make_batch  # noqa: E402
-from recipes.config import parse_config  # noqa: E402
-from recipes.train import train  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
+from bench_ddpg_update import PlainUpdate, make_batch
+from recipes.config import parse_config
+from recipes.train import train
+from torchrl_herdt.envs.tasks import get_task
 
 
 def raw_sim_seconds(task: str, goal_distribution: str, steps: int) -> float:

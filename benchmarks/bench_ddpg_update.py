@@ -19,7 +19,6 @@ import copy
 import os
 import platform
 import statistics
-import sys
 import time
 import warnings
 
@@ -28,11 +27,6 @@ import torch
 import torchrl
 from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
-
-try:
-    import torchrl_herdt  # noqa: F401
-except ImportError:  # run from a checkout without installing the package
-    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
 
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 from torchrl_herdt.objectives import ForeachSoftUpdate, HERDDPGLoss

@@ -16,17 +16,14 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source checkout
-from benchmarks.bench_her_sampling import T, fetch_like_chunk  # noqa: E402
-from torchrl_herdt.transforms.energy import EpisodeEnergyTransform  # noqa: E402
-from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
-from torchrl_herdt.transforms.her import HERRelabelTransform  # noqa: E402
+from bench_her_sampling import T, fetch_like_chunk
+from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
+from torchrl_herdt.data import make_her_replay_buffer
+from torchrl_herdt.transforms.her import HERRelabelTransform
 
 UPDATES_PER_EPISODE = 20
 

@@ -19,9 +19,7 @@ from __future__ import annotations
 import argparse
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import tensordict
 import torch
@@ -29,9 +27,8 @@ import torchrl
 from tensordict import TensorDict
 from torchrl.data import HERReplayBuffer, LazyTensorStorage, TensorDictReplayBuffer
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source checkout
 from torchrl_herdt.goals import SparseGoalReward
-from torchrl_herdt.data import make_her_replay_buffer  # noqa: E402
+from torchrl_herdt.data import make_her_replay_buffer
 from torchrl_herdt.transforms.her import HERRelabelTransform
 
 T = 50

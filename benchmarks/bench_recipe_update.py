@@ -35,18 +35,15 @@ import statistics
 import sys
 import time
 import warnings
-from pathlib import Path
 
 import torch
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench_her_sampling import GOAL, OBS, fetch_like_chunk  # noqa: E402
-from recipes.config import AUTHORS_SETTINGS, Config  # noqa: E402
-from recipes.utils import make_loss, make_optimizers, make_replay_buffer, make_update  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic  # noqa: E402
+from bench_her_sampling import GOAL, OBS, fetch_like_chunk
+from recipes.config import AUTHORS_SETTINGS, Config
+from recipes.utils import make_loss, make_optimizers, make_replay_buffer, make_update
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
 ACT = 4
 UPDATES_PER_ROUND = 20  # the recipe's updates_per_episode: one soft update after them

@@ -67,7 +67,6 @@ def run_ours(args: argparse.Namespace) -> dict:
     """Trains the recipe in this process; returns the steady-state env steps per second."""
     import torch
 
-    sys.path.insert(0, str(ROOT))
     from recipes.config import parse_config
     from recipes.train import train
 

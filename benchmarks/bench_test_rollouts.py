@@ -15,18 +15,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from recipes.utils import TEST_BATCH  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
-from torchrl_herdt.evaluation import success_rate  # noqa: E402
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic  # noqa: E402
+from recipes.utils import TEST_BATCH
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.evaluation import success_rate
+from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
 
 def main(argv=None) -> None:

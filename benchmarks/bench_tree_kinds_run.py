@@ -22,16 +22,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import tempfile
 from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from recipes.config import parse_config  # noqa: E402
-from recipes.run_folder import read_metrics  # noqa: E402
-from recipes.train import train  # noqa: E402
+from recipes.config import parse_config
+from recipes.run_folder import read_metrics
+from recipes.train import train
 
 KINDS = ("per_pair", "goal_conditioned")
 #: metrics.csv columns that time the run: they differ between any two runs

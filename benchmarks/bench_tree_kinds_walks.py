@@ -18,14 +18,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from recipes.config import parse_config  # noqa: E402
-from recipes.utils import run_warmup  # noqa: E402
-from torchrl_herdt.modules.tree_policy import TreePolicy  # noqa: E402
+from recipes.config import parse_config
+from recipes.utils import run_warmup
+from torchrl_herdt.modules.tree_policy import TreePolicy
 
 KINDS = ("per_pair", "goal_conditioned")
 

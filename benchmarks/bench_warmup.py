@@ -30,14 +30,12 @@ import time
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import reference_evolution as ref  # benchmarks/, the script's folder, is first on sys.path
 
-import reference_evolution as ref  # noqa: E402
-
-from torchrl_herdt.trees import leaf_q_kernel  # noqa: E402
-from torchrl_herdt.trees import EvolutionConfig  # noqa: E402
-from torchrl_herdt.trees.goal_grid import GoalGrid  # noqa: E402
-from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up  # noqa: E402
+from torchrl_herdt.trees import leaf_q_kernel
+from torchrl_herdt.trees import EvolutionConfig
+from torchrl_herdt.trees.goal_grid import GoalGrid
+from torchrl_herdt.trees.warmup import grid_for_pairs, sample_start_target_pairs, warm_up
 
 
 def pairs_for(task, num_pairs, seed, synthetic):

@@ -35,11 +35,6 @@ import time
 
 import torch
 
-try:
-    import torchrl_herdt  # noqa: F401
-except ImportError:  # run from a checkout without installing the package
-    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
-
 from torchrl_herdt.trees import (
     EvolutionConfig,
     evolve_goal_conditioned_tree,

@@ -22,17 +22,14 @@ were not kept (``benchmarks/studies/methods.md``, "Where the data and the figure
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar, Optional, Sequence, Union
 
+from recipes import plots, sweep
+from recipes.curriculum_history import read_curriculum
+
 BENCHMARKS = Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCHMARKS.parent))  # run as a script from anywhere: recipes/ is a package there
-
-from recipes import plots, sweep  # noqa: E402
-from recipes.curriculum_history import read_curriculum  # noqa: E402
-
 LEARNING = BENCHMARKS / "learning"
 FIGURE_DIR = BENCHMARKS / "figures"
 

@@ -18,18 +18,14 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
 
-sys.path.insert(
-    0, str(Path(__file__).resolve().parents[1])
-)  # run as a script from anywhere: recipes/ is a package there
 
-from recipes.run_folder import saved_transitions  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
-from torchrl_herdt.modules.normalizer import RunningNormalizer  # noqa: E402
+from recipes.run_folder import saved_transitions
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.modules.normalizer import RunningNormalizer
 
 OBJECT_POSITION = slice(3, 6)  # Fetch observation: gripper position, then object position
 

@@ -38,7 +38,10 @@ while true; do
   else
     command=(recipes/train.py $args progress=false resume=auto)
   fi
-  (cd "$root" && timeout -s TERM "$limit" "$python" "${command[@]}" >> "$logs/$log.log" 2>&1)
+  # this checkout's package and recipes first: a queue run from a git worktree with another
+  # checkout's editable venv ($PYTHON) must run the worktree's code, not the venv's
+  (cd "$root" && PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}" timeout -s TERM "$limit" "$python" "${command[@]}" \
+    >> "$logs/$log.log" 2>&1)
   rc=$?
   echo "$(date -Is) end rc=$rc $log" >> "$queue.done"
 done

@@ -21,16 +21,12 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import torch
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from recipes.run_folder import CONFIG_FILE, read_config, saved_transitions  # noqa: E402
-from torchrl_herdt.goals import MOVED_DISTANCE, episode_progress  # noqa: E402
+from recipes.run_folder import CONFIG_FILE, read_config, saved_transitions
+from torchrl_herdt.goals import MOVED_DISTANCE, episode_progress
 
 
 def episode_table(

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import functools
 import socket
-from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
@@ -143,13 +142,9 @@ def make_ray_collector(cfg: Config, envs: list, policy, **common):
     if cfg.collector_ray_address is not None:
         ray_init = {"address": cfg.collector_ray_address}
     else:
-        # a local instance: its actors import the env factory from `recipes`, as this process does
-        repo = str(Path(__file__).resolve().parents[1])
-        ray_init = {
-            "num_cpus": cfg.collector_workers,
-            "include_dashboard": False,
-            "runtime_env": {"env_vars": {"PYTHONPATH": repo}},
-        }
+        # a local instance: its actors run this environment's interpreter, whose install of the
+        # package (pyproject.toml) lets them import the env factory from `recipes`
+        ray_init = {"num_cpus": cfg.collector_workers, "include_dashboard": False}
     collector = RayCollector(
         envs,
         policy,

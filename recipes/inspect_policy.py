@@ -23,14 +23,10 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from recipes.config import saved_config
 from recipes.run_folder import CHECKPOINT_FILE, load_trained_networks

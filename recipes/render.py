@@ -43,16 +43,13 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from recipes.config import Config  # noqa: E402
-from recipes.run_folder import CHECKPOINT_FILE, CONFIG_FILE, kept_cycles, policy_path, read_config  # noqa: E402
-from recipes.utils import TEST_STREAM, episode_seed, make_networks  # noqa: E402
-from torchrl_herdt.checkpoint import load_checkpoint  # noqa: E402
-from torchrl_herdt.envs.gym_goal_env import GymGoalEnv  # noqa: E402
-from torchrl_herdt.envs.point import PointGoalEnv  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
+from recipes.config import Config
+from recipes.run_folder import CHECKPOINT_FILE, CONFIG_FILE, kept_cycles, policy_path, read_config
+from recipes.utils import TEST_STREAM, episode_seed, make_networks
+from torchrl_herdt.checkpoint import load_checkpoint
+from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
+from torchrl_herdt.envs.point import PointGoalEnv
+from torchrl_herdt.envs.tasks import get_task
 
 __all__ = ["RenderError", "Rendering", "check_animation_path", "find_gl_backend", "render_policy", "write_animation"]
 

@@ -29,19 +29,15 @@ test elsewhere)::
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import torch
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from recipes.run_folder import kept_cycles, policy_path, read_config, read_metrics, read_retest, write_retest  # noqa: E402
-from recipes.utils import RETEST_STREAM, TEST_BATCH, episode_seed, make_networks  # noqa: E402
-from torchrl_herdt.checkpoint import load_checkpoint  # noqa: E402
-from torchrl_herdt.envs.tasks import get_task  # noqa: E402
-from torchrl_herdt.evaluation import success_rate  # noqa: E402
+from recipes.run_folder import kept_cycles, policy_path, read_config, read_metrics, read_retest, write_retest
+from recipes.utils import RETEST_STREAM, TEST_BATCH, episode_seed, make_networks
+from torchrl_herdt.checkpoint import load_checkpoint
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.evaluation import success_rate
 
 
 def cycles_to_retest(

@@ -32,20 +32,16 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import sys
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from omegaconf import OmegaConf
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from recipes import plots, seed_statistics  # noqa: E402
-from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum  # noqa: E402
-from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table  # noqa: E402
-from recipes.run_folder import (  # noqa: E402
+from recipes import plots, seed_statistics
+from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
+from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table
+from recipes.run_folder import (
     CONFIG_FILE,
     METRICS_FILE,
     RETEST_COLUMN,
@@ -53,7 +49,7 @@ from recipes.run_folder import (  # noqa: E402
     read_metrics,
     relative_config_yaml,
 )
-from recipes.run_index import (  # noqa: E402
+from recipes.run_index import (
     LEVELS,
     METRIC_LABELS,
     PAPER_CYCLES,

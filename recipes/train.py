@@ -23,16 +23,8 @@ the figures; with ``keep_policies=true`` each tested cycle's policy under ``poli
 
 from __future__ import annotations
 
-import os
 import sys
-from pathlib import Path
 
-if __package__ in (None, ""):  # `python recipes/train.py` as well as `python -m recipes.train`
-    _ROOT = str(Path(__file__).resolve().parent.parent)
-    sys.path.insert(0, _ROOT)
-    # a launcher's job (submitit locally or on SLURM) unpickles the run in a new interpreter,
-    # which inherits the environment: let it import `recipes` as this one does
-    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH")) if p)
 if __name__ == "__main__":
     # the command line is checked first: a bad setting is named before seconds of imports
     from recipes.command_line import cli_config

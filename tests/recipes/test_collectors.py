@@ -78,13 +78,13 @@ def networks():
 )
 def test_worker_rounds_are_the_single_collectors_rounds(networks, kind, launcher, tmp_path, monkeypatch):
     # submitit starts the nodes as SLURM jobs where there is SLURM, as local processes here;
-    # TorchRL has it keep their logs in ./log_test. Its jobs are new interpreters that import
-    # the env factory from `recipes`, as `python recipes/train.py` lets them (PYTHONPATH).
-    # Ray starts a local instance here (its start-up takes most of the test's time)
+    # TorchRL has it keep their logs in ./log_test. Its jobs, as Ray's actors, are new
+    # interpreters that import the env factory from `recipes`, the package's install, from this
+    # temporary folder. Ray starts a local instance here (its start-up takes most of the test's time)
     if kind == "ray":
         pytest.importorskip("ray")
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).resolve().parents[2]))
+    monkeypatch.delenv("PYTHONPATH", raising=False)
     actor, _, normalizer = networks()
     expected = _rounds("single", actor, normalizer)
     actor, _, normalizer = networks()
