@@ -50,7 +50,7 @@ def test_hgg_run_trains_records_its_goals_draws_them_and_checkpoints(tmp_path):
     # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle, as for HER
     assert [(int(r["cycle"]), int(r["env_steps"])) for r in rows] == [(1, 200), (2, 300)]
     # the pool starts empty (warm-up episodes do not enter it): the first cycle plays the env's
-    # goals; the second takes its goals from the first cycle's trajectories
+    # goals (with noise); the second takes its goals from the first cycle's trajectories
     assert [float(r["hgg_from_pool"]) for r in rows] == [0.0, 1.0]
     hgg = result["curriculum"]
     assert [int(r["hgg_pool"]) for r in rows][-1] == len(hgg.pool) > 0
@@ -59,8 +59,9 @@ def test_hgg_run_trains_records_its_goals_draws_them_and_checkpoints(tmp_path):
     history = read_hgg_goals(out)
     assert history.cycle.tolist() == [1, 1, 2, 2]
     assert history.from_pool.tolist() == [False, False, True, True]
-    # without a pool an episode's goal is the env's own
-    assert np.array_equal(history.goal[:2], history.desired[:2])
+    # without a pool an episode's goal is the env's own with the threshold-sized noise (the authors')
+    offset = np.abs(history.goal[:2] - history.desired[:2])
+    assert (offset > 0).all() and offset.max() < 5 * hgg.noise
     # the checkpoint holds the pool and the plan: what a resume continues from
     saved = torch.load(out / "checkpoint.pt", weights_only=False)["curriculum"]
     assert torch.equal(saved["pool._achieved"][: len(hgg.pool)], hgg.pool.achieved_goals)
@@ -147,8 +148,9 @@ def test_the_episodes_pursue_the_planned_goals_from_the_pool_once_it_holds_traje
     # every episode starts where the plan expected it (the rounds replay the planning resets)
     assert torch.equal(episodes["achieved_goal"][:, 0], plan["initial_achieved_goal"])
     assert torch.equal(episodes["env_desired_goal"][:, 0], plan["desired_goal"])
-    # an empty pool: the env's goals
-    assert (plan["trajectory"] == -1).all() and torch.equal(plan["goal"], plan["desired_goal"])
+    # an empty pool: the env's goals with the threshold-sized noise, as the authors sample them
+    offset = plan["goal"] - plan["desired_goal"]
+    assert (plan["trajectory"] == -1).all() and offset.abs().gt(0).all() and offset.abs().max() < 5 * hgg.noise
     assert hgg.add_episodes(episodes) > 0  # the pool takes the cycle's episodes in
 
     hgg.noise = 0.0  # without the noise a goal is exactly a point of its pool trajectory
