@@ -2,7 +2,7 @@
 
 - ``PointGoalEnv`` at batch 1 and 64 (env steps/s and frames/s) through ``env.rollout``,
   vs TorchRL's pure-torch ``PendulumEnv`` at batch 1;
-- ``make_fetch_env("FetchPush")`` (TorchRL ``GymEnv`` + info reader + ``DoubleToFloat``)
+- ``make_fetch_env("FetchPush")`` (:class:`~torchrl_herdt.envs.GymGoalEnv`)
   through ``env.rollout`` vs the raw gymnasium ``FetchPush-v4`` loop (``step`` + ``reset``
   at episode end), both with uniform random actions and auto-reset every 50 steps.
 

@@ -115,3 +115,87 @@ def test_a_missing_success_entry_is_an_error_or_computed_from_the_goals():
     assert _walk_to_goal(computed)["next", "is_success"].tolist() == [0, 0, 0, 0, 1, 0, 0, 0]
     with pytest.raises(ValueError, match="success_threshold"):
         GymGoalEnv(_SuccessGoalEnv(), success_threshold=0.0)
+
+
+def _vector(env_id, n, **kw):
+    return gym.vector.SyncVectorEnv(
+        [lambda: gym.make(env_id)] * n, autoreset_mode=kw.get("mode", gym.vector.AutoresetMode.DISABLED)
+    )
+
+
+def _gymwrapper_reference(env_id, n):
+    # make_fetch_env's batched env before GymGoalEnv took vector envs
+    from torchrl.data import Unbounded
+    from torchrl.envs import GymWrapper
+
+    base = GymWrapper(_vector(env_id, n), device="cpu")
+    spec = {"is_success": Unbounded(shape=(n,), dtype=torch.float32)}
+    base.set_info_dict_reader(default_info_dict_reader(["is_success"], spec=spec))
+    return TransformedEnv(base, DoubleToFloat(in_keys=list(GOAL_KEYS)))
+
+
+def _assert_same(a, b):
+    assert set(a.keys(True, True)) == set(b.keys(True, True))
+    for key in a.keys(True, True):
+        assert a[key].dtype == b[key].dtype, key
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0, msg=str(key))
+
+
+def test_vector_env_gives_the_gymwrapper_collection():
+    # the recipe's collector, random warm-up frames then HER's exploration, over both batched
+    # envs: the same rounds to the last bit, and the same torch random stream after them
+    from torchrl.collectors import Collector
+
+    from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+    from torchrl_herdt.modules.exploration import HERExploration
+
+    register_interval_envs()
+    env_id, n = interval_env_id("FetchPush-v4"), 3
+    rounds = []
+    for env in (_gymwrapper_reference(env_id, n), GymGoalEnv(_vector(env_id, n))):
+        torch.manual_seed(0)
+        actor, _, _ = make_ddpg_actor_critic(25, 3, 4, hidden_sizes=(32,))
+        env.set_seed(3)
+        collector = Collector(
+            env,
+            HERExploration(actor),
+            frames_per_batch=50 * n,
+            total_frames=-1,
+            init_random_frames=50 * n,
+            auto_register_policy_transforms=False,
+            env_device="cpu",
+            policy_device="cpu",
+            storing_device="cpu",
+        )
+        it = iter(collector)
+        rounds.append(([next(it).clone() for _ in range(3)], torch.rand(4)))
+    (old, old_rng), (new, new_rng) = rounds
+    for a, b in zip(old, new):
+        _assert_same(a, b)
+    assert torch.equal(old_rng, new_rng)
+    assert new[-1]["next", "truncated"][:, -1].all()
+
+
+def test_vector_env_partial_reset_and_specs():
+    register_interval_envs()
+    env_id, n = interval_env_id("FetchPush-v4"), 4
+    ref, lean = _gymwrapper_reference(env_id, n), GymGoalEnv(_vector(env_id, n))
+    check_env_specs(lean)
+    for k in ("full_observation_spec", "full_action_spec", "full_reward_spec", "full_done_spec"):
+        assert getattr(ref, k) == getattr(lean, k), k
+    ref.set_seed(1), lean.set_seed(1)
+    a, b = ref.reset(), lean.reset()
+    for _ in range(3):
+        a = ref.rand_step(a)
+        b = lean.step(b.set("action", a["action"]))
+        _assert_same(a, b)
+        a, b = a["next"].clone(), b["next"].clone()
+    mask = torch.tensor([[True], [False], [True], [False]])
+    a, b = ref.reset(a.set("_reset", mask)), lean.reset(b.set("_reset", mask))
+    _assert_same(a, b)  # copies 0 and 2 start anew, 1 and 3 keep their state
+
+
+def test_vector_env_must_not_reset_itself():
+    register_interval_envs()  # registers gymnasium-robotics' envs too
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        GymGoalEnv(_vector("FetchReach-v4", 2, mode=gym.vector.AutoresetMode.NEXT_STEP))

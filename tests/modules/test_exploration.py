@@ -136,3 +136,47 @@ def test_works_as_collector_policy():
         greedy = actor(batch.select("observation").clone())["action"]
         assert not torch.allclose(batch["action"], greedy)
     collector.shutdown()
+
+
+def _reference_explore(policy, action):
+    # HER's exploration as first written: the three draws, then the arithmetic out of place
+    low, high = policy.low, policy.high
+    noisy = torch.maximum(torch.minimum(action + policy.noise_std * torch.randn(action.shape), high), low)
+    uniform = low + (high - low) * torch.rand(action.shape)
+    take_random = torch.rand(action.shape[:-1]) < policy.random_action_prob
+    return torch.where(take_random.unsqueeze(-1), uniform, noisy)
+
+
+@pytest.mark.parametrize("batch", [(), (1,), (16,), (3, 5)])
+def test_explore_keeps_the_random_stream_and_values(batch):
+    # a run's random stream and its actions stay bit-identical whatever the arithmetic's form
+    policy = HERExploration(_actor(), low=torch.tensor([-1.0, -0.2]), high=torch.tensor([0.5, 1.0]), noise_std=0.6)
+    action = torch.randn(*batch, 2) * 2
+    torch.manual_seed(11)
+    got, after = policy.explore(action), torch.rand(3)
+    torch.manual_seed(11)
+    want, want_after = _reference_explore(policy, action), torch.rand(3)
+    assert torch.equal(got, want) and torch.equal(after, want_after)
+
+
+def test_package_actor_runs_its_network_directly_with_the_same_actions():
+    # the DDPG actor (a TensorOutputModule) runs as its network on the input entries; hooks on
+    # it, or any other actor module, go through the TensorDictModule call
+    from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+
+    actor, _, _ = make_ddpg_actor_critic(5, 2, 3, hidden_sizes=(8,))
+    td = TensorDict(observation=torch.randn(4, 5), desired_goal=torch.randn(4, 2), batch_size=[4])
+    policy = HERExploration(actor)
+    assert policy._network_only and not HERExploration(_actor())._network_only
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        assert torch.equal(policy(td.clone())["action"], actor(td.clone())["action"])
+    torch.manual_seed(5)
+    direct = policy(td.clone())["action"]
+    torch.manual_seed(5)
+    through_module = policy.explore(actor(td.clone())["action"])
+    assert torch.equal(direct, through_module)
+    seen = []
+    handle = actor.register_forward_hook(lambda module, args, out: seen.append(out))
+    policy(td.clone())
+    handle.remove()
+    assert len(seen) == 1  # the hook ran: the call went through the module

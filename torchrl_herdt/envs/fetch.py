@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 from torchrl.envs import EnvBase
 
-from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS, GymGoalEnv
+from torchrl_herdt.envs.gym_goal_env import GymGoalEnv
 from torchrl_herdt.envs.robotics import robotics_gym
 
 __all__ = [
@@ -135,8 +135,8 @@ def make_fetch_env(
             simulation runs on the CPU). Defaults to ``"cpu"``.
 
     Returns:
-        a :class:`~torchrl_herdt.envs.GymGoalEnv` (``num_envs=1``) or a
-        :class:`~torchrl.envs.TransformedEnv` around a batched ``GymWrapper``.
+        a :class:`~torchrl_herdt.envs.GymGoalEnv`, of batch ``[num_envs]`` around a gymnasium
+        ``SyncVectorEnv`` when ``num_envs > 1``.
 
     Raises:
         ValueError: for an unknown task or goal distribution (``"obstacle"`` for a task
@@ -170,10 +170,6 @@ def make_fetch_env(
         gym = robotics_gym()
     except ImportError as err:
         raise ImportError(f"make_fetch_env: {err}") from err
-    from torchrl.data import Unbounded
-    from torchrl.envs import DoubleToFloat, GymWrapper, TransformedEnv
-    from torchrl.envs.libs.gym import default_info_dict_reader
-
     if goal_distribution == "interval":
         from torchrl_herdt.envs.interval_goals import interval_env_id, register_interval_envs
 
@@ -190,15 +186,15 @@ def make_fetch_env(
         env = GymGoalEnv(gym.make(env_id), device=device)
     else:
         # GymEnv(num_envs=...) would start a subprocess per copy; on a laptop CPU the
-        # simulators are cheap enough that one process stepping them in turn is faster
+        # simulators are cheap enough that one process stepping them in turn is faster.
+        # GymGoalEnv reads the vector env's stacked arrays with one cast per key: the
+        # episodes of GymWrapper + info reader + DoubleToFloat (tested), without their
+        # per-step work (benchmarks/bench_collection_floor.py)
         vector = gym.vector.SyncVectorEnv(
             [functools.partial(gym.make, env_id)] * num_envs,
             autoreset_mode=gym.vector.AutoresetMode.DISABLED,
         )
-        base = GymWrapper(vector, device=device)
-        success_spec = Unbounded(shape=(num_envs,), dtype=torch.float32, device=device)
-        base.set_info_dict_reader(default_info_dict_reader(["is_success"], spec={"is_success": success_spec}))
-        env = TransformedEnv(base, DoubleToFloat(in_keys=list(GOAL_KEYS)))
+        env = GymGoalEnv(vector, device=device)
     if seed is not None:
         env.set_seed(seed)
     return env

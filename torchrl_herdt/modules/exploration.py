@@ -8,6 +8,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import exploration_type, ExplorationType
 from tensordict.utils import NestedKey
 
+from torchrl_herdt.modules.actor_critic import TensorOutputModule
+
 __all__ = ["HERExploration"]
 
 
@@ -95,6 +97,10 @@ class HERExploration(TensorDictModuleBase):
         if not bool((low_t < high_t).all()):
             raise ValueError(f"low must be < high everywhere, got low={low!r}, high={high!r}.")
         self.actor = actor
+        # the package's own actor writes its network's one tensor output: a collector step may
+        # run the network on the input entries directly (TensorDictModule's dispatch, key
+        # selection and skip-existing machinery around it cost as much as a small network)
+        self._network_only = type(actor) is TensorOutputModule and list(actor.out_keys) == [action_key]
         self.action_key = action_key
         self.generator = generator
         self.in_keys = list(actor.in_keys)
@@ -110,17 +116,26 @@ class HERExploration(TensorDictModuleBase):
         kw = {"device": action.device, "dtype": action.dtype, "generator": gen}
         low = self.low.to(action)
         high = self.high.to(action)
-        noisy = action + self.noise_std.to(action) * torch.randn(action.shape, **kw)
-        noisy = torch.maximum(torch.minimum(noisy, high), low)
-        uniform = low + (high - low) * torch.rand(action.shape, **kw)
+        # the three draws in the order and shapes they always had (the random stream of a run);
+        # the arithmetic in place on the fresh draws: one step serves few actions, so the
+        # per-op cost, not the maths, is what a step pays here
+        noisy = torch.randn(action.shape, **kw).mul_(self.noise_std.to(action)).add_(action)
+        noisy = noisy.clamp_(low, high)  # = max(min(x, high), low) for low < high
+        uniform = torch.rand(action.shape, **kw).mul_(high - low).add_(low)
         take_random = torch.rand(action.shape[:-1], **kw) < self.random_action_prob
         return torch.where(take_random.unsqueeze(-1), uniform, noisy)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tensordict = self.actor(tensordict)
+        actor = self.actor
+        if self._network_only and not (actor._forward_hooks or actor._forward_pre_hooks):
+            action = actor.module(*(tensordict.get(key) for key in actor.in_keys))
+        else:
+            tensordict = actor(tensordict)
+            action = tensordict.get(self.action_key)
         expl = exploration_type()
         if expl is None or expl == ExplorationType.RANDOM:
-            tensordict.set(self.action_key, self.explore(tensordict.get(self.action_key)))
+            action = self.explore(action)
+        tensordict.set(self.action_key, action)
         return tensordict
 
     def __repr__(self) -> str:
