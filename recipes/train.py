@@ -77,7 +77,11 @@ from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
 
 
 def train(cfg: Config) -> dict:
-    """Runs (or resumes) one training run; returns its history and the trained components."""
+    """Runs (or resumes) one training run; returns its history and the trained components.
+
+    ``critic`` is the critic module the networks were built with: the one the loss trains for
+    ``loss=ddpg``. TD3's and SAC's losses train copies of their Q heads, so for them the trained
+    Q is ``LossQValue(result["loss"])`` (:class:`~torchrl_herdt.objectives.LossQValue`)."""
     # keep the output to what a user needs: not torchrl's INFO lines (storage initialised, ...);
     # here rather than at import, so that a launcher's job process is quiet as well
     logging.getLogger("torchrl").setLevel(logging.WARNING)
