@@ -1,6 +1,6 @@
 """Times HGG's plan for one cycle (its known bottleneck) against the cycle's updates.
 
-Before each cycle, ``algo=hgg`` (``recipes.utils.plan_hgg_cycle``) resets a planning env for
+Before each cycle, ``algo=hgg`` (``recipes.goal_setting.plan_hgg_cycle``) resets a planning env for
 the cycle's 50 episodes, evaluates the trained critic's value at every state of every pool
 trajectory (1000 x 51 rows in one call), builds the matching cost ``[P, N]`` and solves the
 min-cost bipartite matching (``scipy.optimize.linear_sum_assignment``). This script times each
@@ -30,15 +30,8 @@ import torch
 from tensordict import TensorDict
 
 from recipes.config import parse_config
-from recipes.utils import (
-    hgg_round_seeds,
-    make_base_env,
-    make_loss,
-    make_networks,
-    make_optimizers,
-    make_update,
-    seeded_resets,
-)
+from recipes.goal_setting import hgg_round_seeds, seeded_resets
+from recipes.utils import make_base_env, make_loss, make_networks, make_optimizers, make_update
 from torchrl_herdt.objectives import LossQValue
 from torchrl_herdt.transforms.hgg import HGGGoalTransform, hgg_matching_cost, min_cost_matching
 

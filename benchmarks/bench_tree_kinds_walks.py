@@ -22,7 +22,7 @@ import sys
 import torch
 
 from recipes.config import parse_config
-from recipes.utils import run_warmup
+from recipes.goal_setting import run_warmup
 from torchrl_herdt.modules.tree_policy import TreePolicy
 
 KINDS = ("per_pair", "goal_conditioned")

@@ -28,7 +28,7 @@ import torch
 
 from recipes import plots
 from recipes.config import Config, config_differences, default_out_dir, saved_config
-from recipes.curriculum_history import read_curriculum
+from recipes.curriculum_history import read_curriculum, read_hgg_goals
 from torchrl_herdt.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from torchrl_herdt.envs.tasks import get_task
 
@@ -194,10 +194,11 @@ def _loss_trains_the_critic(cfg: Config) -> bool:
     return cfg.loss == "ddpg"
 
 
-def checkpoint_components(cfg: Config, *, actor, critic, loss_module, optimizers: dict) -> dict:
+def checkpoint_components(cfg: Config, *, actor, critic, loss_module, optimizers: dict, goal_setting=None) -> dict:
     """Everything of the learner whose state a run's checkpoint saves and a resume restores, by
-    checkpoint key: ``actor``, ``critic`` where it is the module the loss trains, ``loss`` and
-    the optimisers (:func:`recipes.utils.make_optimizers`'s keys).
+    checkpoint key: ``actor``, ``critic`` where it is the module the loss trains, ``loss``, the
+    optimisers (:func:`recipes.utils.make_optimizers`'s keys) and ``curriculum``, the goal
+    setting of HERDT or HGG where the run has one.
 
     ``loss=ddpg`` trains the critic in place: the checkpoint's ``critic`` is the trained critic,
     as in every checkpoint of a DDPG run. ``loss=td3`` and ``loss=sac`` train copies of the Q
@@ -214,6 +215,8 @@ def checkpoint_components(cfg: Config, *, actor, critic, loss_module, optimizers
         actor, critic, loss_module: :func:`~recipes.utils.make_networks`'s actor and critic and
             :func:`~recipes.utils.make_loss`'s loss over them.
         optimizers (dict): :func:`~recipes.utils.make_optimizers`'s optimisers, by key.
+        goal_setting (Transform, optional): :func:`recipes.goal_setting.make_goal_setting`'s
+            curriculum or goal generation. Defaults to none (``algo=her``).
 
     Examples:
         >>> from recipes.config import Config
@@ -231,7 +234,10 @@ def checkpoint_components(cfg: Config, *, actor, critic, loss_module, optimizers
     components = {"actor": actor}
     if _loss_trains_the_critic(cfg):
         components["critic"] = critic
-    return {**components, "loss": loss_module, **optimizers}
+    components = {**components, "loss": loss_module, **optimizers}
+    if goal_setting is not None:
+        components["curriculum"] = goal_setting
+    return components
 
 
 def load_trained_networks(ckpt: dict, env, *, device=None):
@@ -368,8 +374,14 @@ def load_warmup(out_dir: Path):
 
 # --------------------------------------------------------------------------- figures
 def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
-    """The run's figures: curves; with HERDT the curriculum, the tree of track 0, the warm-up."""
+    """The run's figures: curves; with HERDT the curriculum, the tree of track 0, the warm-up;
+    with HGG its goals."""
     plots.plot_training_curves(history, out_dir / "curves.png", title=f"{cfg.task} {cfg.algo} seed {cfg.seed}")
+    obstacles = get_task(cfg.task).obstacles_of(cfg.goal_distribution)
+    hgg_goals = read_hgg_goals(out_dir) if cfg.algo == "hgg" else None
+    if hgg_goals is not None:
+        title = f"{cfg.task} HGG goals, seed {cfg.seed}"
+        plots.plot_hgg_goals(hgg_goals, out_dir / "curriculum.png", title=title, obstacles=obstacles)
     if cfg.algo != "herdt":
         return
     curriculum = read_curriculum(out_dir)
@@ -378,7 +390,7 @@ def write_figures(cfg: Config, out_dir: Path, history: list[dict]) -> None:
             curriculum,
             out_dir / "curriculum.png",
             title=f"{cfg.task} curriculum goals, seed {cfg.seed}",
-            obstacles=get_task(cfg.task).obstacles_of(cfg.goal_distribution),
+            obstacles=obstacles,
         )
     grid, trees = load_warmup(out_dir)[:2]
     cells = f"thresholds count {grid.describe_cells()}"

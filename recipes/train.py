@@ -7,18 +7,12 @@ Usage::
     python recipes/train.py out_dir=runs/my-run resume=true   # continue a killed run
 
 One cycle (the paper's "epoch", DESIGN 4.10) is ``episodes_per_cycle`` training episodes,
-``updates_per_episode`` DDPG updates after each, then ``test_rollouts`` deterministic test
-episodes on the task's own goals. The first ``warmup_steps`` steps fill the replay buffer
-with random actions before any update. ``algo=herdt`` adds the warm-up stage (decision
-trees evolved for ``herdt.num_tracks`` start/target pairs of the task) and the curriculum
-transform; ``algo=hgg`` adds Hindsight Goal Generation's goals (each cycle's episodes matched
-to the pool of achieved-goal trajectories). Everything else is identical, so HER, HERDT and HGG
-compare fairly.
-
-The run folder holds ``metrics.csv`` (and tensorboard files with ``logger=tensorboard``), ``checkpoint.pt`` (written after
-every cycle; ``resume=true`` continues from it exactly), the replay buffer, the trees and
-the figures; with ``keep_policies=true`` each tested cycle's policy under ``policies/``, for
-``recipes/retest.py`` to test again on more episodes.
+``updates_per_episode`` updates after each, then ``test_rollouts`` deterministic test episodes
+on the task's own goals, after ``warmup_steps`` random-action steps fill the buffer. ``algo=herdt``
+adds the warm-up's trees and the curriculum, ``algo=hgg`` HGG's goals
+(:mod:`recipes.goal_setting`); everything else is identical, so the three compare fairly. The
+run folder (:mod:`recipes.run_folder`) holds ``metrics.csv``, ``checkpoint.pt`` (after every
+cycle; ``resume=true`` continues from it exactly), the replay buffer and the figures.
 """
 
 from __future__ import annotations
@@ -38,10 +32,10 @@ import time
 
 import torch
 
-from recipes import plots, run_folder
+from recipes import run_folder
 from recipes.collectors import make_collector, next_round
 from recipes.config import Config, config_hash, envs_in_learner, exit_with_error
-from recipes.curriculum_history import read_hgg_goals, save_hgg_goals
+from recipes.goal_setting import make_goal_setting, plan_hgg_cycle, record_goal_setting, start_hgg_round
 from recipes.interrupts import caused_by_interrupt, interrupts_deferred, report_interrupt
 from recipes.utils import (
     TEST_BATCH,
@@ -49,11 +43,9 @@ from recipes.utils import (
     TRAIN_STREAM,
     CycleMetrics,
     episode_seed,
-    hgg_metrics,
     make_base_env,
-    make_curriculum,
+    make_evaluator,
     make_exploration,
-    make_hgg,
     make_logger,
     make_loss,
     make_networks,
@@ -61,19 +53,16 @@ from recipes.utils import (
     make_replay_buffer,
     make_train_env,
     make_update,
-    plan_hgg_cycle,
     record_tests,
     rng_state,
-    run_warmup,
     saved_weights_success,
     seed_everything,
     set_rng_state,
-    start_hgg_round,
     store,
 )
 from torchrl_herdt.checkpoint import CheckpointError
 from torchrl_herdt.envs.tasks import UnknownTaskError, get_task
-from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
+from torchrl_herdt.evaluation import success_rate
 
 
 def train(cfg: Config) -> dict:
@@ -107,29 +96,15 @@ def train(cfg: Config) -> dict:
     # in their workers
     train_seed = episode_seed(cfg, ckpt["cycle"] if ckpt else 0, TRAIN_STREAM)
     train_env = make_train_env(cfg, train_seed) if envs_in_learner(cfg) else None
-    # one batched env for the test episodes: a policy call and a TorchRL step per time step
-    # serve TEST_BATCH episodes at once; evaluation=async builds it in the evaluator's process
-    # (the task object travels with it: a task registered in this process only is built there too)
+    # one batched env serves TEST_BATCH test episodes at once; evaluation=async builds it in the
+    # evaluator's process (the task object travels along: a task registered here only works there)
     make_test_env = functools.partial(task.make, cfg.goal_distribution, num_envs=min(cfg.test_rollouts, TEST_BATCH))
     with torch.random.fork_rng(devices=[]):
         # building an env may draw from torch's RNG: where the test env is built (here, or in
         # the evaluator's process) must not change the training's random streams
         test_env = make_test_env() if cfg.evaluation == "sync" else None
-    curriculum = None
-    if cfg.algo == "herdt":
-        if ckpt is None:
-            *warmup, result, summary = run_warmup(cfg)
-            run_folder.save_warmup(out_dir, summary, *warmup, result)
-        else:
-            warmup = run_folder.load_warmup(out_dir)
-        curriculum = make_curriculum(cfg, *warmup, actor, critic, loss_module=loss_module)
-    planning_env = None
-    if cfg.algo == "hgg":
-        # an env of the training env's kind whose seeded resets tell each cycle's plan where its
-        # episodes will start (the training env's rounds are reset with the same seeds)
-        with torch.random.fork_rng(devices=[]):
-            planning_env = make_base_env(cfg.task, cfg.goal_distribution, num_envs=cfg.num_envs)
-        curriculum = make_hgg(cfg, task, planning_env, loss_module)
+    # HERDT's curriculum (after its warm-up) or HGG's goal generation, with HGG's planning env
+    curriculum, planning_env = make_goal_setting(cfg, task, out_dir, ckpt, actor, critic, loss_module)
     if curriculum is not None:
         # in place on a TransformedEnv, a new TransformedEnv around any other env
         train_env = train_env.append_transform(curriculum)
@@ -139,11 +114,9 @@ def train(cfg: Config) -> dict:
     wall_start = time.perf_counter() - (ckpt.get("wall_s", 0.0) if ckpt else 0.0)
     warmup_left = max(0, cfg.warmup_steps - env_steps)
     if curriculum is not None and (warmup_left or ckpt is not None):
-        # random-action warm-up episodes run on the env's own goals: the curriculum starts
-        # with the first training episode, not with a critic that has never been trained. A
-        # resumed run's collector resets its env while it is built, before the checkpoint
-        # restores the curriculum: that episode gets the env's goal too, as the first training
-        # episode of a fresh run does (its reset came at the warm-up's end)
+        # warm-up episodes play the env's own goals: the curriculum starts with the first training
+        # episode, not with an untrained critic. A resumed run's collector resets its env before the
+        # checkpoint restores the curriculum: that episode gets the env's goal, as a fresh run's does
         curriculum.freeze()
     exploration = make_exploration(cfg, actor)
     collector = make_collector(
@@ -161,11 +134,8 @@ def train(cfg: Config) -> dict:
     logger = make_logger(cfg, out_dir, run_hash)
 
     # everything whose state a checkpoint saves and a resume restores, by checkpoint key
-    stateful = run_folder.checkpoint_components(
-        cfg, actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers
-    )
-    if curriculum is not None:
-        stateful["curriculum"] = curriculum
+    parts = dict(actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers, goal_setting=curriculum)
+    stateful = run_folder.checkpoint_components(cfg, **parts)
     history: list[dict] = []
     start_cycle = 0
     if ckpt is not None:  # restore after everything is built, so construction-time RNG use doesn't matter
@@ -183,15 +153,7 @@ def train(cfg: Config) -> dict:
         curriculum.unfreeze()
     # evaluation=async: the tests are played in a process of their own from a copy of the
     # cycle's weights; a checkpoint keeps the copies of the tests not reported yet
-    evaluator = None
-    if cfg.evaluation == "async":
-        evaluator = ProcessEvaluator(
-            make_test_env,
-            actor,
-            num_rollouts=cfg.test_rollouts,
-            episode_length=task.episode_length,
-            num_threads=cfg.threads,
-        )
+    evaluator = make_evaluator(cfg, make_test_env, actor, task.episode_length) if cfg.evaluation == "async" else None
     for test_cycle, test in sorted((ckpt.get("pending_tests", {}) if ckpt else {}).items()):
         if evaluator is not None:
             evaluator.submit(test_cycle, seed=test["seed"], weights=test["weights"])
@@ -246,16 +208,7 @@ def train(cfg: Config) -> dict:
             "cycle_time_s": round(time.perf_counter() - t0, 2),
             "wall_s": round(time.perf_counter() - wall_start, 1),
         }
-        if hgg_plan is not None:
-            for batch in played:
-                curriculum.add_episodes(batch)
-            row.update(hgg_metrics(curriculum, hgg_plan))
-            save_hgg_goals(out_dir, cycle + 1, hgg_plan)
-        elif curriculum is not None:
-            goals = curriculum.pop_issued_goals()
-            row["curriculum_done"] = int(curriculum.track_done.sum())
-            row["curriculum_q"] = round(float(goals["q"].nanmean()), 4) if goals.numel() else float("nan")
-            run_folder.save_curriculum_goals(out_dir, cycle + 1, goals)
+        row.update(record_goal_setting(curriculum, out_dir, cycle + 1, hgg_plan, played))
         history.append(row)
         if logger is not None:
             test_pending = evaluator is not None and cycle + 1 in evaluator.pending  # logged when it arrives
@@ -284,12 +237,9 @@ def train(cfg: Config) -> dict:
             cycles.set_postfix(success=f"{success:.2f}", steps=env_steps)
 
     collector.shutdown()
-    if evaluator is not None:
-        evaluator.close()
-    if test_env is not None:
-        test_env.close()
-    if planning_env is not None:
-        planning_env.close()
+    for process_or_env in (evaluator, test_env, planning_env):
+        if process_or_env is not None:
+            process_or_env.close()
     if start_cycle >= cfg.cycles:
         # a resume with nothing left to do: the figures are the finished run's already
         print(
@@ -297,14 +247,6 @@ def train(cfg: Config) -> dict:
         )
     else:
         run_folder.write_figures(cfg, out_dir, history)
-        hgg_goals = read_hgg_goals(out_dir) if cfg.algo == "hgg" else None
-        if hgg_goals is not None:
-            plots.plot_hgg_goals(
-                hgg_goals,
-                out_dir / "curriculum.png",
-                title=f"{cfg.task} HGG goals, seed {cfg.seed}",
-                obstacles=task.obstacles_of(cfg.goal_distribution),
-            )
     return {
         "history": history,
         "out_dir": str(out_dir),

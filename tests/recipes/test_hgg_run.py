@@ -106,7 +106,8 @@ def test_a_resumed_hgg_run_continues_exactly_as_an_uninterrupted_one(tmp_path):
 def _hgg_parts(tmp_path, *overrides):
     """The recipe's training env with HGG on it, its collector and planning env (2 copies side by side)."""
     from recipes.collectors import make_collector
-    from recipes.utils import make_base_env, make_exploration, make_hgg, make_loss, make_networks, make_train_env
+    from recipes.goal_setting import make_hgg
+    from recipes.utils import make_base_env, make_exploration, make_loss, make_networks, make_train_env
     from torchrl_herdt.envs.tasks import get_task
 
     cfg = parse_config([*TINY, *POINT, "num_envs=2", "episodes_per_cycle=4", f"out_dir={tmp_path}", *overrides])
@@ -130,7 +131,7 @@ def _hgg_parts(tmp_path, *overrides):
 
 
 def _play_cycle(cfg, hgg, train_env, planning_env, collector, cycle):
-    from recipes.utils import plan_hgg_cycle, start_hgg_round
+    from recipes.goal_setting import plan_hgg_cycle, start_hgg_round
 
     plan = plan_hgg_cycle(cfg, hgg, planning_env, cycle)
     collected = iter(collector)
@@ -195,7 +196,8 @@ def test_the_plan_reads_the_critic_the_loss_trains(tmp_path, loss):
     # TD3 and SAC train copies of their Q heads: V must follow those, not the module's initial weights
     from tensordict import TensorDict
 
-    from recipes.utils import make_base_env, make_hgg, make_loss, make_networks, make_optimizers, make_update
+    from recipes.goal_setting import make_hgg
+    from recipes.utils import make_base_env, make_loss, make_networks, make_optimizers, make_update
     from torchrl_herdt.envs.tasks import get_task
 
     cfg = parse_config([*TINY, *POINT, f"loss={loss}", f"out_dir={tmp_path}"])
