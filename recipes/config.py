@@ -471,7 +471,9 @@ def _check_keys(overrides: Sequence[str]) -> None:
     bad = [a for a in overrides if "=" not in a]
     if bad:
         raise ValueError(f"arguments must be key=value overrides, got {bad} (--help lists the settings).")
-    keys = [a.split("=", 1)[0] for a in overrides if not a.startswith(("hydra.", "hydra/", "preset="))]
+    # hydra's "++key=value" (add or override) sets a setting as "key=value" does
+    keys = [a.split("=", 1)[0].removeprefix("++") for a in overrides]
+    keys = [k for k in keys if not k.startswith(("hydra.", "hydra/")) and k != "preset"]
     valid = setting_names()
     unknown = [k for k in keys if k not in valid and k != "herdt"]
     if unknown:

@@ -50,6 +50,13 @@ def test_an_unknown_option_names_the_valid_ones(override, message):
         parse_config([override])
 
 
+def test_hydras_force_override_form_sets_a_setting_and_still_names_a_typo():
+    cfg = parse_config(["algo=herdt", "++seed=3", "++herdt.n_recursive=2", "preset=FetchPush", "++cycles=5"])
+    assert (cfg.seed, cfg.herdt.n_recursive, cfg.cycles, cfg.task) == (3, 2, 5, "FetchPush")
+    with pytest.raises(ValueError, match="unknown setting 'sed' \\(did you mean 'seed'\\?\\)"):
+        parse_config(["++sed=3"])
+
+
 def test_optional_options_accept_none_and_every_choice():
     assert parse_config([]).herdt.grid is None
     for grid in _choices(HERDTConfig, "grid"):
