@@ -149,6 +149,8 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
 # --------------------------------------------------------------------------- HGG's goals
 #: An HGG run's goals of one cycle, in its run folder (``cycle`` counted from 1).
 HGG_GOALS_FILE = "hgg_goals-{cycle:05d}.pt"
+#: All of them in one file, as ``recipes/sweep.py --publish`` commits an HGG run's goals.
+HGG_FILE = "hgg_goals.npz"
 
 
 @dataclass(frozen=True)
@@ -173,6 +175,14 @@ class HGGGoalHistory:
         """The last cycle with episodes (0 when there are none)."""
         return int(self.cycle.max()) if self.cycle.size else 0
 
+    def until(self, cycle: int) -> "HGGGoalHistory":
+        """The episodes of cycles ``1..cycle`` (e.g. those a run's ``metrics.csv`` has rows for)."""
+        keep = self.cycle <= cycle
+        return HGGGoalHistory(**{f.name: getattr(self, f.name)[keep] for f in fields(self)})
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+
 
 def save_hgg_goals(run_dir: Path, cycle: int, plan) -> None:
     """Writes the goals HGG planned for a cycle's episodes (a ``TensorDict`` of batch ``[N]``
@@ -182,7 +192,11 @@ def save_hgg_goals(run_dir: Path, cycle: int, plan) -> None:
 
 
 def read_hgg_goals(run_dir: Path) -> HGGGoalHistory | None:
-    """The goals an HGG run handed out, cycle by cycle; ``None`` for a run folder without any."""
+    """The goals an HGG run handed out, cycle by cycle, from a run folder or a published one;
+    ``None`` for a folder without any."""
+    if (Path(run_dir) / HGG_FILE).is_file():
+        with np.load(Path(run_dir) / HGG_FILE) as saved:
+            return HGGGoalHistory(**{name: saved[name] for name in saved.files})
     files = sorted(Path(run_dir).glob(HGG_GOALS_FILE.replace("{cycle:05d}", "*")))
     if not files:
         return None

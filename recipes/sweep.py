@@ -39,7 +39,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from recipes import plots, seed_statistics
-from recipes.curriculum_history import FILE as CURRICULUM_FILE, read_curriculum
+from recipes.curriculum_history import FILE as CURRICULUM_FILE, HGG_FILE, read_curriculum, read_hgg_goals
 from recipes.paper_table import PAPER_TABLE_LEVELS, VERDICT_LEVELS, paper_table
 from recipes.run_folder import (
     CONFIG_FILE,
@@ -96,8 +96,8 @@ __all__ = [
 
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     """Copies each run's ``metrics.csv`` and ``config.yaml`` (and ``retest.csv`` where it has one)
-    to ``dest/<run_name>/``, and a HERDT run's curriculum as one ``curriculum.npz``
-    (:mod:`recipes.curriculum_history`): the small files behind a learning figure and a Fig. 3
+    to ``dest/<run_name>/``, and a HERDT run's curriculum as one ``curriculum.npz`` or an HGG
+    run's goals as one ``hgg_goals.npz`` (:mod:`recipes.curriculum_history`): the small files behind a learning figure and a Fig. 3
     analogue, for committing (``benchmarks/learning``). The copy's ``out_dir`` is relative to
     the run's repository; a run folder outside any repository is refused (ValueError)."""
     written = []
@@ -112,11 +112,14 @@ def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
         for n in (METRICS_FILE, RETEST_FILE):
             if (run_dir / n).is_file():
                 shutil.copyfile(run_dir / n, target / n)
-        curriculum = read_curriculum(run_dir)
+        # a run under way may have written its next cycle's goals before its metrics row
+        rows = read_metrics(target)
+        last = int(rows[-1]["cycle"]) if rows else 0
+        curriculum, hgg_goals = read_curriculum(run_dir), read_hgg_goals(run_dir)
         if curriculum is not None:
-            # a run under way may have written its next cycle's goals before its metrics row
-            rows = read_metrics(target)
-            curriculum.until(int(rows[-1]["cycle"]) if rows else 0).save(target / CURRICULUM_FILE)
+            curriculum.until(last).save(target / CURRICULUM_FILE)
+        if hgg_goals is not None:
+            hgg_goals.until(last).save(target / HGG_FILE)
         written.append(target)
     return written
 

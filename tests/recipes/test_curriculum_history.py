@@ -170,3 +170,35 @@ def test_a_run_resumed_across_the_logged_points_keeps_the_points_it_has(tmp_path
     (tmp_path / "config.yaml").write_text("herdt:\n  anchor: episode\n")
     point = read_curriculum(tmp_path).point
     assert np.isnan(point[:2]).all() and (point[2:] == 0.25).all()
+
+
+def test_an_hgg_run_publishes_its_goals_as_one_file_and_they_read_back_the_same(tmp_path):
+    import torch
+    from tensordict import TensorDict
+
+    from recipes.config import parse_config
+    from recipes.curriculum_history import HGG_FILE, read_hgg_goals, save_hgg_goals
+    from recipes.run_folder import write_config, write_metrics
+
+    (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
+    run = tmp_path / "runs" / "hgg"
+    run.mkdir(parents=True)
+    write_config(run, parse_config(["task=Point2D", "goal_distribution=interval", "algo=hgg", f"out_dir={run}"]))
+    write_metrics(run, [{"cycle": c, "env_steps": 100 * c, "success_rate": 0.0} for c in (1, 2)])
+    gen = torch.Generator().manual_seed(0)
+    for cycle in (1, 2, 3):  # cycle 3's goals are planned, its metrics row not written yet
+        plan = TensorDict(
+            goal=torch.rand(4, 2, generator=gen),
+            desired_goal=torch.rand(4, 2, generator=gen),
+            initial_achieved_goal=torch.rand(4, 2, generator=gen),
+            trajectory=torch.tensor([-1, 0, 3, -1]) if cycle > 1 else torch.full((4,), -1),
+            batch_size=[4],
+        )
+        save_hgg_goals(run, cycle, plan)
+    (published,) = sweep.publish([run], tmp_path / "learning")
+    assert sorted(p.name for p in published.iterdir()) == ["config.yaml", HGG_FILE, "metrics.csv"]
+    from_run, from_file = read_hgg_goals(run).until(2), read_hgg_goals(published)
+    assert from_file.cycles == 2 and from_file.cycle.tolist() == [1] * 4 + [2] * 4
+    for name in ("cycle", "goal", "desired", "initial", "from_pool"):
+        np.testing.assert_array_equal(getattr(from_file, name), getattr(from_run, name), err_msg=name)
+    assert from_file.from_pool.tolist() == [False] * 4 + [False, True, True, False]
