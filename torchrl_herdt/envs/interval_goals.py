@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from torchrl_herdt.envs.robotics import robotics_gym
+from torchrl_herdt.envs.robotics import FETCH_VERSION, NAMESPACE, fetch_task_name, register_fetch_variants, robotics_gym
 
 __all__ = [
     "INTERVAL_LAYOUTS",
@@ -40,8 +40,6 @@ INTERVAL_LAYOUTS: dict[str, str] = {
     "FetchSlide": "slide",
 }
 
-_NAMESPACE = "torchrl_herdt"
-_VERSION = "v4"
 _CLASSES: dict[str, type] = {}
 
 
@@ -107,13 +105,7 @@ class IntervalGoalMixin:
 
 
 def _base_name(task: str) -> str:
-    name = task[: -len("-" + _VERSION)] if task.endswith("-" + _VERSION) else task
-    if name not in INTERVAL_LAYOUTS:
-        raise ValueError(
-            f"Unknown Fetch task {task!r}; valid names are {sorted(INTERVAL_LAYOUTS)} "
-            f"(optionally with the '-{_VERSION}' suffix)."
-        )
-    return name
+    return fetch_task_name(task, INTERVAL_LAYOUTS, unknown="Unknown Fetch task {task!r}; valid names are")
 
 
 def interval_env_id(task: str) -> str:
@@ -127,7 +119,7 @@ def interval_env_id(task: str) -> str:
         >>> interval_env_id("FetchPush-v4")
         'torchrl_herdt/FetchPushInterval-v4'
     """
-    return f"{_NAMESPACE}/{_base_name(task)}Interval-{_VERSION}"
+    return f"{NAMESPACE}/{_base_name(task)}Interval-{FETCH_VERSION}"
 
 
 def interval_env_class(task: str) -> type:
@@ -148,7 +140,7 @@ def interval_env_class(task: str) -> type:
         from gymnasium.envs.registration import load_env_creator
 
         gym = robotics_gym()
-        base = load_env_creator(gym.spec(f"{name}-{_VERSION}").entry_point)
+        base = load_env_creator(gym.spec(f"{name}-{FETCH_VERSION}").entry_point)
         cls = type(
             f"Interval{base.__name__}",
             (IntervalGoalMixin, base),
@@ -191,17 +183,4 @@ def register_interval_envs() -> list[str]:
         >>> "torchrl_herdt/FetchPushInterval-v4" in register_interval_envs()
         True
     """
-    gym = robotics_gym()
-    ids = []
-    for name in INTERVAL_LAYOUTS:
-        env_id = interval_env_id(name)
-        if env_id not in gym.registry:
-            base = gym.spec(f"{name}-{_VERSION}")
-            gym.register(
-                id=env_id,
-                entry_point=f"{__name__}:make_interval_fetch_env",
-                max_episode_steps=base.max_episode_steps,
-                kwargs={**base.kwargs, "task": name},
-            )
-        ids.append(env_id)
-    return ids
+    return register_fetch_variants(INTERVAL_LAYOUTS, interval_env_id, f"{__name__}:make_interval_fetch_env")

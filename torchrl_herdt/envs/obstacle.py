@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torchrl_herdt.envs.robotics import robotics_gym
+from torchrl_herdt.envs.robotics import FETCH_VERSION, NAMESPACE, fetch_task_name, register_fetch_variants
 
 __all__ = [
     "FETCH_OBSTACLES",
@@ -97,8 +97,6 @@ FETCH_OBSTACLES: dict[str, tuple[ObstacleBox, ...]] = {
     "FetchPickAndPlace": (ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04)),),
 }
 
-_NAMESPACE = "torchrl_herdt"
-_VERSION = "v4"
 _CLASSES: dict[str, type] = {}
 _OBSTACLE_RGBA = (0.35, 0.35, 0.45, 1.0)
 
@@ -165,13 +163,9 @@ class ObstacleMixin:
 
 
 def _base_name(task: str) -> str:
-    name = task[: -len("-" + _VERSION)] if task.endswith("-" + _VERSION) else task
-    if name not in FETCH_OBSTACLES:
-        raise ValueError(
-            f"{task!r} has no obstacle setting; the Fetch tasks with one are {sorted(FETCH_OBSTACLES)} "
-            f"(optionally with the '-{_VERSION}' suffix)."
-        )
-    return name
+    return fetch_task_name(
+        task, FETCH_OBSTACLES, unknown="{task!r} has no obstacle setting; the Fetch tasks with one are"
+    )
 
 
 def obstacle_env_id(task: str) -> str:
@@ -187,7 +181,7 @@ def obstacle_env_id(task: str) -> str:
         >>> obstacle_env_id("FetchPush-v4")
         'torchrl_herdt/FetchPushObstacle-v4'
     """
-    return f"{_NAMESPACE}/{_base_name(task)}Obstacle-{_VERSION}"
+    return f"{NAMESPACE}/{_base_name(task)}Obstacle-{FETCH_VERSION}"
 
 
 def obstacle_env_class(task: str) -> type:
@@ -249,17 +243,4 @@ def register_obstacle_envs() -> list[str]:
         >>> register_obstacle_envs()
         ['torchrl_herdt/FetchPushObstacle-v4', 'torchrl_herdt/FetchPickAndPlaceObstacle-v4']
     """
-    gym = robotics_gym()
-    ids = []
-    for name in FETCH_OBSTACLES:
-        env_id = obstacle_env_id(name)
-        if env_id not in gym.registry:
-            base = gym.spec(f"{name}-{_VERSION}")
-            gym.register(
-                id=env_id,
-                entry_point=f"{__name__}:make_obstacle_fetch_env",
-                max_episode_steps=base.max_episode_steps,
-                kwargs={**base.kwargs, "task": name},
-            )
-        ids.append(env_id)
-    return ids
+    return register_fetch_variants(FETCH_OBSTACLES, obstacle_env_id, f"{__name__}:make_obstacle_fetch_env")
