@@ -9,10 +9,10 @@ part with a full pool on interval FetchPush and, in the same process, the cycle'
 precedes: the plan's share of a cycle is at most plan / (plan + updates), the env steps and the
 tests of the cycle left out.
 
-The networks are the recipe's (``recipes.utils.make_networks`` and ``make_loss`` under
-``preset=FetchPush algo=hgg``, sized by the real env); the pool holds 1000 random walks of 51
-achieved goals from the env's own starts, so the value and the matching see Fetch-sized
-inputs. Medians over ``--repeats``; one torch thread; this process's CPU time (a loaded
+The networks and the transform are the recipe's (``recipes.utils.make_networks``, ``make_loss``
+and ``recipes.goal_setting.make_hgg`` under ``preset=FetchPush algo=hgg``, sized by the real
+env); the pool holds 1000 random walks of 51 achieved goals from the env's own starts, so the
+value and the matching see Fetch-sized inputs. Medians over ``--repeats``; one torch thread; this process's CPU time (a loaded
 machine's other processes left out) and the wall time.
 
 Usage::
@@ -30,10 +30,10 @@ import torch
 from tensordict import TensorDict
 
 from recipes.config import parse_config
-from recipes.goal_setting import hgg_round_seeds, seeded_resets
+from recipes.goal_setting import hgg_round_seeds, make_hgg, seeded_resets
 from recipes.utils import make_base_env, make_loss, make_networks, make_optimizers, make_update
-from torchrl_herdt.objectives import LossQValue
-from torchrl_herdt.transforms.hgg import HGGGoalTransform, hgg_matching_cost, min_cost_matching
+from torchrl_herdt.envs.tasks import get_task
+from torchrl_herdt.transforms.hgg import hgg_matching_cost, min_cost_matching
 
 EPISODE_STEPS = 50
 
@@ -65,7 +65,6 @@ def timed(fn, repeats: int) -> tuple[float, float, object]:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--pool", type=int, default=1000, help="trajectories in the pool (the authors': 1000)")
     parser.add_argument("--updates", type=int, default=100, help="updates timed; scaled to the cycle's 1000")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -75,30 +74,22 @@ def main(argv=None) -> None:
     planning_env = make_base_env(cfg.task, cfg.goal_distribution)
     actor, critic, _ = make_networks(cfg, planning_env)
     loss_module, _ = make_loss(cfg, actor, critic)
-    q = LossQValue(loss_module)
-
-    def value(observation, goal):
-        return q(TensorDict(observation=observation, desired_goal=goal, batch_size=goal.shape[:1]))
+    hgg = make_hgg(cfg, get_task(cfg.task), planning_env, loss_module)  # the recipe's: its pool size, c, L, value
 
     seeds = hgg_round_seeds(cfg, 0)
     resets = lambda: seeded_resets(planning_env, seeds)
     reset_cpu, reset_wall, (initial, desired) = timed(resets, args.repeats)
     gen = torch.Generator().manual_seed(0)
     observation_dim = planning_env.observation_spec["observation"].shape[-1]
-    trajectories, observations = random_walk_pool(initial, observation_dim, args.pool + args.pool // 10, gen)
-    hgg = HGGGoalTransform(0.5, value_fn=value, gamma=cfg.gamma, pool_size=args.pool, seed=0)
+    size = hgg.pool.pool_size
+    trajectories, observations = random_walk_pool(initial, observation_dim, size + size // 10, gen)
     hgg.pool.extend(trajectories, observations)
-    assert len(hgg.pool) == args.pool, "the pool is full (a walk that ends within 1 cm of its start stays out)"
+    assert len(hgg.pool) == size, "the pool is full (a walk that ends within 1 cm of its start stays out)"
 
     held = hgg.pool.achieved_goals
-    p, t1, g = held.shape
-    rows = hgg.pool.initial_observations[:, None].expand(p, t1, observation_dim).reshape(p * t1, -1)
-
-    def pool_values():  # the plan's one value call over the pool, clipped as the plan clips it
-        with torch.no_grad():
-            return value(rows, held.reshape(p * t1, g)).reshape(p, t1).clamp(-1.0 / (1.0 - cfg.gamma), 0.0)
-
-    value_cpu, value_wall, values = timed(pool_values, args.repeats)
+    p, t1, _ = held.shape
+    values_of_pool = lambda: hgg.trajectory_values(hgg.pool.initial_observations, held)  # the plan's value call
+    value_cpu, value_wall, values = timed(values_of_pool, args.repeats)
     cost_cpu, cost_wall, (cost, _) = timed(
         lambda: hgg_matching_cost(held, values, initial, desired, c=hgg.c, value_scale=hgg.value_scale), args.repeats
     )
@@ -131,7 +122,7 @@ def main(argv=None) -> None:
     upd_cpu, upd_wall, _ = timed(updates, max(1, args.repeats // 2))
     upd_cpu, upd_wall = upd_cpu * scale, upd_wall * scale
     n = desired.shape[0]
-    print(f"HGG plan, FetchPush interval: pool {args.pool} x {held.shape[1]} states, {n} episodes; 1 thread")
+    print(f"HGG plan, FetchPush interval: pool {size} x {held.shape[1]} states, {n} episodes; 1 thread")
     print("| part | CPU s | wall s |")
     print("|---|---:|---:|")
     table = [

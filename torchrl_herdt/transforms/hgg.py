@@ -378,7 +378,7 @@ class HGGGoalTransform(GoalOverrideTransform):
             achieved = self.pool.achieved_goals.to(desired)
             cost, step = hgg_matching_cost(
                 achieved,
-                self._values(self.pool.initial_observations.to(desired.device), achieved),
+                self.trajectory_values(self.pool.initial_observations.to(desired.device), achieved),
                 initial_achieved.to(desired),
                 desired,
                 c=self.c,
@@ -401,8 +401,18 @@ class HGGGoalTransform(GoalOverrideTransform):
         return goals.clone()
 
     # ------------------------------------------------------------------ planning helpers
-    def _values(self, observations: torch.Tensor, achieved: torch.Tensor) -> torch.Tensor:
-        """``V(s_i, ag_{i,t})`` ``[P, T + 1]`` in one ``value_fn`` call, clipped to ``[-1/(1-gamma), 0]``."""
+    def trajectory_values(self, observations: torch.Tensor, achieved: torch.Tensor) -> torch.Tensor:
+        """``V(s_i, ag_{i,t})``: the value of each trajectory's first state under each of its
+        achieved goals, in one ``value_fn`` call, clipped to ``[-1/(1-gamma), 0]``: the values
+        :meth:`plan` matches the pool with.
+
+        Args:
+            observations (torch.Tensor): each trajectory's first observation ``s_i`` ``[P, O]``.
+            achieved (torch.Tensor): its achieved goals ``ag_{i,t}`` ``[P, T + 1, G]``.
+
+        Returns:
+            the clipped values ``[P, T + 1]``.
+        """
         p, t1, g = achieved.shape
         obs = observations.unsqueeze(1).expand(p, t1, observations.shape[-1]).reshape(p * t1, -1)
         with torch.no_grad():
