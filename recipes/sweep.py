@@ -97,9 +97,10 @@ __all__ = [
 def publish(run_dirs: Sequence[Path], dest: Path) -> list[Path]:
     """Copies each run's ``metrics.csv`` and ``config.yaml`` (and ``retest.csv`` where it has one)
     to ``dest/<run_name>/``, and a HERDT run's curriculum as one ``curriculum.npz`` or an HGG
-    run's goals as one ``hgg_goals.npz`` (:mod:`recipes.curriculum_history`): the small files behind a learning figure and a Fig. 3
-    analogue, for committing (``benchmarks/learning``). The copy's ``out_dir`` is relative to
-    the run's repository; a run folder outside any repository is refused (ValueError)."""
+    run's goals as one ``hgg_goals.npz`` (:mod:`recipes.curriculum_history`): the small files
+    behind a learning figure and a Fig. 3 analogue, for committing (``benchmarks/learning``). The
+    copy's ``out_dir`` is relative to the run's repository; a run folder outside any repository
+    is refused (ValueError)."""
     written = []
     for run_dir in map(Path, run_dirs):
         missing = [n for n in (METRICS_FILE, CONFIG_FILE) if not (run_dir / n).is_file()]

@@ -133,9 +133,9 @@ def train(cfg: Config) -> dict:
     # metrics.csv is the run's record; tensorboard or W&B, when asked for, get the same rows
     logger = make_logger(cfg, out_dir, run_hash)
 
-    # everything whose state a checkpoint saves and a resume restores, by checkpoint key
-    parts = dict(actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers, goal_setting=curriculum)
-    stateful = run_folder.checkpoint_components(cfg, **parts)
+    stateful = run_folder.checkpoint_components(  # what a checkpoint saves and a resume restores
+        cfg, actor=actor, critic=critic, loss_module=loss_module, optimizers=optimizers, goal_setting=curriculum
+    )
     history: list[dict] = []
     start_cycle = 0
     if ckpt is not None:  # restore after everything is built, so construction-time RNG use doesn't matter
