@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import collections
 import copy
-import sys
 import types
 
 import pytest
@@ -27,6 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from tests.call_count import function_calls
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
 recipes_utils = pytest.importorskip("recipes.utils")
@@ -123,23 +123,6 @@ def _kernels(fn) -> collections.Counter:
     return counter.ops
 
 
-def _function_calls(fn) -> int:
-    """Python and C function calls made by ``fn()``."""
-    calls = 0
-
-    def profile(frame, event, arg):
-        nonlocal calls
-        if event in ("call", "c_call"):
-            calls += 1
-
-    sys.setprofile(profile)
-    try:
-        fn()
-    finally:
-        sys.setprofile(None)
-    return calls
-
-
 @pytest.fixture(scope="module", params=["default", "authors"])
 def updates(request):
     """The recipe's update and the plain one, each with its sample, over the same episodes."""
@@ -194,7 +177,7 @@ def test_the_update_makes_few_function_calls_beyond_the_plain_update(updates):
     # about 1.5x the plain update's (TorchRL's sampling machinery, HER, the loss's TensorDict
     # output); swapping the parameters per network call made it 4.8x
     recipe_update, plain_update = updates
-    recipe, plain = _function_calls(recipe_update), _function_calls(plain_update)
+    recipe, plain = function_calls(recipe_update), function_calls(plain_update)
     assert recipe <= 2.0 * plain, (recipe, plain)
 
 

@@ -16,7 +16,6 @@ What a slower step path looks like here: a per-key or per-copy Python loop in th
 
 from __future__ import annotations
 
-import sys
 
 import numpy as np
 import pytest
@@ -26,6 +25,7 @@ gym = pytest.importorskip("gymnasium")
 
 from torchrl.collectors import Collector  # noqa: E402
 
+from tests.call_count import function_calls  # noqa: E402
 from torchrl_herdt.envs.gym_goal_env import GOAL_KEYS, GymGoalEnv  # noqa: E402
 from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic  # noqa: E402
 from torchrl_herdt.modules.exploration import HERExploration  # noqa: E402
@@ -77,23 +77,6 @@ def _gym_env(num_envs: int):
     return gym.vector.SyncVectorEnv([one] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
 
 
-def _calls(fn) -> int:
-    """Python and C function calls ``fn()`` makes."""
-    count = 0
-
-    def profiler(frame, event, arg):
-        nonlocal count
-        if event in ("call", "c_call"):
-            count += 1
-
-    sys.setprofile(profiler)
-    try:
-        fn()
-    finally:
-        sys.setprofile(None)
-    return count
-
-
 def _actor():
     torch.manual_seed(0)
     actor, _, _ = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(32,))
@@ -114,7 +97,7 @@ def _floor_calls_per_step(num_envs: int) -> float:
         env.reset()
 
     episode()  # warm-up: first-call caches
-    return _calls(episode) / (EPISODE * num_envs)
+    return function_calls(episode) / (EPISODE * num_envs)
 
 
 def _collector(env, num_envs: int):
@@ -136,7 +119,7 @@ def _collector(env, num_envs: int):
 def _collection_calls_per_step(env, num_envs: int) -> float:
     rounds = _collector(env, num_envs)
     next(rounds)  # warm-up: the collector's first round builds its buffers
-    return _calls(lambda: next(rounds)) / (EPISODE * num_envs)
+    return function_calls(lambda: next(rounds)) / (EPISODE * num_envs)
 
 
 @pytest.mark.parametrize("num_envs", [1, 8])
