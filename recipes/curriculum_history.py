@@ -13,8 +13,9 @@ An HGG run (``algo=hgg``) writes the same kind of record of where its goals go: 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import ClassVar, TypeVar
 
 import numpy as np
 import torch
@@ -25,9 +26,43 @@ from recipes.config import saved_config
 #: The published form of a run's curriculum, in its ``benchmarks/learning`` folder.
 FILE = "curriculum.npz"
 
+_Record = TypeVar("_Record", bound="_EpisodeRecord")
+
+
+class _EpisodeRecord:
+    """What a run's records of its episodes' goals share (the frozen dataclasses below): every
+    column has one row per training episode, ``cycle`` among them, except the columns of the
+    whole run named in ``_RUN_COLUMNS``."""
+
+    #: Columns that describe the run, not its episodes: a cut by cycle keeps them whole.
+    _RUN_COLUMNS: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def cycles(self) -> int:
+        """The last cycle with episodes (0 when there are none)."""
+        return int(self.cycle.max()) if self.cycle.size else 0
+
+    def until(self: _Record, cycle: int) -> _Record:
+        """The episodes of cycles ``1..cycle`` (e.g. those a run's ``metrics.csv`` has rows for)."""
+        keep = self.cycle <= cycle
+        return replace(
+            self, **{f.name: getattr(self, f.name)[keep] for f in fields(self) if f.name not in self._RUN_COLUMNS}
+        )
+
+    def save(self, path: Path) -> None:
+        """Writes every column to one compressed ``.npz`` (the published form :func:`read_curriculum`
+        and :func:`read_hgg_goals` read back), in the order the dataclass declares them."""
+        np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+
+
+def _read_published(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a record :meth:`_EpisodeRecord.save` wrote, by name."""
+    with np.load(path) as saved:
+        return {name: saved[name] for name in saved.files}
+
 
 @dataclass(frozen=True)
-class CurriculumHistory:
+class CurriculumHistory(_EpisodeRecord):
     """Every training episode's curriculum row, in the order the episodes were reset.
 
     ``cycle``, ``track``, ``q`` (the critic's Q at the goal, Eq. 7; NaN on hand-over or without
@@ -47,19 +82,7 @@ class CurriculumHistory:
     starts: np.ndarray
     targets: np.ndarray
 
-    @property
-    def cycles(self) -> int:
-        """The last cycle with curriculum episodes (0 when there are none)."""
-        return int(self.cycle.max()) if self.cycle.size else 0
-
-    def until(self, cycle: int) -> "CurriculumHistory":
-        """The episodes of cycles ``1..cycle`` (e.g. those a run's ``metrics.csv`` has rows for)."""
-        keep = self.cycle <= cycle
-        per_episode = {f.name: getattr(self, f.name)[keep] for f in fields(self) if f.name not in ("starts", "targets")}
-        return CurriculumHistory(**per_episode, starts=self.starts, targets=self.targets)
-
-    def save(self, path: Path) -> None:
-        np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+    _RUN_COLUMNS: ClassVar[tuple[str, ...]] = ("starts", "targets")
 
     def summary_table(self, *, rows: int = 8) -> str:
         """The Fig. 3 analogue's table: per block of cycles (about ``rows`` blocks), the share of
@@ -111,8 +134,7 @@ def read_curriculum(run_dir: Path) -> CurriculumHistory | None:
     """The curriculum of a run folder or a published one; ``None`` for a run without one (HER)."""
     run_dir = Path(run_dir)
     if (run_dir / FILE).is_file():
-        with np.load(run_dir / FILE) as saved:
-            column = {name: saved[name] for name in saved.files}
+        column = _read_published(run_dir / FILE)
         if "point" not in column:
             column["point"] = _unrecorded_points(run_dir)(column["goal"])
         return CurriculumHistory(**column)
@@ -154,7 +176,7 @@ HGG_FILE = "hgg_goals.npz"
 
 
 @dataclass(frozen=True)
-class HGGGoalHistory:
+class HGGGoalHistory(_EpisodeRecord):
     """Every training episode's goal under ``algo=hgg``, in the order the episodes were reset:
     the data of an HGG run's Fig. 3 analogue.
 
@@ -170,19 +192,6 @@ class HGGGoalHistory:
     initial: np.ndarray
     from_pool: np.ndarray
 
-    @property
-    def cycles(self) -> int:
-        """The last cycle with episodes (0 when there are none)."""
-        return int(self.cycle.max()) if self.cycle.size else 0
-
-    def until(self, cycle: int) -> "HGGGoalHistory":
-        """The episodes of cycles ``1..cycle`` (e.g. those a run's ``metrics.csv`` has rows for)."""
-        keep = self.cycle <= cycle
-        return HGGGoalHistory(**{f.name: getattr(self, f.name)[keep] for f in fields(self)})
-
-    def save(self, path: Path) -> None:
-        np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
-
 
 def save_hgg_goals(run_dir: Path, cycle: int, plan) -> None:
     """Writes the goals HGG planned for a cycle's episodes (a ``TensorDict`` of batch ``[N]``
@@ -195,8 +204,7 @@ def read_hgg_goals(run_dir: Path) -> HGGGoalHistory | None:
     """The goals an HGG run handed out, cycle by cycle, from a run folder or a published one;
     ``None`` for a folder without any."""
     if (Path(run_dir) / HGG_FILE).is_file():
-        with np.load(Path(run_dir) / HGG_FILE) as saved:
-            return HGGGoalHistory(**{name: saved[name] for name in saved.files})
+        return HGGGoalHistory(**_read_published(Path(run_dir) / HGG_FILE))
     files = sorted(Path(run_dir).glob(HGG_GOALS_FILE.replace("{cycle:05d}", "*")))
     if not files:
         return None

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 
 from recipes import sweep
-from recipes.curriculum_history import FILE, CurriculumHistory, read_curriculum
+from recipes.curriculum_history import (
+    FILE,
+    HGG_FILE,
+    CurriculumHistory,
+    HGGGoalHistory,
+    read_curriculum,
+    read_hgg_goals,
+)
 from tests.recipes.tiny_config import run_tiny
 
 
@@ -74,6 +83,48 @@ def test_a_run_that_predates_the_logged_points_reads_them_as_its_goals_or_unknow
 def test_until_keeps_the_first_cycles_and_the_tracks():
     cut = _history().until(2)
     assert cut.cycles == 2 and len(cut.track) == 4 and cut.targets.shape == (2, 2)
+
+
+def _columns(history):
+    return {f.name: getattr(history, f.name) for f in fields(history)}
+
+
+def _hgg_history():
+    return HGGGoalHistory(
+        cycle=np.array([1, 1, 2, 3, 3]),
+        goal=np.arange(10.0).reshape(5, 2),
+        desired=np.arange(10.0, 20.0).reshape(5, 2),
+        initial=np.arange(20.0, 30.0).reshape(5, 2),
+        from_pool=np.array([False, True, True, False, True]),
+    )
+
+
+@pytest.mark.parametrize(
+    "history, run_columns, published, read",
+    [
+        (_history(), ("starts", "targets"), FILE, read_curriculum),
+        (_hgg_history(), (), HGG_FILE, read_hgg_goals),
+    ],
+    ids=["herdt", "hgg"],
+)
+def test_until_cuts_the_episodes_by_cycle_and_save_reads_back_the_same(tmp_path, history, run_columns, published, read):
+    # what sweep.publish does: cut at the last cycle metrics.csv has, save, read the folder back
+    cut = history.until(2)
+    assert type(cut) is type(history) and cut.cycles == 2
+    keep = history.cycle <= 2
+    for name, column in _columns(history).items():
+        expected = column if name in run_columns else column[keep]
+        np.testing.assert_array_equal(getattr(cut, name), expected, err_msg=name)
+    assert len(history.until(history.cycles).cycle) == len(history.cycle)  # the last cycle keeps every episode
+    cut.save(tmp_path / published)
+    with np.load(tmp_path / published) as saved:  # the columns in the dataclass's order, nothing else
+        assert saved.files == list(_columns(history))
+    back = read(tmp_path)
+    assert type(back) is type(history)
+    for name, column in _columns(cut).items():
+        assert getattr(back, name).dtype == column.dtype, name
+        np.testing.assert_array_equal(getattr(back, name), column, err_msg=name)
+    assert read(tmp_path).until(0).cycles == 0
 
 
 def test_a_run_without_curriculum_goals_has_no_table():

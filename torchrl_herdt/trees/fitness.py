@@ -11,6 +11,9 @@ one stays put, so both backends, the walks and the optimal returns honour them a
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numpy as np
 import torch
 
 from torchrl_herdt.trees import leaf_q_kernel
@@ -224,33 +227,23 @@ def evaluate_trees(
     num_leaves = arrays.feature.shape[1] + 1
     nl = n * num_leaves
     backend = _resolve_backend(config.backend, device)
-    move, states = _move_table(dim, cells, device, check_blocked(blocked, dim=dim, cells=cells))
-    reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
+    world = _GridTables.build(starts, targets, config=config, blocked=check_blocked(blocked, dim=dim, cells=cells))
 
     low, high = float(config.q_init[0]), float(config.q_init[1])
     # Q is laid out action-major [A, N * L]: reductions over actions run along dim 0.
     q = torch.rand(num_actions, nl, generator=generator, device=device) * (high - low) + low
     if backend == "numba":
         return _evaluate_numba(
-            arrays,
-            q,
-            states,
-            move,
-            reward_table,
-            target_offset,
-            _cell_ids(starts, cells),
-            config=config,
-            generator=generator,
-            race_against=race_against,
-            best_return=best_return,
+            arrays, q, world, config=config, generator=generator, race_against=race_against, best_return=best_return
         )
     lookup = _LeafLookup(arrays, dim=dim, cells=cells, num_leaves=num_leaves)
     q_flat = q.view(-1)
     visits = torch.zeros(num_actions * nl, device=device)
     score = torch.arange(num_actions, 0, -1, device=device, dtype=q.dtype)[:, None]
     action_offset = nl
+    move, reward_table, target_offset = world.move, world.reward, world.target_offset
 
-    cell = _cell_ids(starts, cells)
+    cell = world.start_cell
     start_cell = cell.clone()
     start_row = lookup(cell)
     row = start_row.clone()
@@ -332,20 +325,48 @@ def _reward_table(states: torch.Tensor, targets: torch.Tensor, reward: str, cell
     return table.reshape(-1).contiguous(), (target_index * states.shape[0]).to(torch.long)
 
 
-def _packed_nodes(arrays: TreeArrays):
-    """``(nodes int64 [N, C, 5], num_nodes int64 [N])`` numpy views for the numba kernels."""
-    nodes = torch.stack([arrays.feature, arrays.comparison, arrays.threshold, arrays.left, arrays.right], -1)
-    return nodes.to(torch.long).contiguous().numpy(), arrays.num_nodes.to(torch.long).contiguous().numpy()
+class _GridTables(NamedTuple):
+    """The grid world of ``N`` (start, target) pairs as tables, built once per evaluation or walk:
+    what the torch loop steps through and, as numpy views (:meth:`kernel_inputs`), the inputs
+    both numba kernels begin with."""
+
+    states: torch.Tensor  # [G, D] every cell, in cell-id order
+    move: torch.Tensor  # [G * A] next cell id of every (cell id, action)
+    reward: torch.Tensor  # [U * G] reward of arriving at each cell, per distinct target
+    target_offset: torch.Tensor  # [N] each pair's row of ``reward``
+    start_cell: torch.Tensor  # [N] start cell ids
+
+    @classmethod
+    def build(cls, starts: torch.Tensor, targets: torch.Tensor, *, config: EvolutionConfig, blocked) -> _GridTables:
+        """``blocked``: checked (:func:`check_blocked`), ``None`` for none."""
+        dim, cells = starts.shape[-1], config.cells
+        move, states = _move_table(dim, cells, starts.device, blocked)
+        reward, target_offset = _reward_table(states, targets, config.reward, cells)
+        return cls(states, move, reward, target_offset, _cell_ids(starts, cells))
+
+    def kernel_inputs(self, arrays: TreeArrays) -> tuple[np.ndarray, ...]:
+        """``(nodes, num_nodes, coords, move, reward, target_offset, start_cell)``: the leading
+        arguments of :func:`~torchrl_herdt.trees.leaf_q_kernel.leaf_q_learning` and
+        :func:`~torchrl_herdt.trees.leaf_q_kernel.greedy_walk`, with ``arrays``' trees packed
+        as ``nodes`` int64 ``[N, C, 5]`` (feature, comparison, threshold, left, right)."""
+        nodes = torch.stack([arrays.feature, arrays.comparison, arrays.threshold, arrays.left, arrays.right], -1)
+        return (
+            nodes.to(torch.long).contiguous().numpy(),
+            arrays.num_nodes.to(torch.long).contiguous().numpy(),
+            self.states.contiguous().numpy(),
+            self.move.contiguous().numpy(),
+            self.reward.contiguous().numpy(),
+            self.target_offset.contiguous().numpy(),
+            self.start_cell.to(torch.long).contiguous().numpy(),
+        )
 
 
-def _evaluate_numba(
-    arrays, q, states, move, reward_table, target_offset, start_cell, *, config, generator, race_against, best_return
-):
+def _evaluate_numba(arrays, q, world: _GridTables, *, config, generator, race_against, best_return):
     """The numba branch of :func:`evaluate_trees`: tables built in torch, numpy views passed in,
     trees routed inside the kernel (tabulating every cell of every tree costs more than the
     whole evaluation in 3-D)."""
     num_actions, nl = q.shape
-    n = start_cell.shape[0]
+    n = world.start_cell.shape[0]
     episodes = config.episodes
     # One draw per evaluation keys the kernel's counter-based stream: a seeded evolution is
     # reproducible whatever the thread count.
@@ -356,15 +377,8 @@ def _evaluate_numba(
     if race_against is not None:
         to_beat = (race_against.to(torch.float32) * episodes).contiguous().numpy()
         bound = None if best_return is None else best_return.to(torch.float32).contiguous().numpy()
-    nodes, num_nodes = _packed_nodes(arrays)
     total, raced = leaf_q_kernel.leaf_q_learning(
-        nodes,
-        num_nodes,
-        states.contiguous().numpy(),
-        move.contiguous().numpy(),
-        reward_table.numpy(),
-        target_offset.contiguous().numpy(),
-        start_cell.to(torch.long).contiguous().numpy(),
+        *world.kernel_inputs(arrays),
         left.numpy(),
         q.numpy(),
         horizon=config.episode_length,
@@ -419,17 +433,9 @@ def greedy_walk(
     num_leaves = arrays.feature.shape[1] + 1
     blocked = check_blocked(blocked, dim=dim, cells=config.cells)
     if _resolve_backend(config.backend, device) == "numba":
-        move, states = _move_table(dim, config.cells, device, blocked)
-        reward_table, target_offset = _reward_table(states, targets, config.reward, config.cells)
-        nodes, num_nodes = _packed_nodes(arrays)
+        world = _GridTables.build(starts, targets, config=config, blocked=blocked)
         ret, steps = leaf_q_kernel.greedy_walk(
-            nodes,
-            num_nodes,
-            states.contiguous().numpy(),
-            move.contiguous().numpy(),
-            reward_table.numpy(),
-            target_offset.contiguous().numpy(),
-            _cell_ids(starts, config.cells).contiguous().numpy(),
+            *world.kernel_inputs(arrays),
             _cell_ids(targets, config.cells).contiguous().numpy(),
             arrays.valid.contiguous().numpy(),
             leaf_action.to(torch.long).contiguous().numpy(),
