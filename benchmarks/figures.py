@@ -2,8 +2,8 @@
 
 Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
 (``<name>.md``): either the folders of ``benchmarks/learning`` whose runs it compares and the
-selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or one HERDT run's
-curriculum goals, the Fig. 3 analogue (:class:`CurriculumFigure`); or a table alone, the leading
+selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or the goals one HERDT or HGG
+run handed out, the Fig. 3 analogue (:class:`CurriculumFigure`); or a table alone, the leading
 indicators of runs at equal env steps (:class:`IndicatorTable`); or the paper's table over seeds and
 its Fig. 6 analogue (:class:`PaperTable`). The study pages
 (``benchmarks/studies/*.md``) name the entry under each figure; this file is the one place that
@@ -27,7 +27,9 @@ from pathlib import Path
 from typing import ClassVar, Optional, Sequence, Union
 
 from recipes import plots, sweep
-from recipes.curriculum_history import read_curriculum
+from recipes.curriculum_history import read_curriculum, read_hgg_goals
+from recipes.run_folder import read_config
+from torchrl_herdt.envs import get_task
 
 BENCHMARKS = Path(__file__).resolve().parent
 LEARNING = BENCHMARKS / "learning"
@@ -78,8 +80,13 @@ class Figure:
 
 @dataclass(frozen=True)
 class CurriculumFigure:
-    """Fig. 3 analogue: the curriculum goals one HERDT run handed out (``run``, a folder of
-    ``benchmarks/learning`` published with its ``curriculum.npz``), and the table of its pace."""
+    """Fig. 3 analogue: the goals one run handed out and the table of their pace. ``run`` is a
+    folder of ``benchmarks/learning`` published by ``recipes/sweep.py --publish``: a HERDT run's
+    curriculum (``curriculum.npz``; :func:`recipes.plots.plot_curriculum`,
+    :meth:`~recipes.curriculum_history.CurriculumHistory.summary_table`) or an HGG run's goals
+    (``hgg_goals.npz``; :func:`recipes.plots.plot_hgg_goals`,
+    :meth:`~recipes.curriculum_history.HGGGoalHistory.summary_table`). The obstacle boxes of the
+    run's scene (``goal_distribution=obstacle``) are drawn under the goals."""
 
     run: str
     what: str
@@ -92,13 +99,22 @@ class CurriculumFigure:
 
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
-        history = read_curriculum(learning / self.run)
+        run_dir = learning / self.run
+        history, plot = read_curriculum(run_dir), plots.plot_curriculum
+        if history is None:
+            history, plot = read_hgg_goals(run_dir), plots.plot_hgg_goals
         if history is None:
             raise FileNotFoundError(
-                f"{learning / self.run} holds no curriculum (publish the run with recipes/sweep.py --publish)."
+                f"{run_dir} holds neither a curriculum nor HGG goals (publish the run with recipes/sweep.py --publish)."
             )
+        cfg = read_config(run_dir)
         out.mkdir(parents=True, exist_ok=True)
-        plots.plot_curriculum(history, out / f"{name}.png", title=self.what)
+        plot(
+            history,
+            out / f"{name}.png",
+            title=self.what,
+            obstacles=get_task(cfg.task).obstacles_of(cfg.goal_distribution),
+        )
         table = history.summary_table()
         (out / f"{name}.md").write_text(table)
         return table

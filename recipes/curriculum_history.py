@@ -105,7 +105,10 @@ class CurriculumHistory(_EpisodeRecord):
             here = (self.cycle >= first) & (self.cycle <= last)
             on_curriculum = here & ~self.handover
             handed = len(np.unique(self.track[(self.cycle <= last) & self.handover]))
-            cells = [_mean_or_dash(a[on_curriculum], d) for a, d in ((self.q, 2), (self.factor, 2), (to_target, 1))]
+            cells = [
+                _statistic_or_dash(a[on_curriculum], d, np.mean)
+                for a, d in ((self.q, 2), (self.factor, 2), (to_target, 1))
+            ]
             share = on_curriculum.sum() / max(here.sum(), 1)
             cycles = f"{first}-{last}" if last > first else f"{first}"
             lines.append(
@@ -114,9 +117,11 @@ class CurriculumHistory(_EpisodeRecord):
         return "\n".join(lines) + "\n"
 
 
-def _mean_or_dash(values: np.ndarray, digits: int) -> str:
+def _statistic_or_dash(values: np.ndarray, digits: int, statistic) -> str:
+    """A table cell: ``statistic`` (``np.mean``, ``np.median``) of the values that are not NaN,
+    "-" where there are none."""
     values = values[~np.isnan(values)]
-    return f"{values.mean():.{digits}f}" if values.size else "-"
+    return f"{statistic(values):.{digits}f}" if values.size else "-"
 
 
 def _unrecorded_points(run_dir: Path):
@@ -191,6 +196,67 @@ class HGGGoalHistory(_EpisodeRecord):
     desired: np.ndarray
     initial: np.ndarray
     from_pool: np.ndarray
+
+    def summary_table(self, *, rows: int = 8) -> str:
+        """The Fig. 3 analogue's table of an HGG run: per block of cycles (about ``rows`` blocks),
+
+        * ``episodes``: the block's training episodes;
+        * ``goals from the pool``: the share of them whose goal HGG matched from the pool of
+          achieved-goal trajectories; the rest pursued the env's desired goal (with the
+          threshold-sized noise while the pool was empty, as is where the matching left the
+          episode without a trajectory);
+        * ``pool goal to desired goal``: the median distance from a pool goal to the desired goal
+          of its episode, how far short of the env's goal HGG's goal stops (it shrinks as the
+          pool reaches further);
+        * ``pool goal from start``: the median distance from a pool goal to the episode's initial
+          achieved goal, how far HGG asks the episode to go;
+        * ``start to desired goal``: the median distance from the initial achieved goal to the
+          desired goal over all the block's episodes, the way there is to go (the scale of the
+          two columns before it).
+
+        The distances are in cm (goal coordinates in metres); "-" where the block took no goal
+        from the pool.
+
+        Raises:
+            ValueError: for a record without episodes.
+
+        Examples:
+            >>> import numpy as np
+            >>> history = HGGGoalHistory(
+            ...     cycle=np.array([1, 2]),
+            ...     goal=np.array([[0.1, 0.0], [0.3, 0.0]]),
+            ...     desired=np.array([[0.1, 0.01], [0.5, 0.0]]),
+            ...     initial=np.zeros((2, 2)),
+            ...     from_pool=np.array([False, True]),
+            ... )
+            >>> print(history.summary_table().splitlines()[-1])
+            | 2 | 1 | 1.00 | 20.0 | 30.0 | 50.0 |
+        """
+        n = self.cycles
+        if n == 0:
+            raise ValueError("the run handed out no HGG goals: there is nothing to tabulate.")
+        block = max(1, math.ceil(n / rows))
+        lines = [
+            "| cycles | episodes | goals from the pool | pool goal to desired goal (cm, median) | "
+            "pool goal from start (cm, median) | start to desired goal (cm, median) |",
+            "|---|---|---|---|---|---|",
+        ]
+        to_desired = 100 * np.linalg.norm(self.goal - self.desired, axis=-1)
+        from_start = 100 * np.linalg.norm(self.goal - self.initial, axis=-1)
+        start_to_desired = 100 * np.linalg.norm(self.desired - self.initial, axis=-1)
+        for first in range(1, n + 1, block):
+            last = min(first + block - 1, n)
+            here = (self.cycle >= first) & (self.cycle <= last)
+            pooled = here & self.from_pool
+            cells = [
+                _statistic_or_dash(to_desired[pooled], 1, np.median),
+                _statistic_or_dash(from_start[pooled], 1, np.median),
+                _statistic_or_dash(start_to_desired[here], 1, np.median),
+            ]
+            share = pooled.sum() / max(here.sum(), 1)
+            cycles = f"{first}-{last}" if last > first else f"{first}"
+            lines.append(f"| {cycles} | {int(here.sum())} | {share:.2f} | {' | '.join(cells)} |")
+        return "\n".join(lines) + "\n"
 
 
 def save_hgg_goals(run_dir: Path, cycle: int, plan) -> None:

@@ -132,6 +132,26 @@ def test_a_run_without_curriculum_goals_has_no_table():
         _history().until(0).summary_table()
 
 
+def test_the_hgg_table_reads_the_pools_share_and_how_far_its_goals_go_per_block_of_cycles():
+    # on a line from the start (0, 0) to the env's goal (1, 0): a pool goal at x is 100 x cm from
+    # the start and 100 (1 - x) cm short of the goal
+    x = np.array([0.5, 0.9, 0.8, 0.2, 0.5, 0.7])
+    history = HGGGoalHistory(
+        cycle=np.array([1, 1, 1, 2, 2, 3]),
+        goal=np.stack([x, np.zeros(6)], axis=-1),
+        desired=np.tile([1.0, 0.0], (6, 1)),
+        initial=np.array([[0.0, 0.0]] * 5 + [[0.5, 0.0]]),
+        from_pool=np.array([False, True, True, True, False, False]),
+    )
+    header, rule, *rows = history.summary_table(rows=2).splitlines()
+    assert header.count("|") == rule.count("|") == 7
+    # blocks of 2 cycles: 1-2, then 3; the distances are medians over the pool's goals (20, not
+    # the mean 36.7), the way from start to goal over every episode of the block
+    assert rows == ["| 1-2 | 5 | 0.60 | 20.0 | 80.0 | 100.0 |", "| 3 | 1 | 0.00 | - | - | 50.0 |"]
+    with pytest.raises(ValueError, match="no HGG goals"):
+        history.until(0).summary_table()
+
+
 @pytest.mark.slow
 def test_a_herdt_run_publishes_its_curriculum_and_it_reads_back_the_same(tmp_path):
     _, run = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=herdt", "cycles=3")
