@@ -247,7 +247,7 @@ def parts_table(recipe: RecipeUpdate, plain: PlainUpdate, updates: int, clock) -
 
 def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock) -> dict:
     cfg = make_config(batch)
-    rb = make_replay_buffer(cfg, get_task(cfg.task), GOAL, torch.device("cpu"))
+    rb = make_replay_buffer(cfg, get_task(cfg.task), torch.device("cpu"))
     plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=batch)
     fill(transitions, rb, plain_rb)
     impls = {

@@ -10,30 +10,32 @@ command line continues, or is told which preset would).
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import importlib.util
 import os
+import sys
 import tempfile
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Any, Sequence
 
 from omegaconf import OmegaConf
 
 from recipes.config import (
-    PRESETS,
+    AUTHORS_SETTINGS,
     Config,
     _check_keys,
     _either,
     _setting_differences,
     default_out_dir,
     exit_with_error,
-    help_text,
+    group_options,
+    hydra_app,
     parse_config,
-    saved_config,
+    preset_task,
 )
+from recipes.task_facts import BUILTIN_TASKS, builtin_task
 
 _HYDRA_FLAGS_WITH_VALUE = (
     "--cfg",
@@ -81,13 +83,14 @@ def _recipe_overrides(argv: Sequence[str]) -> list[str]:
 
 
 def cli_config(argv: Sequence[str]) -> Config | None:
-    """Checks the command line before the recipe's heavy imports: ``--help`` prints the
-    settings and exits 0; a bad setting, task (:func:`check_task`) or run folder
+    """Checks the command line before the recipe's heavy imports: ``--help`` prints hydra's
+    help page (the config groups and every setting) and exits 0; a bad setting, task (:func:`check_task`) or run folder
     (:func:`check_run_folder`) prints one line naming it and exits 2, before hydra makes the
     run folder. Returns the run's config, or ``None`` for a ``--multirun`` (each job's values
     are checked when it starts)."""
     if any(a in ("-h", "--help") for a in argv):
-        print(help_text())
+        sys.argv = [sys.argv[0], *argv]
+        hydra_app(lambda composed: None)()  # prints the help page and exits, as the recipe's app would
         raise SystemExit(0)
     overrides = _recipe_overrides(argv)
     # on the command line a repeated key is a slip; programmatic callers (the tests) may
@@ -115,18 +118,6 @@ def cli_config(argv: Sequence[str]) -> Config | None:
 # What cli_config checks beyond the settings, before torch is imported and before hydra makes
 # the run folder: the task (the registry resolves it when the run starts) and the run folder.
 
-#: The task registry's own tasks (``torchrl_herdt/envs/tasks.py``): name -> (gymnasium id,
-#: goal distributions). The registry imports torch, so the command line is checked against
-#: this copy; the tests check it against the registry.
-BUILTIN_TASKS: dict[str, tuple[Optional[str], tuple[str, ...]]] = {
-    **{name: (f"{name}-v4", ("standard", "interval")) for name in ("FetchReach", "FetchSlide")},
-    # the tasks with an obstacle scene (torchrl_herdt/envs/obstacle.py)
-    **{name: (f"{name}-v4", ("standard", "interval", "obstacle")) for name in ("FetchPush", "FetchPickAndPlace")},
-    "Point2D": (None, ("standard", "interval")),
-    "Point3D": (None, ("standard", "interval")),
-    "PointMaze_UMaze-v3": ("PointMaze_UMaze-v3", ("standard",)),
-    "AntMaze_UMaze-v5": ("AntMaze_UMaze-v5", ("standard",)),
-}
 #: The entries of a goal env's ``Dict`` observation.
 GOAL_ENV_KEYS = ("observation", "achieved_goal", "desired_goal")
 #: How many differing settings a refused resume lists before it counts the rest.
@@ -181,13 +172,13 @@ def check_task(task: str, goal_distribution: str) -> None:
     """Raises ``ValueError`` unless the task registry can make ``task`` with ``goal_distribution``.
 
     Resolved as ``torchrl_herdt.envs.get_task`` resolves it: a registered task or gymnasium id
-    (:data:`BUILTIN_TASKS`), else any gymnasium goal env id, whose env is made once to read its
+    (:data:`~recipes.task_facts.BUILTIN_TASKS`), else any gymnasium goal env id, whose env is made once to read its
     observation space (its registry entry names the env's class, not what it observes). Not
     part of :func:`validate_config`: a program may train a task it registered itself.
     """
-    facts = BUILTIN_TASKS.get(task) or next((f for f in BUILTIN_TASKS.values() if f[0] == task), None)
+    facts = builtin_task(task)
     if facts is not None:
-        gym_id, offered = facts
+        gym_id, offered = facts.gym_id, facts.goal_distributions
         if (
             goal_distribution in offered
             and gym_id is not None
@@ -265,35 +256,46 @@ def _describe_difference(key: str, kind: str, old: Any, new: Any) -> str:
     return f"{key} (the run has {old!r}, this command {new!r})"
 
 
-def _with_preset(name: str | None, cfg: Config, explicit: set[str]) -> Config:
-    """``cfg`` composed again under preset ``name`` (``None``: none): the defaults, the preset,
-    then the command line's own settings (``explicit``) at ``cfg``'s values."""
-    values = dataclasses.asdict(Config())
-    preset = PRESETS[name] if name else {}
-    values.update({k: v for k, v in preset.items() if k != "herdt"})
-    values["herdt"].update(preset.get("herdt", {}))
-    given = dataclasses.asdict(cfg)
-    for key in explicit:
-        owner, _, leaf = key.rpartition(".")
-        if owner == "herdt":
-            values["herdt"][leaf] = given["herdt"][leaf]
-        elif key in given:
-            values[key] = given[key]
-    return saved_config(values)
+def compositions_explaining(saved: dict[str, Any], overrides: Sequence[str]) -> list[tuple[str | None, str | None]]:
+    """The ``(preset, settings)`` choices under which the command line's other overrides
+    compose a config that resumes the run recorded in ``saved``: ``preset`` ``None`` for no
+    preset, ``settings`` ``None`` for the command line's own (else ``"plain"``).
 
-
-def presets_explaining(saved: dict[str, Any], cfg: Config, explicit: Sequence[str]) -> list[str | None]:
-    """The presets (``None``: no preset) under which the command line that composed ``cfg``
-    would compose a config that resumes the run recorded in ``saved``.
+    Only the presets of the run's task are composed (unless the command line sets the task),
+    and ``settings=plain`` only for a run with the plain settings: a refusal stays fast.
 
     Args:
         saved (dict): the run's recorded config (its ``config.yaml``).
-        cfg (Config): the command line's config.
-        explicit (sequence of str): the keys the command line set itself (they keep ``cfg``'s values).
+        overrides (sequence of str): the command line's ``key=value`` and ``group=option`` overrides.
     """
-    return [
-        name for name in (None, *PRESETS) if not _setting_differences(saved, _with_preset(name, cfg, set(explicit)))
-    ]
+    others = [a for a in overrides if not a.startswith(("preset=", "settings="))]
+    given = [a for a in overrides if a.startswith("settings=")][-1:]
+    sets_task = any(a.split("=", 1)[0].lstrip("+") == "task" for a in others)
+    presets = [p for p in group_options("preset") if sets_task or preset_task(p) == saved.get("task")]
+    plain = all(str(saved.get(key)) == str(getattr(Config, key)) for key in AUTHORS_SETTINGS)
+    found = []
+    for preset in (None, *presets):
+        for settings in (None, "plain") if plain else (None,):
+            chosen = [f"preset={preset}"] if preset else []
+            chosen += [f"settings={settings}"] if settings else given
+            if not _setting_differences(saved, parse_config([*others, *chosen])):
+                found.append((preset, settings))
+    return found
+
+
+def _resume_advice(explaining: list[tuple[str | None, str | None]], given: str | None) -> str:
+    """What a refused resume says to change (``given``: the command line's preset), the fewest
+    changes first: the settings alone, then the preset alone, then both."""
+    preset, settings = min(explaining, key=lambda c: (c[0] != given, c[1] is not None))
+    add_settings = f"add settings={settings}" if settings else ""
+    if preset == given:
+        return f"the run was made with settings={settings}; {add_settings}"
+    if preset is None:
+        made = "without a preset" + (f", with settings={settings}" if settings else "")
+        return f"the run was made {made}; drop preset={given}" + (f" and {add_settings}" if settings else "")
+    extra = f" settings={settings}" if settings else ""
+    named = " or ".join(f"preset={p}{extra}" for p, s in explaining if s == settings and p not in (given, None))
+    return f"the run was made with {named}; " + (f"use it instead of preset={given}" if given else f"add {named}")
 
 
 def _check_same_run(cfg: Config, folder: Path, overrides: Sequence[str]) -> None:
@@ -309,16 +311,9 @@ def _check_same_run(cfg: Config, folder: Path, overrides: Sequence[str]) -> None
     listed = ", ".join(_describe_difference(*d) for d in shown)
     if len(shown) < len(diffs):
         listed += f" and {len(diffs) - len(shown)} more"
-    keys = [a.split("=", 1)[0] for a in overrides if "=" in a]
     given = next((a.split("=", 1)[1] for a in reversed(overrides) if a.startswith("preset=")), None)
-    explaining = presets_explaining(saved, cfg, [k for k in keys if k != "preset"])
-    named = " or ".join(f"preset={p}" for p in explaining if p is not None)
-    if named:
-        advice = f"the run was made with {named}; " + (f"use it instead of preset={given}" if given else f"add {named}")
-    elif explaining:  # None alone: the run was made without a preset
-        advice = f"the run was made without a preset; drop preset={given}"
-    else:
-        advice = f"use the settings of {folder / 'config.yaml'}"
+    explaining = compositions_explaining(saved, overrides)
+    advice = _resume_advice(explaining, given) if explaining else f"use the settings of {folder / 'config.yaml'}"
     advice += " to resume it" if explaining else " to resume it, or pick another out_dir"
     raise ValueError(f"{folder} holds a run made with other settings: {listed}; {advice}.")
 

@@ -1,18 +1,21 @@
-"""Configuration of the HER / HERDT recipes: dataclasses, per-task presets, hydra's config store.
+"""Configuration of the HER / HERDT recipes: the settings' schema, hydra's config groups, the checks.
 
-The recipe is a hydra app (TorchRL's convention for recipes) over the structured config below:
-``python recipes/train.py task=FetchPush algo=herdt seed=1 herdt.n_recursive=2`` composes
-:class:`Config`, then the ``preset`` group (``preset=FetchPush-workers``: a :data:`PRESETS`
-entry applied over the defaults), then the command line's overrides, so a mistyped key or a
-value of the wrong type fails before anything runs. ``--multirun`` sweeps go through hydra's
-launchers (local, joblib, submitit for SLURM, Ray); each job's run folder is
-``<hydra.sweep.dir>/<its overrides>``, stable across resubmissions, and ``resume=auto``
-continues the jobs that left a checkpoint (docs/running-at-scale.md).
+The recipe is a hydra app (TorchRL's convention for recipes) over the structured config below
+and the config groups of ``recipes/conf``: ``python recipes/train.py preset=FetchPush algo=herdt
+seed=1 herdt.n_recursive=2`` composes :class:`Config`, the task's recommended settings
+(``settings=recommended|authors|plain``), the protocol (``protocol=single|workers``), the preset
+(a YAML file of ``conf/preset``), then the command line's overrides, so a mistyped key or a
+value of the wrong type fails before anything runs (an option's values are a :class:`Choice`
+that OmegaConf checks). ``--multirun`` sweeps go through hydra's launchers (local, joblib,
+submitit for SLURM, Ray); each job's run folder is ``<hydra.sweep.dir>/<its overrides>``,
+stable across resubmissions, and ``resume=auto`` continues the jobs that left a checkpoint
+(docs/running-at-scale.md).
 
-What is kept of our own, because hydra does not do it: one line naming the bad setting (with
-a "did you mean"; the command line's checks of its task and run folder are
-:mod:`recipes.command_line`'s), ``--help`` listing every setting with its choices, and
-:func:`parse_config`, the same composition for programmatic callers (the tests).
+A run's ``config.yaml`` spells out every setting, so it replays the same whatever the
+defaults or the recommendations become. What is kept of our own, because hydra does not do it:
+one line naming the bad setting (with a "did you mean"; the command line's checks of its task
+and run folder are :mod:`recipes.command_line`'s), the settings' descriptions in ``--help``,
+and :func:`parse_config`, the same composition for programmatic callers (the tests).
 """
 
 from __future__ import annotations
@@ -25,20 +28,66 @@ import json
 import sys
 import typing
 from dataclasses import dataclass, field
-from typing import Any, NoReturn, Optional, Sequence
+from enum import Enum
+from pathlib import Path
+from typing import Any, Callable, NoReturn, Optional, Sequence
 
 from omegaconf import OmegaConf
 
+from recipes.task_facts import builtin_task
 
-def setting(default: Any, help: str, *, choices: Optional[tuple] = None):
-    """A config field with its one-line description (printed by ``--help``) and, for a field
-    that names an option, the values it accepts (checked by :func:`validate_config`; the
-    library's own lists of them are checked against these by the tests, since importing the
-    library here would make every command-line error wait for torch)."""
-    metadata = {"help": help} if choices is None else {"help": help, "choices": tuple(choices)}
+
+class Choice(str, Enum):
+    """The values of a setting that names an option, as its annotation: OmegaConf checks an
+    override against them (by name, which is the value). A :class:`Config` that leaves the
+    composition holds each option as its plain string (:func:`config_from_hydra`), what the
+    library's components take and a torch checkpoint can store; a member that does reach a
+    string's place (an OmegaConf node of a config) reads as its value (``f"{Algo.her}"`` is
+    ``her``, ``Algo.her == "her"``)."""
+
+    def __str__(self) -> str:
+        return self.value
+
+    def __format__(self, spec: str) -> str:
+        return format(self.value, spec)
+
+    def __repr__(self) -> str:  # messages quote a setting's value as they quote a string's
+        return repr(self.value)
+
+
+def _choice(name: str, *values: str) -> type[Choice]:
+    return Choice(name, [(v, v) for v in values], module=__name__, qualname=name)
+
+
+# the library's lists of these values are checked against them by the tests, since importing
+# the library here would make every command-line error wait for torch
+Algo = _choice("Algo", "her", "herdt", "hgg")
+GoalDistribution = _choice("GoalDistribution", "standard", "interval", "obstacle")
+Evaluation = _choice("Evaluation", "sync", "async")
+Collector = _choice("Collector", "single", "multiprocess", "distributed", "ray")
+Collection = _choice("Collection", "sync", "async")
+CollectorLauncher = _choice("CollectorLauncher", "mp", "submitit")
+Loss = _choice("Loss", "ddpg", "td3", "sac")
+HERStrategy = _choice("HERStrategy", "future", "final", "episode")
+ReplayPriority = _choice("ReplayPriority", "uniform", "energy")
+NormalizerFeed = _choice("NormalizerFeed", "episode", "buffer")
+Init = _choice("Init", "torch", "xavier")
+ClipPlacement = _choice("ClipPlacement", "target", "bootstrap")
+CompileBackend = _choice("CompileBackend", "inductor", "aot_eager")
+Logger = _choice("Logger", "none", "csv", "tensorboard", "wandb")
+GridKind = _choice("GridKind", "authors", "fit")
+GridReward = _choice("GridReward", "negative_distance", "inverse_distance")
+Handover = _choice("Handover", "cell", "distance")
+Anchor = _choice("Anchor", "track", "episode")
+TreeKind = _choice("TreeKind", "per_pair", "goal_conditioned")
+EarlyStop = _choice("EarlyStop", "shortest", "greedy", "fitness", "none")
+
+
+def setting(default: Any, help: str):
+    """A config field with its one-line description (printed by ``--help``)."""
     if isinstance(default, type):  # a nested settings dataclass
-        return field(default_factory=default, metadata=metadata)
-    return field(default=default, metadata=metadata)
+        return field(default_factory=default, metadata={"help": help})
+    return field(default=default, metadata={"help": help})
 
 
 @dataclass
@@ -53,45 +102,39 @@ class HERDTConfig:
     feedback: bool = setting(True, "scale each step by the critic's Q at the goal (Eq. 7); false: fixed steps")
     # "authors": cell = ceil(10 x) (10 cm cells in world coordinates, the authors' mapping);
     # "fit": grid_cells cells over the start/target box, widened by grid_padding of its extent
-    grid: Optional[str] = setting(
+    grid: Optional[GridKind] = setting(
         None,
         "goal grid: authors (10 cm world cells) or fit (None: authors on Fetch, fit on Point)",
-        choices=("authors", "fit"),
     )
     grid_cells: int = setting(20, "cells per axis of a fit grid")
     grid_padding: float = setting(0.1, "a fit grid's margin, as a share of the start/target box")
     # -||s - g|| is what the authors' code uses without obstacles; it evolves trees that
     # reach far more targets than Eq. 5 (benchmarks/studies/warm-up.md)
-    grid_reward: str = setting(
+    grid_reward: GridReward = setting(
         "negative_distance",
         "grid reward during evolution: -||s - g|| or Eq. 5",
-        choices=("negative_distance", "inverse_distance"),
     )
     # with the authors' 10 cm cells most tracks circle their target forever under "distance"
-    handover: str = setting(
+    handover: Handover = setting(
         "cell",
         "a track is done when its point is in the target's cell (cell) or within the threshold (distance)",
-        choices=("cell", "distance"),
     )
-    anchor: str = setting(
+    anchor: Anchor = setting(
         "track",
         "hand out the track's point (track) or its progress added to the episode's start (episode)",
-        choices=("track", "episode"),
     )
-    tree: str = setting(
+    tree: TreeKind = setting(
         "per_pair",
         "one tree per track (per_pair, the paper's) or one goal-conditioned tree for every track (goal_conditioned)",
-        choices=("per_pair", "goal_conditioned"),
     )
     population: int = setting(50, "grammatical-evolution population per track")
     # beyond the paper (all random, stop at the maximum return): measured in benchmarks/studies/warm-up.md
     bracket_share: float = setting(
         0.5, "share of each initial population seeded with a bracket tree around the target (paper: 0)"
     )
-    early_stop: str = setting(
+    early_stop: EarlyStop = setting(
         "shortest",
         "a track's evolution stops once a tree walks a shortest path (shortest) or attains the maximum return (greedy)",
-        choices=("shortest", "greedy", "fitness", "none"),
     )
     generations: Optional[int] = setting(None, "generations (None: 40 for 2-D grids, 50 for 3-D)")
     episodes_per_evaluation: int = setting(50, "leaf Q-learning episodes per individual")
@@ -106,17 +149,15 @@ class Config:
         "a registered task (FetchReach/Push/Slide/PickAndPlace, Point2D/3D, PointMaze_UMaze-v3, "
         "AntMaze_UMaze-v5) or any gymnasium goal env id",
     )
-    algo: str = setting(
+    algo: Algo = setting(
         "her",
         "her (DDPG + HER), herdt (adds the warm-up and the curriculum) or hgg (HER with Hindsight Goal "
         "Generation's goals: achieved goals matched to each cycle's episodes, Ren et al. 2019)",
-        choices=("her", "herdt", "hgg"),
     )
-    goal_distribution: str = setting(
+    goal_distribution: GoalDistribution = setting(
         "standard",
         "standard (the env's), interval (the HGG protocol the paper uses) or obstacle (the interval setting "
         "with a fixed box between the object and its goals; FetchPush, FetchPickAndPlace)",
-        choices=("standard", "interval", "obstacle"),
     )
     seed: int = setting(0, "seed of the networks, the buffer's sampling and the env")
     # a cycle (the paper's epoch) = episodes_per_cycle episodes, updates after each round
@@ -127,36 +168,32 @@ class Config:
     warmup_steps: int = setting(10_000, "random-action steps that fill the buffer before any update")
     test_rollouts: int = setting(100, "deterministic test episodes on the env's goals after each tested cycle")
     test_every: int = setting(1, "test after every k-th cycle and the last (untested cycles log success_rate nan)")
-    evaluation: str = setting(
+    evaluation: Evaluation = setting(
         "sync",
         "sync (a cycle's test episodes are played here before the next cycle starts) or async (a process of "
         "its own plays them from a copy of the cycle's weights while training goes on: the same success rate, "
         "known a cycle or so later; the test episodes leave the learner's critical path on two cores)",
-        choices=("sync", "async"),
     )
     num_envs: int = setting(1, "episodes played side by side per round in one batched env")
     # where those episodes are played; every round waits for all of them, so the protocol (and
     # the learning curve, up to the exploration's random streams) is the same whichever is used
-    collector: str = setting(
+    collector: Collector = setting(
         "single",
         "who steps the training envs: single (this process), multiprocess (collector_workers processes on "
         "this machine), distributed (collector_workers torch.distributed nodes started by collector_launcher) "
         "or ray (collector_workers Ray actors on the cluster collector_ray_address names), "
         "each stepping num_envs / collector_workers envs; algo=her only",
-        choices=("single", "multiprocess", "distributed", "ray"),
     )
     collector_workers: int = setting(2, "processes, nodes or Ray actors of collector=multiprocess|distributed|ray")
-    collection: str = setting(
+    collection: Collection = setting(
         "sync",
         "sync (each round is played by the policy of the last updates) or async (one process beside the "
         "learner plays the next round while the learner trains on the last: collection and updates overlap, "
         "the policy lags by at most one round); async needs collector=single and algo=her",
-        choices=("sync", "async"),
     )
-    collector_launcher: str = setting(
+    collector_launcher: CollectorLauncher = setting(
         "mp",
         "collector=distributed: mp (processes on this machine) or submitit (SLURM jobs)",
-        choices=("mp", "submitit"),
     )
     collector_slurm_partition: str = setting(
         "cpu", "collector_launcher=submitit: the SLURM partition of the collector jobs"
@@ -169,13 +206,12 @@ class Config:
         "collector=ray: the Ray cluster to join (auto: the one this node belongs to; None: start a local instance)",
     )
     # the learner; a run that predates this setting read as ddpg (what every run did then)
-    loss: str = setting(
+    loss: Loss = setting(
         "ddpg",
         "the off-policy loss HER (and HERDT's curriculum feedback) trains with: ddpg (the HER paper's), td3 "
         "(twin Q heads, target policy smoothing, an actor update every second update, the action penalty) or "
         "sac (a TanhNormal actor, twin Q heads, TorchRL's learned temperature; explores by sampling, so "
         "random_action_prob and noise_std are unused); all with the clipped target",
-        choices=("ddpg", "td3", "sac"),
     )
     # DDPG + HER, the HER paper's values
     buffer_size: int = setting(1_000_000, "replay capacity in transitions")
@@ -187,28 +223,24 @@ class Config:
     random_action_prob: float = setting(0.3, "share of uniformly random actions while training")
     noise_std: float = setting(0.2, "Gaussian action noise while training")
     her_ratio: float = setting(0.8, "share of sampled transitions whose goal is relabelled")
-    her_strategy: str = setting("future", "HER relabelling", choices=("future", "final", "episode"))
-    replay_priority: str = setting(
+    her_strategy: HERStrategy = setting("future", "HER relabelling")
+    replay_priority: ReplayPriority = setting(
         "uniform",
         "uniform, or energy (episodes drawn by the energy the object gained, HGG's default)",
-        choices=("uniform", "energy"),
     )
     # The reference-faithful switches: the authors' HGG-based code does the second of each, and every
     # Fetch task preset sets it (AUTHORS_SETTINGS)
-    normalizer_feed: str = setting(
+    normalizer_feed: NormalizerFeed = setting(
         "episode",
         "normaliser fed every new transition (episode) or one HER-relabelled buffer sample per round (buffer)",
-        choices=("episode", "buffer"),
     )
-    init: str = setting(
+    init: Init = setting(
         "torch",
         "linear-layer initialisation: torch (PyTorch's default) or xavier (zero biases)",
-        choices=("torch", "xavier"),
     )
-    clip_placement: str = setting(
+    clip_placement: ClipPlacement = setting(
         "target",
         "clip the whole target, clip(r + gamma Q') (target), or Q' alone (bootstrap)",
-        choices=("target", "bootstrap"),
     )
     # 5 hides every push beyond ~5 cm while the object's scale is at its floor: interval FetchPush
     # learns only at 100 (benchmarks/studies/interval-push-levers.md)
@@ -224,18 +256,16 @@ class Config:
         "torch.compile the DDPG loss (its forward and backward), as TorchRL's sota recipes' compile option; "
         "the first update runs eager, the second compiles (minutes on a CPU)",
     )
-    compile_backend: str = setting(
+    compile_backend: CompileBackend = setting(
         "inductor",
         "compile=true: torch.compile's backend: inductor (generated kernels; a C++ compiler on a CPU) or "
         "aot_eager (traced forward and backward run by eager kernels: compiles in seconds, for checks)",
-        choices=("inductor", "aot_eager"),
     )
-    logger: str = setting(
+    logger: Logger = setting(
         "none",
         "TorchRL's logger the metrics rows also go to (metrics.csv is always written): none, csv (TorchRL's "
         "CSVLogger, a file per metric under logs/), tensorboard or wandb (pip install 'torchrl_herdt[tensorboard]' / "
         "'[wandb]'; WANDB_MODE=offline needs no account)",
-        choices=("none", "csv", "tensorboard", "wandb"),
     )
     wandb_project: str = setting(
         "torchrl_herdt", "W&B project of logger=wandb (one W&B run per out_dir; a resume continues it)"
@@ -258,17 +288,18 @@ class Config:
     herdt: HERDTConfig = setting(HERDTConfig, "curriculum settings")
 
 
+def _choices_of(cls, name: str) -> Optional[tuple[str, ...]]:
+    """The values a setting that names an option takes (``None``: not such a setting)."""
+    kind = typing.get_type_hints(cls).get(name)
+    kind = next((a for a in typing.get_args(kind) if a is not type(None)), kind)  # Optional[X] -> X
+    return tuple(c.value for c in kind) if isinstance(kind, type) and issubclass(kind, Choice) else None
+
+
 def help_text() -> str:
-    """Every setting with its default and description, as ``python recipes/train.py --help`` prints it."""
-    lines = [
-        "usage: python recipes/train.py [preset=NAME] [key=value ...]",
-        "       python recipes/train.py --multirun [hydra/launcher=joblib|submitit_local|submitit_slurm|ray] key=a,b ...",
-        "       (a hydra app: --hydra-help lists hydra's own flags and settings)",
-        "",
-        f"presets: {', '.join(PRESETS)}",
-        "",
-        "settings (key=value; nested as herdt.key=value):",
-    ]
+    """Every setting with its default and description: ``python recipes/train.py --help``
+    prints it through hydra's help template (:func:`register_hydra_configs`), after the
+    config groups."""
+    lines = ["settings (key=value; nested as herdt.key=value):"]
 
     def walk(cls, prefix: str) -> None:
         for f in dataclasses.fields(cls):
@@ -277,8 +308,10 @@ def help_text() -> str:
                 continue
             default = f.default if f.default is not dataclasses.MISSING else None
             description = f.metadata.get("help", "")
-            if "choices" in f.metadata:
-                description += f" {{{'|'.join(f.metadata['choices'])}}}"
+            if choices := _choices_of(cls, f.name):
+                description += f" {{{'|'.join(choices)}}}"
+            if cls is Config and f.name in AUTHORS_SETTINGS:
+                description += f" (settings=recommended: {AUTHORS_SETTINGS[f.name]} on a goal with a height, Fetch's)"
             lines.append(f"  {prefix + f.name:<30} {default!s:<20} {description}")
 
     walk(Config, "")
@@ -291,14 +324,20 @@ def setting_names() -> list[str]:
     return top + [f"herdt.{f.name}" for f in dataclasses.fields(HERDTConfig)]
 
 
+# --------------------------------------------------------------------------- config groups
+#: The recipe's hydra config folder: the ``preset`` and ``protocol`` groups, one YAML file per
+#: option (a preset of one's own is a file there: no Python).
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+
 # The settings of the authors' HGG-based code where they differ from Config's defaults (DESIGN
 # 4.8-4.9): energy-prioritised replay, the normaliser fed one HER-relabelled buffer sample per
-# episode, Xavier-uniform weights, the clip on the bootstrapped value. Every Fetch task preset
-# carries them, because under the paper's protocol they are what learns the object tasks
-# (benchmarks/studies/object-task-levers.md: standard Push 0.9 at 132.5k / 135k env steps, where
-# Config's defaults are still at the base rate at 370k-425k; interval Push 0.9 on 3 seeds, where
-# the defaults stay at 0.0 for 80 cycles). Config's own defaults stay the plain ones because the
-# energy score assumes a goal in metres with a height axis, which a goal env in general has not.
+# episode, Xavier-uniform weights, the clip on the bootstrapped value. Under the paper's
+# protocol they are what learns the object tasks (benchmarks/studies/object-task-levers.md:
+# standard Push 0.9 at 132.5k / 135k env steps, where the plain settings are still at the base
+# rate at 370k-425k; interval Push 0.9 on 3 seeds, where the plain ones stay at 0.0 for 80
+# cycles), so they are the recommended settings of every task whose goal has a height axis
+# (the Fetch tasks). Config's own field defaults stay the plain ones: the energy score assumes
+# a goal in metres with a height axis, which a goal env in general has not.
 AUTHORS_SETTINGS: dict[str, Any] = {
     "replay_priority": "energy",
     "normalizer_feed": "buffer",
@@ -306,49 +345,52 @@ AUTHORS_SETTINGS: dict[str, Any] = {
     "clip_placement": "bootstrap",
 }
 
-# Per-task presets: the paper's protocol (its cycle counts and the goal distribution its
-# experiments use) with the authors' settings. ``demo`` is the README's quick start: a short
-# HERDT run on FetchReach, where every setting learns (within 1-2 cycles).
-PRESETS: dict[str, dict[str, Any]] = {
-    "FetchReach": {"task": "FetchReach", "cycles": 15, **AUTHORS_SETTINGS},
-    "FetchPush": {"task": "FetchPush", "goal_distribution": "interval", "cycles": 80, **AUTHORS_SETTINGS},
-    "FetchSlide": {"task": "FetchSlide", "goal_distribution": "interval", "cycles": 100, **AUTHORS_SETTINGS},
-    "FetchPickAndPlace": {
-        "task": "FetchPickAndPlace",
-        "goal_distribution": "interval",
-        "cycles": 100,
-        **AUTHORS_SETTINGS,
-    },
-    "demo": {
-        "task": "FetchReach",
-        "algo": "herdt",
-        "cycles": 4,
-        "episodes_per_cycle": 25,
-        "warmup_steps": 1000,
-        "test_rollouts": 20,
-        "buffer_size": 100_000,
-        "herdt": {"num_tracks": 25, "population": 20, "generations": 10, "episodes_per_evaluation": 10},
-    },
-}
+#: The ``settings`` group: ``recommended`` (the default: the task's recommended settings, see
+#: :func:`recommended_setting`), ``authors`` (:data:`AUTHORS_SETTINGS`, whatever the task) and
+#: ``plain`` (Config's field defaults, whatever the task). Each sets only the four keys of
+#: :data:`AUTHORS_SETTINGS`, and a preset or the command line still has the last word on them.
+SETTINGS = ("recommended", "authors", "plain")
+#: The config groups a command line chooses from (``group=option``).
+CONFIG_GROUPS = ("preset", "protocol", "settings")
 
 
-# The workers-equivalent protocol: WORKERS episodes side by side per round in one batched
-# env, then updates_per_episode updates of batch WORKERS x 256 (what averaging the
-# gradients of WORKERS HER workers amounts to), one target update per round. The samples
-# per env step equal the single-worker protocol's (20 x 256 per episode); published
-# DDPG+HER curves on the object tasks come from 8-19 such workers. ``preset=FetchPush-workers``
-# is the task's preset under it, over a budget of ~500k env steps for Push, with the authors'
-# settings as every task preset (under it too they learn standard Push sooner than the plain
-# settings: 0.9 at 322k env steps against 456k-464k, benchmarks/studies/object-task-levers.md).
-WORKERS = 8
-_WORKERS_PROTOCOL = {"num_envs": WORKERS, "episodes_per_cycle": 6 * WORKERS, "batch_size": WORKERS * 256}
-_WORKERS_CYCLES = {"FetchReach": 15, "FetchPush": 210, "FetchSlide": 420, "FetchPickAndPlace": 420}
-PRESETS.update(
-    {
-        f"{task}-workers": {**PRESETS[task], **_WORKERS_PROTOCOL, "cycles": cycles}
-        for task, cycles in _WORKERS_CYCLES.items()
-    }
-)
+def group_options(group: str) -> list[str]:
+    """The options of a config group (``preset``: one per YAML file of ``conf/preset``).
+
+    Examples:
+        >>> group_options("protocol")
+        ['single', 'workers']
+        >>> "FetchPush-workers" in group_options("preset")
+        True
+    """
+    if group == "settings":
+        return list(SETTINGS)
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def preset_task(name: str) -> Optional[str]:
+    """The task preset ``name`` sets (``None``: none), read from its YAML file and those of the
+    presets its defaults list names, without composing it (a composition costs tens of ms)."""
+    preset = OmegaConf.load(CONF_DIR / "preset" / f"{name}.yaml")
+    if "task" in preset:
+        return preset.task
+    included = [d for d in preset.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+    return next((task for d in reversed(included) if (task := preset_task(d)) is not None), None)
+
+
+def recommended_setting(task: str, key: str) -> Any:
+    """The value of one of :data:`AUTHORS_SETTINGS`'s keys that ``settings=recommended`` gives
+    ``task``: the authors' where the task's goal has a height axis (the Fetch tasks, the only
+    ones on which they were measured), else Config's plain default.
+
+    Examples:
+        >>> recommended_setting("FetchPush", "replay_priority"), recommended_setting("Point2D", "replay_priority")
+        ('energy', 'uniform')
+    """
+    facts = builtin_task(task)
+    if facts is not None and facts.height_dim is not None:
+        return AUTHORS_SETTINGS[key]
+    return str(_default_of(key))
 
 
 # One home for the default run folder: default_out_dir and hydra's run dir are both this.
@@ -357,7 +399,6 @@ RUN_DIR_PATTERN = "runs/{task}-{algo}-{goal_distribution}-seed{seed}"
 SWEEP_DIR = "runs/multirun"
 #: the name of the composed config in hydra's config store (``@hydra.main(config_name=...)``)
 HYDRA_CONFIG_NAME = "train"
-# hydra's command-line flags that take a value (``--cfg job``), and those that do not
 
 
 #: A folder name's limit on the common filesystems is 255 bytes; a job's name longer than this
@@ -382,19 +423,43 @@ def job_dir_name(override_dirname: str) -> str:
     return f"{head}-{digest}"
 
 
-def register_hydra_configs() -> None:
-    """Puts the recipe's configs into hydra's config store (idempotent).
+USAGE = """usage: python recipes/train.py [group=option ...] [key=value ...]
+       python recipes/train.py --multirun [hydra/launcher=joblib|submitit_local|submitit_slurm|ray] key=a,b ...
+       (a hydra app: --hydra-help lists hydra's own flags and settings)"""
 
-    - ``train_schema``: :class:`Config`, the typed schema every override is checked against;
-    - group ``preset``: one entry per :data:`PRESETS` name, applied at the top level over the
-      defaults (``preset=FetchPush-workers``);
-    - ``train``: the composed config: schema, optional preset, then the command line; and
-      hydra's own settings: the run folder is ``out_dir`` (default :data:`RUN_DIR_PATTERN`),
-      a multirun's jobs are ``<out_dir or SWEEP_DIR>/<the job's overrides>`` (stable across
-      resubmissions, so ``resume=auto`` finds each job's checkpoint; the settings that may
-      change on a resume are left out of the name; :func:`job_dir_name` shortens a name too
-      long for a folder), no working-directory change, no job log
-      files or ``.hydra`` copies in the run folder (``config.yaml`` is the run's record).
+
+def _help_template() -> str:
+    """hydra's ``--help`` page: the usage, the config groups (hydra fills in their options) and
+    every setting (:func:`help_text`), escaped for hydra's template and OmegaConf."""
+    settings = help_text().replace("$", "$$").replace("${", "\\${")
+    groups = (
+        "config groups (group=option):\n"
+        "  preset: a task under the paper's protocol (its cycles and goals), or the README's demo\n"
+        "  protocol: single (the default: one episode per round) or workers (8 side by side, batches of 8 x 256)\n"
+        "  settings: recommended (the default: the task's measured best, the authors' four on the Fetch tasks),\n"
+        "            authors (those four on any task) or plain (the settings' own defaults)\n\n"
+        "$APP_CONFIG_GROUPS"
+    )
+    return f"{USAGE}\n\n{groups}\n{settings}\n"
+
+
+def register_hydra_configs() -> None:
+    """Puts the recipe's configs into hydra's config store (idempotent); the ``preset`` and
+    ``protocol`` groups are the YAML files of :data:`CONF_DIR`.
+
+    - ``train_schema``: :class:`Config`, the typed schema every override is checked against
+      (an option's values by its :class:`Choice`);
+    - group ``settings``: :data:`SETTINGS`; ``recommended`` resolves each key by
+      :func:`recommended_setting` once the task is known, so a preset's or the command
+      line's value of that key wins;
+    - ``train``: the composed config: the schema, ``settings=recommended``,
+      ``protocol=single``, an optional preset, then the command line; and hydra's own
+      settings: the run folder is ``out_dir`` (default :data:`RUN_DIR_PATTERN`), a multirun's
+      jobs are ``<out_dir or SWEEP_DIR>/<the job's overrides>`` (stable across resubmissions,
+      so ``resume=auto`` finds each job's checkpoint; the settings that may change on a resume
+      are left out of the name; :func:`job_dir_name` shortens a name too long for a folder),
+      no working-directory change, no job log files or ``.hydra`` copies in the run folder
+      (``config.yaml`` is the run's record), and ``--help`` from :func:`_help_template`.
     """
     from hydra.core.config_store import ConfigStore
 
@@ -403,15 +468,30 @@ def register_hydra_configs() -> None:
         OmegaConf.register_new_resolver("herdt_run_dir", lambda out_dir, default: out_dir if out_dir else default)
     if not OmegaConf.has_resolver("herdt_job_dir"):
         OmegaConf.register_new_resolver("herdt_job_dir", job_dir_name)
+    if not OmegaConf.has_resolver("herdt_recommended"):
+        OmegaConf.register_new_resolver("herdt_recommended", recommended_setting)
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=Config)
-    for name, preset in PRESETS.items():
-        cs.store(group="preset", name=name, node=preset, package="_global_")
+    settings = {
+        "recommended": {key: "${herdt_recommended:${task},%s}" % key for key in AUTHORS_SETTINGS},
+        "authors": dict(AUTHORS_SETTINGS),
+        "plain": {},  # the schema's defaults
+    }
+    for name in SETTINGS:
+        cs.store(group="settings", name=name, node=settings[name], package="_global_")
     default_dir = RUN_DIR_PATTERN.format(**{k: "${%s}" % k for k in ("task", "algo", "goal_distribution", "seed")})
+    defaults = [
+        "train_schema",
+        {"settings": "recommended"},
+        {"protocol": "single"},
+        {"preset": None},
+        {"override hydra/job_logging": "none"},
+        "_self_",
+    ]
     cs.store(
         name=HYDRA_CONFIG_NAME,
         node={
-            "defaults": ["train_schema", {"preset": None}, {"override hydra/job_logging": "none"}, "_self_"],
+            "defaults": defaults,
             "hydra": {
                 "run": {"dir": "${herdt_run_dir:${out_dir},%s}" % default_dir},
                 "sweep": {
@@ -420,9 +500,19 @@ def register_hydra_configs() -> None:
                 },
                 "job": {"chdir": False, "config": {"override_dirname": {"exclude_keys": list(_RESUMABLE)}}},
                 "output_subdir": None,
+                "help": {"app_name": "train", "template": _help_template()},
             },
         },
     )
+
+
+def hydra_app(task_function: Callable[[Any], None]) -> Callable[[], None]:
+    """``task_function`` as the recipe's hydra app (``hydra.main`` over :data:`CONF_DIR` and
+    the ``train`` config); calling it reads ``sys.argv`` as hydra does."""
+    import hydra
+
+    register_hydra_configs()
+    return hydra.main(version_base=None, config_path=str(CONF_DIR), config_name=HYDRA_CONFIG_NAME)(task_function)
 
 
 def _setting_helps() -> dict[str, str]:
@@ -473,7 +563,7 @@ def _check_keys(overrides: Sequence[str]) -> None:
         raise ValueError(f"arguments must be key=value overrides, got {bad} (--help lists the settings).")
     # hydra's "++key=value" (add or override) sets a setting as "key=value" does
     keys = [a.split("=", 1)[0].removeprefix("++") for a in overrides]
-    keys = [k for k in keys if not k.startswith(("hydra.", "hydra/")) and k != "preset"]
+    keys = [k for k in keys if not k.startswith(("hydra.", "hydra/")) and k not in CONFIG_GROUPS]
     valid = setting_names()
     unknown = [k for k in keys if k not in valid and k != "herdt"]
     if unknown:
@@ -481,11 +571,12 @@ def _check_keys(overrides: Sequence[str]) -> None:
             f"{k!r} (did you mean {_either(close)}?)" if (close := closest_settings(k)) else repr(k) for k in unknown
         ]
         raise ValueError(f"unknown setting {', '.join(hints)}; python recipes/train.py --help lists every setting.")
-    # a --multirun sweeps presets as it sweeps values: preset=FetchReach,FetchPush
-    presets = [p for a in overrides if a.startswith("preset=") for p in a.split("=", 1)[1].split(",")]
-    unknown_presets = [p for p in presets if p not in PRESETS]
-    if unknown_presets:
-        raise ValueError(f"unknown preset {unknown_presets[0]!r}; choose one of {sorted(PRESETS)}.")
+    for group in CONFIG_GROUPS:
+        # a --multirun sweeps a group's options as it sweeps values: preset=FetchReach,FetchPush
+        chosen = [o for a in overrides if a.startswith(f"{group}=") for o in a.split("=", 1)[1].split(",")]
+        unknown_options = [o for o in chosen if o not in group_options(group)]
+        if unknown_options:
+            raise ValueError(f"unknown {group} {unknown_options[0]!r}; choose one of {group_options(group)}.")
 
 
 def _accepted_values(name: str) -> str:
@@ -499,7 +590,12 @@ def _accepted_values(name: str) -> str:
     optional = type(None) in args
     if optional:
         kind = next(a for a in args if a is not type(None))
-    words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(kind, "another value")
+    if choices := _choices_of(HERDTConfig if owner == "herdt" else Config, key):
+        words = f"one of {', '.join(map(repr, choices))}"
+    else:
+        words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
+            kind, "another value"
+        )
     return f"{words} or null" if optional else words
 
 
@@ -512,49 +608,82 @@ def _bad_value(err: BaseException, overrides: Sequence[str]) -> str | None:
     key = getattr(cause, "full_key", None)
     if not isinstance(cause, ValidationError) or key not in [*setting_names(), "herdt"]:
         return None
-    given = [a for a in overrides if a.split("=", 1)[0] == key]
+    given = [a for a in overrides if a.split("=", 1)[0].removeprefix("++") == key]
     override = given[-1] if given else f"{key}={cause.value}"
-    return f"{override}: {key} takes {_accepted_values(key)} (got {cause.value!r}); see python recipes/train.py --help"
+    owner, _, leaf = key.rpartition(".")
+    close = difflib.get_close_matches(str(cause.value), _choices_of(HERDTConfig if owner else Config, leaf) or (), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"{override}: {key} takes {_accepted_values(key)} (got {cause.value!r}); {hint}see python recipes/train.py --help"
 
 
 def saved_config(saved: dict[str, Any]) -> Config:
-    """The :class:`Config` a run recorded (its ``config.yaml`` or its checkpoint's ``config``): a
-    setting it predates takes its default, one no longer in :class:`Config` is dropped."""
+    """The :class:`Config` a run recorded (its ``config.yaml`` or its checkpoint's ``config``),
+    checked by the schema as a command line is: a setting it predates takes its field default
+    (the plain one: what the recipe did before the setting existed, whatever the task
+    recommends now), one no longer in :class:`Config` is dropped."""
     herdt = {k: v for k, v in (saved.get("herdt") or {}).items() if k in HERDTConfig.__dataclass_fields__}
     top = {k: v for k, v in saved.items() if k in Config.__dataclass_fields__ and k != "herdt"}
-    return Config(**top, herdt=HERDTConfig(**herdt))
+    return _plain_options(OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(Config), {**top, "herdt": herdt})))
+
+
+def config_dict(cfg: Config) -> dict[str, Any]:
+    """``cfg`` as nested dicts of plain values (each option as its string): what a checkpoint,
+    a logger and a comparison with a stored config hold.
+
+    Examples:
+        >>> config_dict(Config(algo="herdt"))["algo"], type(config_dict(Config())["algo"])
+        ('herdt', <class 'str'>)
+    """
+    return OmegaConf.to_container(OmegaConf.structured(cfg), enum_to_str=True)
+
+
+def _plain_options(settings):
+    """``settings`` (a :class:`Config` or :class:`HERDTConfig`) with each option as its plain
+    string: torch's ``weights_only`` checkpoint loading refuses any other class."""
+    changes = {}
+    for f in dataclasses.fields(settings):
+        value = getattr(settings, f.name)
+        if isinstance(value, Choice):
+            changes[f.name] = value.value
+        elif dataclasses.is_dataclass(value):
+            changes[f.name] = _plain_options(value)
+    return dataclasses.replace(settings, **changes)
 
 
 def config_from_hydra(composed) -> Config:
-    """The validated :class:`Config` of a config hydra composed (the ``hydra`` node dropped)."""
+    """The validated :class:`Config` of a config hydra composed (the ``hydra`` node dropped),
+    its options as plain strings."""
     composed = (
         OmegaConf.masked_copy(composed, [k for k in composed if k != "hydra"]) if "hydra" in composed else composed
     )
-    config: Config = OmegaConf.to_object(composed)
+    config: Config = _plain_options(OmegaConf.to_object(composed))
     validate_config(config)
     return config
 
 
 def parse_config(argv: Sequence[str] = ()) -> Config:
-    """Builds a :class:`Config` from ``key=value`` overrides, composed by hydra as the command
-    line is: the defaults, then ``preset=NAME`` (a :data:`PRESETS` entry), then the overrides.
+    """Builds a :class:`Config` from ``key=value`` and ``group=option`` overrides, composed by
+    hydra as the command line is (:func:`register_hydra_configs`): the settings' defaults, the
+    task's recommended settings (``settings=``), the protocol, the preset (``preset=NAME``: a
+    YAML file of ``conf/preset``), then the overrides.
 
-    A key given twice takes its last value (a sweep's shared overrides after a variant's).
+    A key given twice takes its last value (a sweep's shared overrides after a variant's), as
+    does a group.
 
     Raises:
         ValueError: an unknown key, preset or value, or an override of the wrong type.
     """
-    from hydra import compose, initialize
+    from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
 
     argv = list(argv)
     _check_keys(argv)
-    presets = [a for a in argv if a.startswith("preset=")]
-    # hydra takes one option per group: the last preset given is the one
-    argv = [a for a in argv if not a.startswith("preset=")] + presets[-1:]
+    for group in CONFIG_GROUPS:  # hydra takes one option per group: the last one given is the one
+        chosen = [a for a in argv if a.startswith(f"{group}=")]
+        argv = [a for a in argv if not a.startswith(f"{group}=")] + chosen[-1:]
     register_hydra_configs()
     try:
-        with initialize(version_base=None, config_path=None):
+        with initialize_config_dir(version_base=None, config_dir=str(CONF_DIR)):
             composed = compose(config_name=HYDRA_CONFIG_NAME, overrides=argv)
     except HydraException as err:  # hydra names the override; its cause says what is wrong with it
         cause = f": {err.__cause__}" if err.__cause__ else ""
@@ -566,14 +695,6 @@ def exit_with_error(err: BaseException) -> NoReturn:
     """Prints ``error: <message>`` on one line to stderr and exits with status 2 (bad usage)."""
     print(f"error: {' '.join(str(err).split())}", file=sys.stderr)
     raise SystemExit(2)
-
-
-def _option_fields(cfg: Config):
-    """``(dotted name, choices, value)`` of every setting that names an option."""
-    for owner, prefix in ((cfg, ""), (cfg.herdt, "herdt.")):
-        for f in dataclasses.fields(owner):
-            if "choices" in f.metadata:
-                yield prefix + f.name, f.metadata["choices"], getattr(owner, f.name)
 
 
 def _default_of(name: str) -> Any:
@@ -590,9 +711,6 @@ def validate_config(cfg: Config) -> None:
         raise ValueError("task must name a task.")
     if cfg.resume not in RESUME_MODES or isinstance(cfg.resume, (int, float)) and not isinstance(cfg.resume, bool):
         raise ValueError(f"resume must be one of false, true, auto; got {cfg.resume!r}.")
-    for name, choices, value in _option_fields(cfg):
-        if value not in choices and not (value is None and _default_of(name) is None):
-            raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}.")
     positive = (
         "cycles",
         "episodes_per_cycle",
@@ -713,8 +831,8 @@ def config_hash(cfg: Config) -> str:
 
     Settings at their default are left out: a setting added to the recipe later leaves the hash
     of a run that keeps its default (what the run did before the setting existed) as it was."""
-    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
-    d = {k: v for k, v in run_defining_settings(dataclasses.asdict(cfg)).items() if k not in default or default[k] != v}
+    default = run_defining_settings(config_dict(Config(algo=cfg.algo)))
+    d = {k: v for k, v in run_defining_settings(config_dict(cfg)).items() if k not in default or default[k] != v}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -727,8 +845,8 @@ def _setting_differences(stored: dict[str, Any], cfg: Config) -> list[tuple[str,
     not touch a HER or HGG run, and ``algo`` itself is the difference there.
     """
     old = run_defining_settings(stored)
-    new = run_defining_settings(dataclasses.asdict(cfg))
-    default = run_defining_settings(dataclasses.asdict(Config(algo=cfg.algo)))
+    new = run_defining_settings(config_dict(cfg))
+    default = run_defining_settings(config_dict(Config(algo=cfg.algo)))
     valid = set(setting_names())
     diffs = []
     for key in sorted(set(old) | set(new)):

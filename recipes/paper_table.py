@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from recipes import plots, seed_statistics
-from recipes.config import Config, HERDTConfig
+from recipes.config import Config, config_dict
 from recipes.run_folder import RETEST_COLUMN, read_metrics
 from recipes.run_index import (
     METRIC_LABELS,
@@ -270,7 +270,7 @@ def _paper_claims(panel_arms: dict[str, _PaperArm]) -> list[tuple[_PaperArm, _Pa
         herdt = by_algo.get(("herdt", protocol))
         if herdt is None:
             continue
-        defaults = dataclasses.asdict(HERDTConfig())
+        defaults = config_dict(Config())["herdt"]
         changed = [k for k, v in s.herdt.items() if k in defaults and v != defaults[k]]
         ablation = PAPER_ABLATIONS.get(changed[0], {}) if len(changed) == 1 else {}
         direction, paper = ablation.get(s.task, ablation.get(None, (None, "-")))

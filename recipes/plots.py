@@ -68,7 +68,7 @@ HGG_LAYERS = GoalLayers(
     "desired goals (the env's)",
     "achieved goals at reset",
     "HGG goals",
-    "env goals (empty pool)",
+    "env goals (none matched from the pool)",
     target_size=10,
     start_size=8,
 )

@@ -10,13 +10,12 @@ its seed; :func:`run_name` joins them into the folder its data is committed unde
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Sequence
 
 from omegaconf import OmegaConf
 
-from recipes.config import Config, HERDTConfig, run_defining_settings
+from recipes.config import Config, config_dict, run_defining_settings
 from recipes.run_folder import CONFIG_FILE, RETEST_COLUMN
 
 # Paper, Sect. 4: cycles ("epochs") to converge, HERDT / HER.
@@ -79,7 +78,7 @@ def defining_settings(settings) -> dict:
     a setting its ``config.yaml`` predates counted at the recipe's default: the value the run
     used, so that a later run that changes it is told apart from the runs before it."""
     saved = OmegaConf.to_container(settings)
-    defaults = dataclasses.asdict(Config())
+    defaults = config_dict(Config())
     merged = {**defaults, **saved}
     if saved.get("algo") == "herdt":
         merged["herdt"] = {**defaults["herdt"], **saved.get("herdt", {})}
@@ -94,7 +93,7 @@ def algo_name(settings) -> str:
     HERDT variants of one task, protocol and seed are committed under different folders."""
     if settings.algo != "herdt" or "herdt" not in settings:
         return settings.algo
-    defaults = dataclasses.asdict(HERDTConfig())
+    defaults = config_dict(Config())["herdt"]
     changed = [f",{k}={v}" for k, v in settings.herdt.items() if k in defaults and v != defaults[k]]
     return settings.algo + "".join(changed)
 

@@ -34,7 +34,7 @@ import torch
 
 from recipes import run_folder
 from recipes.collectors import make_collector, next_round
-from recipes.config import Config, config_hash, envs_in_learner, exit_with_error
+from recipes.config import Config, config_dict, config_hash, envs_in_learner, exit_with_error
 from recipes.goal_setting import make_goal_setting, plan_hgg_cycle, record_goal_setting, start_hgg_round
 from recipes.interrupts import caused_by_interrupt, interrupts_deferred, report_interrupt
 from recipes.utils import (
@@ -83,13 +83,12 @@ def train(cfg: Config) -> dict:
 
     # networks, loss, optimisers
     probe = make_base_env(cfg.task, cfg.goal_distribution)
-    goal_dim = probe.observation_spec["desired_goal"].shape[-1]
     actor, critic, normalizer = make_networks(cfg, probe, device=device)
     probe.close()
     loss_module, target_updater = make_loss(cfg, actor, critic)
     optimizers = make_optimizers(cfg, loss_module)  # by checkpoint key: actor_opt, critic_opt (, alpha_opt)
     update = make_update(loss_module, *optimizers.values(), compile=cfg.compile, backend=cfg.compile_backend)
-    rb = make_replay_buffer(cfg, task, goal_dim, device)
+    rb = make_replay_buffer(cfg, task, device)
 
     # environments: the curriculum (HERDT) or the goal generation (HGG) sits on the training env
     # only; collector=multiprocess|distributed|ray and collection=async build the training envs
@@ -221,7 +220,7 @@ def train(cfg: Config) -> dict:
             record_tests(history, evaluator.results(wait=cycle + 1 == cfg.cycles), logger)
         state = {
             "config_hash": run_hash,
-            "config": dataclasses.asdict(cfg),
+            "config": config_dict(cfg),
             "cycle": cycle + 1,
             "env_steps": env_steps,
             "wall_s": row["wall_s"],
@@ -278,15 +277,12 @@ def run_cli(cfg: Config) -> None:
 
 
 if __name__ == "__main__":
-    import hydra
     from hydra.core.hydra_config import HydraConfig
 
     from recipes.command_line import check_task
-    from recipes.config import HYDRA_CONFIG_NAME, config_from_hydra, register_hydra_configs
+    from recipes.config import config_from_hydra, hydra_app
 
-    register_hydra_configs()
-
-    @hydra.main(version_base=None, config_path=None, config_name=HYDRA_CONFIG_NAME)
+    @hydra_app
     def main(composed) -> None:
         # a multirun job's values are checked here, when the job starts
         try:

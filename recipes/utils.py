@@ -6,7 +6,6 @@ episodes, storing a round in the buffer, a cycle's metrics. The goals HERDT and 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import random
 from pathlib import Path
 
@@ -16,7 +15,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import get_logger
 
-from recipes.config import Config
+from recipes.config import Config, config_dict
 from torchrl_herdt.envs.tasks import GoalTask, get_task
 from torchrl_herdt.evaluation import ProcessEvaluator, success_rate
 from torchrl_herdt.goals import MOVED_DISTANCE, SparseGoalReward, episode_progress
@@ -225,18 +224,16 @@ def make_update(loss_module, actor_opt, critic_opt, alpha_opt=None, *, compile: 
 
 
 # --------------------------------------------------------------------------- replay buffer
-def make_replay_buffer(cfg: Config, task: GoalTask, goal_dim: int, device):
+def make_replay_buffer(cfg: Config, task: GoalTask, device):
     """The replay buffer with HER relabelling on sampling; with ``replay_priority=energy``
-    episodes drawn in proportion to their energy (goals with a height, Fetch's, count
-    potential energy too)."""
+    episodes drawn in proportion to their energy (the potential energy on the task's
+    ``height_dim`` too, where it has one: Fetch's)."""
     from torchrl_herdt.data import make_her_replay_buffer
     from torchrl_herdt.transforms.energy import EpisodeEnergyTransform
     from torchrl_herdt.transforms.her import HERRelabelTransform
 
     her = HERRelabelTransform(SparseGoalReward(task.threshold), strategy=cfg.her_strategy, her_ratio=cfg.her_ratio)
-    energy = (
-        EpisodeEnergyTransform(height_dim=2 if goal_dim >= 3 else None) if cfg.replay_priority == "energy" else None
-    )
+    energy = EpisodeEnergyTransform(height_dim=task.height_dim) if cfg.replay_priority == "energy" else None
     return make_her_replay_buffer(
         her, capacity=cfg.buffer_size, batch_size=cfg.batch_size, device=device, energy=energy
     )
@@ -352,6 +349,6 @@ def make_logger(cfg: Config, out_dir: Path, run_hash: str):
             resume="allow",
             log_env_packages=False,
         )
-        logger.log_hparams(dataclasses.asdict(cfg))
+        logger.log_hparams(config_dict(cfg))
         return logger
     return None

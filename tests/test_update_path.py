@@ -128,8 +128,8 @@ def updates(request):
     """The recipe's update and the plain one, each with its sample, over the same episodes."""
     settings = AUTHORS_SETTINGS if request.param == "authors" else {}
     cfg = Config(task="FetchPush", batch_size=BATCH, buffer_size=5_000, hidden_size=32, **settings)
-    task = types.SimpleNamespace(threshold=0.05)  # all make_replay_buffer reads of the task
-    rb = recipes_utils.make_replay_buffer(cfg, task, GOAL, torch.device("cpu"))
+    task = types.SimpleNamespace(threshold=0.05, height_dim=2)  # all make_replay_buffer reads of the task
+    rb = recipes_utils.make_replay_buffer(cfg, task, torch.device("cpu"))
     plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=BATCH)
     data = _episodes(60, torch.Generator().manual_seed(0))
     rb.extend(data.clone())

@@ -4,7 +4,6 @@ must leave none runs in ``recipes.command_line.cli_config`` first)."""
 
 from __future__ import annotations
 
-import dataclasses
 import importlib.util
 import os
 import resource
@@ -15,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from recipes.command_line import BUILTIN_TASKS
-from recipes.config import Config, config_differences, parse_config
+from recipes.task_facts import BUILTIN_TASKS, TaskFacts
+from recipes.config import Config, config_dict, config_differences, parse_config
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
 
@@ -37,6 +36,16 @@ def _train(cwd: Path, *args: str) -> tuple[subprocess.CompletedProcess, float, f
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
     return proc, wall, cpu
+
+
+def test_help_is_hydras_page_with_the_config_groups_and_every_setting(tmp_path):
+    proc, _, cpu = _train(tmp_path, "--help")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "preset: FetchPickAndPlace, FetchPickAndPlace-workers" in out and "protocol: single, workers" in out
+    assert "settings: authors, plain, recommended" in out
+    assert "herdt.n_recursive" in out and "{her|herdt|hgg}" in out and "discount" in out
+    assert cpu < MAX_CPU_S and not list(tmp_path.iterdir())  # before the recipe's imports; nothing made
 
 
 def _listing(folder: Path) -> dict[str, int]:
@@ -132,9 +141,7 @@ def _demo_run(folder: Path) -> Config:
     cfg = parse_config(["preset=demo", f"out_dir={folder}"])
     folder.mkdir()
     (folder / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
-    save_checkpoint(
-        folder / "checkpoint.pt", {"config": dataclasses.asdict(cfg), "cycle": 1, "history": [{"cycle": 1}] * 20}
-    )
+    save_checkpoint(folder / "checkpoint.pt", {"config": config_dict(cfg), "cycle": 1, "history": [{"cycle": 1}] * 20})
     return cfg
 
 
@@ -150,8 +157,8 @@ def test_a_resume_without_its_preset_names_the_differences_and_the_preset(tmp_pa
         "no longer a setting" not in line and "herdt." not in line
     )  # the curriculum settings of a HER command are no difference
     # under another preset the list is cut short, and the preset to use named
-    line = _assert_refused(tmp_path, f"out_dir={run}", "resume=true", "preset=FetchReach", says=" and 5 more; ")
-    assert line.endswith("the run was made with preset=demo; use it instead of preset=FetchReach to resume it.")
+    line = _assert_refused(tmp_path, f"out_dir={run}", "resume=true", "preset=FetchReach-workers", says=" and 3 more; ")
+    assert line.endswith("the run was made with preset=demo; use it instead of preset=FetchReach-workers to resume it.")
     # a setting the preset does not explain is named alone, with no preset to suggest
     line = _assert_refused(
         tmp_path, f"out_dir={run}", "resume=true", "preset=demo", "seed=3", says="seed (the run has 0, this command 3)"
@@ -206,10 +213,10 @@ def test_gymnasium_ids_of_goal_envs_pass_the_task_check():
 
 
 def test_config_differences_skip_curriculum_settings_a_her_command_does_not_use():
-    demo = dataclasses.asdict(parse_config(["preset=demo"]))
+    demo = config_dict(parse_config(["preset=demo"]))
     her = parse_config(["preset=demo", "algo=her"])
     assert config_differences(demo, her) == ["algo: checkpoint has 'herdt', this run has 'her'"]
-    assert config_differences(dataclasses.asdict(her), parse_config(["preset=demo"])) == [
+    assert config_differences(config_dict(her), parse_config(["preset=demo"])) == [
         "algo: checkpoint has 'her', this run has 'herdt'"
     ]
     # a stored key that is no setting any more is still named
@@ -231,28 +238,58 @@ def test_builtin_tasks_are_the_registrys():
         spec.loader.exec_module(fresh)
     finally:
         del sys.modules[spec.name]
-    assert {name: (task.gym_id, task.goal_distributions) for name, task in fresh.GOAL_TASKS.items()} == BUILTIN_TASKS
+    registry = {
+        name: TaskFacts(task.gym_id, task.goal_distributions, task.height_dim)
+        for name, task in fresh.GOAL_TASKS.items()
+    }
+    assert registry == BUILTIN_TASKS
 
 
-def test_a_run_made_without_a_preset_says_to_drop_the_one_given(tmp_path):
+def _record_run(run, cfg):
+    """A run folder holding ``cfg``'s record and a checkpoint, as a run leaves them."""
     import torch
     from omegaconf import OmegaConf
 
+    run.mkdir()
+    (run / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(cfg)))
+    torch.save({"config": config_dict(cfg)}, run / "checkpoint.pt")
+
+
+def test_a_run_made_without_a_preset_says_to_drop_the_one_given(tmp_path):
+    from recipes.command_line import check_run_folder
+
+    run = tmp_path / "seed-run"
+    _record_run(run, parse_config(["task=FetchPush", "goal_distribution=interval"]))
+    overrides = ["preset=FetchPush", "resume=true"]  # the preset's 80 cycles are no difference, its task is
+    check_run_folder(parse_config(overrides), run, overrides)
+    overrides = ["preset=FetchReach", "task=FetchPush", "goal_distribution=interval", "seed=0", "resume=true"]
+    check_run_folder(parse_config(overrides), run, overrides)
+    _record_run(tmp_path / "point", parse_config(["task=Point2D", "herdt.grid=fit", "algo=herdt"]))
+    overrides = ["preset=demo", "task=Point2D", "algo=herdt", "herdt.grid=fit", "resume=true"]
+    with pytest.raises(ValueError, match=r"the run was made without a preset; drop preset=demo to resume it\.$"):
+        check_run_folder(parse_config(overrides), tmp_path / "point", overrides)
+
+
+def test_a_plain_run_resumed_without_settings_plain_names_the_settings_and_the_switch(tmp_path):
+    # a run made before the task's recommended settings became the default (or with settings=plain)
+    # resumes only with them: the differences are named, and the one switch that restores them
     from recipes.command_line import check_run_folder
 
     run = tmp_path / "plain"
-    run.mkdir()
-    plain = parse_config(["task=FetchReach"])
-    (run / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(plain)))
-    torch.save({"config": dataclasses.asdict(plain)}, run / "checkpoint.pt")
-    overrides = ["preset=FetchReach", "resume=true"]
+    _record_run(run, parse_config(["preset=FetchPush", "settings=plain"]))
+    overrides = ["preset=FetchPush", "resume=true"]
     with pytest.raises(
         ValueError,
         match=r"replay_priority \(the run has 'uniform', this command 'energy'\).*"
-        r"the run was made without a preset; drop preset=FetchReach to resume it\.$",
+        r"the run was made with settings=plain; add settings=plain to resume it\.$",
     ):
         check_run_folder(parse_config(overrides), run, overrides)
-    check_run_folder(parse_config(["resume=true"]), run, ["resume=true"])  # and without it, it resumes
+    check_run_folder(parse_config([*overrides, "settings=plain"]), run, [*overrides, "settings=plain"])
+    overrides = ["resume=true"]
+    with pytest.raises(
+        ValueError, match=r"the run was made with preset=FetchPush settings=plain; add preset=FetchPush settings=plain"
+    ):
+        check_run_folder(parse_config(overrides), run, overrides)
 
 
 def test_a_fetch_task_without_mujoco_names_the_extra_to_install(monkeypatch):

@@ -8,9 +8,9 @@ from recipes.config import Config, HERDTConfig, help_text, parse_config
 
 
 def _choices(cls, name):
-    import dataclasses
+    from recipes.config import _choices_of
 
-    return next(f.metadata["choices"] for f in dataclasses.fields(cls) if f.name == name)
+    return _choices_of(cls, name)
 
 
 def test_option_choices_are_the_libraries():
@@ -40,14 +40,34 @@ def test_option_choices_are_the_libraries():
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("her_strategy=past", "her_strategy must be one of 'future', 'final', 'episode'; got 'past'"),
-        ("herdt.handover=near", "herdt.handover must be one of 'cell', 'distance'"),
-        ("init=he", "init must be one of 'torch', 'xavier'"),
+        (
+            "her_strategy=past",
+            "her_strategy=past: her_strategy takes one of 'future', 'final', 'episode' \\(got 'past'\\)",
+        ),
+        ("herdt.handover=near", "herdt.handover takes one of 'cell', 'distance' \\(got 'near'\\)"),
+        ("init=he", "init takes one of 'torch', 'xavier'"),
+        ("++algo=hdt", "algo=hdt: algo takes one of 'her', 'herdt', 'hgg' \\(got 'hdt'\\); did you mean 'herdt'\\?"),
+        (
+            "herdt.grid=author",
+            "herdt.grid takes one of 'authors', 'fit' or null \\(got 'author'\\); did you mean 'authors'",
+        ),
     ],
 )
 def test_an_unknown_option_names_the_valid_ones(override, message):
     with pytest.raises(ValueError, match=message):
         parse_config([override])
+
+
+def test_an_option_is_its_string_wherever_the_recipe_uses_one():
+    import json
+
+    from recipes.config import config_dict
+
+    cfg = parse_config(["algo=herdt", "herdt.grid=fit"])
+    assert cfg.algo == "herdt" and f"{cfg.algo}-{cfg.herdt.grid}" == "herdt-fit" and {"herdt": 1}[cfg.algo] == 1
+    stored = config_dict(cfg)  # what a checkpoint and a logger keep: plain strings
+    assert type(stored["algo"]) is str and type(stored["herdt"]["grid"]) is str
+    assert json.loads(json.dumps(stored)) == stored
 
 
 def test_hydras_force_override_form_sets_a_setting_and_still_names_a_typo():
@@ -79,35 +99,73 @@ def test_job_folder_names_fit_a_folder_and_stay_stable_and_distinct():
     assert names[0] == job_dir_name(f"{fixed},seed=0")  # a resubmission finds the same folder
 
 
-def test_task_presets_run_the_papers_protocol_with_the_authors_settings():
+SWITCHES = ("replay_priority", "normalizer_feed", "init", "clip_placement")
+AUTHORS = ("energy", "buffer", "xavier", "bootstrap")
+
+
+def _switches(*overrides):
+    return tuple(getattr(parse_config(list(overrides)), k) for k in SWITCHES)
+
+
+def test_task_presets_run_the_papers_protocol():
+    from recipes.config import AUTHORS_SETTINGS
+
+    assert sorted(AUTHORS_SETTINGS) == sorted(SWITCHES) and tuple(AUTHORS_SETTINGS[k] for k in SWITCHES) == AUTHORS
+    for task, distribution, cycles in (
+        ("FetchReach", "standard", 15),
+        ("FetchPush", "interval", 80),
+        ("FetchSlide", "interval", 100),
+        ("FetchPickAndPlace", "interval", 100),
+    ):
+        preset = parse_config([f"preset={task}"])
+        assert (preset.task, preset.goal_distribution, preset.cycles, preset.num_envs) == (
+            task,
+            distribution,
+            cycles,
+            1,
+        )
+    # the workers presets are the task's preset under protocol=workers, over their own budget
+    workers = parse_config(["preset=FetchPush-workers"])
+    assert (workers.goal_distribution, workers.cycles, workers.num_envs, workers.batch_size) == (
+        "interval",
+        210,
+        8,
+        2048,
+    )
+    assert workers.episodes_per_cycle == 48
+    assert parse_config(["preset=FetchPush-workers", "protocol=single"]).num_envs == 1  # the command line's choice wins
+    assert parse_config(["preset=FetchPush", "protocol=workers"]).batch_size == 2048
+
+
+def test_naming_a_task_gets_its_recommended_settings_and_plain_ones_are_one_switch_away():
+    # the Fetch tasks' goals have a height axis: the authors' four settings, preset or not
+    for task in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace"):
+        assert _switches(f"task={task}") == _switches(f"preset={task}") == AUTHORS
+    assert _switches() == AUTHORS  # the default task is FetchReach
+    # a goal without a height (the point mass, the mazes): the plain settings, Config's field defaults
+    plain = tuple(str(getattr(Config, k)) for k in SWITCHES)
+    assert plain == ("uniform", "episode", "torch", "target")
+    assert _switches("task=Point2D") == _switches("task=PointMaze_UMaze-v3") == plain
+    # settings=plain and settings=authors whatever the task; the command line still has the last word
+    assert _switches("preset=FetchPush", "settings=plain") == _switches("task=FetchPush", "settings=plain") == plain
+    assert _switches("task=Point2D", "settings=authors") == AUTHORS
+    assert _switches("preset=FetchPush", "init=torch") == ("energy", "buffer", "torch", "bootstrap")
+    assert _switches("task=Point2D", "replay_priority=energy")[0] == "energy"
+    # the recommendation follows the task wherever the task comes from: a preset, then a later task=
+    assert _switches("preset=FetchPush", "task=Point2D") == plain
+
+
+def test_run_names_say_the_settings_a_run_differs_in():
     from omegaconf import OmegaConf
 
     from recipes import sweep
-    from recipes.config import AUTHORS_SETTINGS
-
-    switches = ("replay_priority", "normalizer_feed", "init", "clip_placement")
-    assert sorted(AUTHORS_SETTINGS) == sorted(switches)
-    for task in ("FetchReach", "FetchPush", "FetchSlide", "FetchPickAndPlace"):
-        preset = parse_config([f"preset={task}"])
-        assert (preset.task, preset.num_envs) == (task, 1)
-        assert tuple(getattr(preset, k) for k in switches) == ("energy", "buffer", "xavier", "bootstrap")
-    assert (parse_config(["preset=FetchPush"]).goal_distribution, parse_config(["preset=FetchPush"]).cycles) == (
-        "interval",
-        80,
-    )
-    # the workers protocol's presets carry them too
-    workers = parse_config(["preset=FetchPush-workers"])
-    assert workers.num_envs == 8 and all(getattr(workers, k) == AUTHORS_SETTINGS[k] for k in switches)
-    # without a preset a goal env gets Config's plain defaults, each of them the other choice
-    plain = parse_config(["task=FetchPush"])
-    assert all(getattr(plain, k) == getattr(Config, k) != AUTHORS_SETTINGS[k] for k in switches)
-    settings = OmegaConf.structured(parse_config(["preset=FetchPush", "algo=her"]))
-    assert sweep.run_name(settings) == "FetchPush-interval-her-single-bufferfeed-xavier-bootclip-energy-seed0"
-    # the command line still has the last word: the plain settings under the paper's protocol
     from tests.recipes.tiny_config import PLAIN
 
+    settings = OmegaConf.structured(parse_config(["preset=FetchPush", "algo=her"]))
+    assert sweep.run_name(settings) == "FetchPush-interval-her-single-bufferfeed-xavier-bootclip-energy-seed0"
     plain_protocol = parse_config(["preset=FetchPush", *PLAIN])
     assert sweep.run_name(OmegaConf.structured(plain_protocol)) == "FetchPush-interval-her-single-seed0"
+    assert parse_config(["preset=FetchPush", *PLAIN]) == parse_config(["preset=FetchPush", "settings=plain"])
 
 
 def _documented_train_commands():

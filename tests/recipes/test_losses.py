@@ -3,7 +3,6 @@ setting's reading of runs that predate it."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import shutil
 
@@ -11,7 +10,7 @@ import pytest
 import torch
 
 from recipes import run_folder
-from recipes.config import Config, config_differences, saved_config
+from recipes.config import Config, _choices_of, config_dict, config_differences, saved_config
 from tests.recipes.tiny_config import read_rows, run_tiny
 from torchrl_herdt.checkpoint import load_checkpoint, save_checkpoint
 
@@ -21,12 +20,12 @@ POINT = ("task=Point2D", "goal_distribution=interval")
 def test_loss_choices_are_the_recipes():
     from recipes.utils import LOSSES
 
-    choices = next(f.metadata["choices"] for f in dataclasses.fields(Config) if f.name == "loss")
+    choices = _choices_of(Config, "loss")
     assert set(choices) == set(LOSSES) and Config().loss == "ddpg"
 
 
 def test_a_config_that_predates_loss_reads_as_ddpg():
-    stored = dataclasses.asdict(Config())
+    stored = config_dict(Config())
     stored.pop("loss")
     assert saved_config(stored).loss == "ddpg"
     assert config_differences(stored, Config()) == []

@@ -14,7 +14,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from recipes import sweep
-from recipes.config import MAX_JOB_DIR_BYTES
+from recipes.config import MAX_JOB_DIR_BYTES, config_dict
 from tests.recipes.tiny_config import PLAIN, TINY, read_rows
 
 TRAIN = Path(__file__).resolve().parents[2] / "recipes" / "train.py"
@@ -366,7 +366,8 @@ def test_protocol_names_say_workers_and_every_non_default_lever():
     from recipes.config import parse_config
 
     settings = lambda *overrides: OmegaConf.structured(parse_config(list(overrides)))
-    assert sweep.protocol_name(settings("task=FetchPush")) == "single"
+    assert sweep.protocol_name(settings("task=Point2D")) == "single"
+    assert sweep.protocol_name(settings("task=FetchPush", "settings=plain")) == "single"
     assert sweep.protocol_name(settings("preset=FetchPush", *PLAIN)) == "single"
     assert sweep.protocol_name(settings("preset=FetchPush")) == "single-bufferfeed-xavier-bootclip-energy"
     assert sweep.protocol_name(settings("preset=FetchPush-workers", *PLAIN)) == "workers8"
@@ -546,9 +547,7 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
     }
     for name, settings in {
         "sb3": bench.sweep_config(args, config),
-        "her": OmegaConf.to_container(
-            OmegaConf.structured(parse_config(["preset=FetchPush-workers", *PLAIN, "goal_distribution=standard"]))
-        ),
+        "her": config_dict(parse_config(["preset=FetchPush-workers", "settings=plain", "goal_distribution=standard"])),
     }.items():
         (tmp_path / name).mkdir(exist_ok=True)
         (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(settings))

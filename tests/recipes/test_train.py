@@ -428,7 +428,7 @@ def test_cli_help_lists_every_setting_with_its_default():
     [
         (("cycels=3",), "did you mean 'cycles'"),
         (("cycles=-1", "cycles=1"), "cycles given more than once"),
-        (("algo=sac",), "algo must be"),
+        (("algo=sac",), "algo=sac: algo takes one of 'her', 'herdt', 'hgg'"),
         (("--verbose",), "key=value"),
     ],
 )

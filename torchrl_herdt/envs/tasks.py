@@ -80,6 +80,10 @@ class GoalTask:
             (:class:`~torchrl_herdt.envs.obstacle.ObstacleBox`) in that distribution's scene, in
             goal coordinates; the warm-up blocks their cells of its grid. A distribution not in
             it has none. Defaults to none.
+        height_dim (int, optional): the goal coordinate gravity acts along, in metres (the
+            energy of energy-prioritised replay counts potential energy on it); ``None`` for
+            goals without a physical height (the point mass, the mazes' plane, an env not
+            registered here). Defaults to ``None``.
 
     Examples:
         >>> get_task("FetchPush").obstacles_of("obstacle")[0].centre
@@ -106,6 +110,7 @@ class GoalTask:
     gym_id: str | None = None
     has_object: bool = False
     obstacles: Mapping[str, tuple[ObstacleBox, ...]] = dataclasses.field(default_factory=dict, hash=False)
+    height_dim: int | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.grid_dims <= self.goal_dim:
@@ -115,6 +120,10 @@ class GoalTask:
                 raise ValueError(f"{self.name}: {field} must be positive, got {value}.")
         if self.episode_length < 1:
             raise ValueError(f"{self.name}: episode_length must be positive, got {self.episode_length}.")
+        if self.height_dim is not None and not 0 <= self.height_dim < self.goal_dim:
+            raise ValueError(
+                f"{self.name}: height_dim must lie in [0, goal_dim={self.goal_dim}), got {self.height_dim}."
+            )
         if self.grid not in GRID_KINDS:
             raise ValueError(f"{self.name}: grid must be one of {GRID_KINDS}, got {self.grid!r}.")
         unknown = sorted(set(self.obstacles) - set(self.goal_distributions))
@@ -442,6 +451,7 @@ for _name, _info in FETCH_TASKS.items():
             gym_id=_info.env_id,
             has_object=_name != "FetchReach",  # Reach's achieved goal is the gripper's own position
             obstacles={"obstacle": FETCH_OBSTACLES[_name]} if _has_obstacle else {},
+            height_dim=2,  # the world's z, in metres
         )
     )
 for _dim in (2, 3):
