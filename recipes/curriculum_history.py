@@ -49,6 +49,22 @@ class _EpisodeRecord:
             self, **{f.name: getattr(self, f.name)[keep] for f in fields(self) if f.name not in self._RUN_COLUMNS}
         )
 
+    def cycle_blocks(self, rows: int, *, what: str):
+        """The blocks of cycles of a summary table, about ``rows`` of them: ``(label, last cycle,
+        the block's episodes as a mask)``, the label ``"first-last"`` (``"first"`` for a block of one).
+
+        Raises:
+            ValueError: for a record without episodes (``what`` names what it lacks).
+        """
+        n = self.cycles
+        if n == 0:
+            raise ValueError(f"the run handed out no {what}: there is nothing to tabulate.")
+        block = max(1, math.ceil(n / rows))
+        for first in range(1, n + 1, block):
+            last = min(first + block - 1, n)
+            label = f"{first}-{last}" if last > first else f"{first}"
+            yield label, last, (self.cycle >= first) & (self.cycle <= last)
+
     def save(self, path: Path) -> None:
         """Writes every column to one compressed ``.npz`` (the published form :func:`read_curriculum`
         and :func:`read_hgg_goals` read back), in the order the dataclass declares them."""
@@ -90,19 +106,13 @@ class CurriculumHistory(_EpisodeRecord):
         and Eq. 7's factor at the curriculum goals, and how far along its track each goal was:
         the distance from the track's point to the track's target (under ``anchor=episode``
         the goal itself sits elsewhere, at the episode's start plus the track's progress)."""
-        n = self.cycles
-        if n == 0:
-            raise ValueError("the run handed out no curriculum goals: there is nothing to tabulate.")
-        block = max(1, math.ceil(n / rows))
         lines = [
             "| cycles | episodes | on curriculum goals | tracks handed over (by the block's end) | "
             "critic Q at the goals (mean) | Eq. 7 factor (mean) | track's point to its target (cm, mean) |",
             "|---|---|---|---|---|---|---|",
         ]
         to_target = 100 * np.linalg.norm(self.point - self.targets[self.track], axis=-1)
-        for first in range(1, n + 1, block):
-            last = min(first + block - 1, n)
-            here = (self.cycle >= first) & (self.cycle <= last)
+        for cycles, last, here in self.cycle_blocks(rows, what="curriculum goals"):
             on_curriculum = here & ~self.handover
             handed = len(np.unique(self.track[(self.cycle <= last) & self.handover]))
             cells = [
@@ -110,7 +120,6 @@ class CurriculumHistory(_EpisodeRecord):
                 for a, d in ((self.q, 2), (self.factor, 2), (to_target, 1))
             ]
             share = on_curriculum.sum() / max(here.sum(), 1)
-            cycles = f"{first}-{last}" if last > first else f"{first}"
             lines.append(
                 f"| {cycles} | {int(here.sum())} | {share:.2f} | {handed} of {len(self.starts)} | {' | '.join(cells)} |"
             )
@@ -232,10 +241,6 @@ class HGGGoalHistory(_EpisodeRecord):
             >>> print(history.summary_table().splitlines()[-1])
             | 2 | 1 | 1.00 | 20.0 | 30.0 | 50.0 |
         """
-        n = self.cycles
-        if n == 0:
-            raise ValueError("the run handed out no HGG goals: there is nothing to tabulate.")
-        block = max(1, math.ceil(n / rows))
         lines = [
             "| cycles | episodes | goals from the pool | pool goal to desired goal (cm, median) | "
             "pool goal from start (cm, median) | start to desired goal (cm, median) |",
@@ -244,9 +249,7 @@ class HGGGoalHistory(_EpisodeRecord):
         to_desired = 100 * np.linalg.norm(self.goal - self.desired, axis=-1)
         from_start = 100 * np.linalg.norm(self.goal - self.initial, axis=-1)
         start_to_desired = 100 * np.linalg.norm(self.desired - self.initial, axis=-1)
-        for first in range(1, n + 1, block):
-            last = min(first + block - 1, n)
-            here = (self.cycle >= first) & (self.cycle <= last)
+        for cycles, _, here in self.cycle_blocks(rows, what="HGG goals"):
             pooled = here & self.from_pool
             cells = [
                 _statistic_or_dash(to_desired[pooled], 1, np.median),
@@ -254,7 +257,6 @@ class HGGGoalHistory(_EpisodeRecord):
                 _statistic_or_dash(start_to_desired[here], 1, np.median),
             ]
             share = pooled.sum() / max(here.sum(), 1)
-            cycles = f"{first}-{last}" if last > first else f"{first}"
             lines.append(f"| {cycles} | {int(here.sum())} | {share:.2f} | {' | '.join(cells)} |")
         return "\n".join(lines) + "\n"
 
