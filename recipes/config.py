@@ -579,18 +579,23 @@ def _check_keys(overrides: Sequence[str]) -> None:
             raise ValueError(f"unknown {group} {unknown_options[0]!r}; choose one of {group_options(group)}.")
 
 
+def _owner(name: str) -> tuple[type, str]:
+    """The settings dataclass a dotted setting name belongs to, and its field there."""
+    owner, _, key = name.rpartition(".")
+    return (HERDTConfig if owner == "herdt" else Config), key
+
+
 def _accepted_values(name: str) -> str:
     """What a setting's values are, in words (``seed`` -> ``"an integer"``)."""
-    owner, _, key = name.rpartition(".")
-    hints = typing.get_type_hints(HERDTConfig if owner == "herdt" else Config)
-    kind = hints.get(key)
+    cls, key = _owner(name)
+    kind = typing.get_type_hints(cls).get(key)
     if kind is HERDTConfig:
         return "no value of its own: set its fields one by one (herdt.population=20)"
     args = typing.get_args(kind)
     optional = type(None) in args
     if optional:
         kind = next(a for a in args if a is not type(None))
-    if choices := _choices_of(HERDTConfig if owner == "herdt" else Config, key):
+    if choices := _choices_of(cls, key):
         words = f"one of {', '.join(map(repr, choices))}"
     else:
         words = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}.get(
@@ -610,8 +615,7 @@ def _bad_value(err: BaseException, overrides: Sequence[str]) -> str | None:
         return None
     given = [a for a in overrides if a.split("=", 1)[0].removeprefix("++") == key]
     override = given[-1] if given else f"{key}={cause.value}"
-    owner, _, leaf = key.rpartition(".")
-    close = difflib.get_close_matches(str(cause.value), _choices_of(HERDTConfig if owner else Config, leaf) or (), n=1)
+    close = difflib.get_close_matches(str(cause.value), _choices_of(*_owner(key)) or (), n=1)
     hint = f"did you mean {close[0]!r}? " if close else ""
     return f"{override}: {key} takes {_accepted_values(key)} (got {cause.value!r}); {hint}see python recipes/train.py --help"
 
@@ -698,8 +702,7 @@ def exit_with_error(err: BaseException) -> NoReturn:
 
 
 def _default_of(name: str) -> Any:
-    owner, _, key = name.rpartition(".")
-    cls = HERDTConfig if owner == "herdt" else Config
+    cls, key = _owner(name)
     return next(f.default for f in dataclasses.fields(cls) if f.name == key)
 
 
