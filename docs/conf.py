@@ -97,6 +97,24 @@ PUBLIC_MODULES = (
 )
 
 
+def upstream_bases() -> set[str]:
+    """The names of the public classes' bases outside the package (``Transform``, ``Module``, ...).
+
+    A class's page lists what the package defines for it, its private bases' members included
+    (``GoalOverrideTransform.freeze`` on ``CurriculumGoalTransform``'s page), and none of what
+    it inherits from TorchRL, tensordict, torch or Python: autodoc's ``inherited-members``
+    leaves out a member that one of these classes defines.
+    """
+    names = set()
+    for module_name in PUBLIC_MODULES:
+        module = importlib.import_module(module_name)
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if inspect.isclass(obj):
+                names.update(c.__name__ for c in obj.__mro__ if not c.__module__.startswith("torchrl_herdt"))
+    return names
+
+
 def expected_public_names() -> list[str]:
     """Every name the API reference must document, as its documented (full) name.
 
@@ -114,6 +132,10 @@ def expected_public_names() -> list[str]:
     for name in torchrl_herdt.__all__:
         names.append(exported.get(id(getattr(torchrl_herdt, name)), f"torchrl_herdt.{name}"))
     return names
+
+
+# the class pages' inherited-members (docs/api/_templates/autosummary/class.rst)
+autosummary_context = {"upstream_bases": ", ".join(sorted(upstream_bases()))}
 
 
 def check_public_names_documented(app, env) -> None:

@@ -158,6 +158,57 @@ def test_tensor_output_module_matches_tensordict_module():
     assert set(out.keys(True, True)) == {("nested", "y")}
 
 
+def _two_outputs(kind):
+    class Net(nn.Module):
+        def forward(self, x, g):
+            a, b = x.sum(-1, keepdim=True), (x[..., :2] * g).exp()
+            return {"tuple": (a, b), "dict": {"a": a, ("n", "b"): b}, "tensordict": TensorDict(a=a, n=TensorDict(b=b))}[
+                kind
+            ]
+
+    return Net()
+
+
+@pytest.mark.parametrize("kind", ["tuple", "dict", "tensordict"])
+def test_tensor_output_module_calls_match_tensordict_module(kind):
+    # the direct call on the entries gives what TensorDictModule gives, for each kind of output,
+    # for keyword inputs, with a missing input and under skip_existing
+    from tensordict.nn import TensorDictModule, set_skip_existing
+
+    from torchrl_herdt.modules.actor_critic import TensorOutputModule
+
+    keys = {"in_keys": ["x", ("goal", "g")], "out_keys": ["a", ("n", "b")]}
+    ours, ref = TensorOutputModule(_two_outputs(kind), **keys), TensorDictModule(_two_outputs(kind), **keys)
+    td = TensorDict(x=torch.randn(4, 3), goal=TensorDict(g=torch.randn(4, 2), batch_size=[4]), batch_size=[4])
+    a, b = ours(td.clone()), ref(td.clone())
+    assert set(a.keys(True, True)) == set(b.keys(True, True)) == {"x", ("goal", "g"), "a", ("n", "b")}
+    for key in ("a", ("n", "b")):
+        assert torch.equal(a[key], b[key])
+    by_keyword = {"x": td["x"], "goal_g": td["goal", "g"]}
+    assert all(map(torch.equal, ours(**by_keyword), ref(**by_keyword)))
+    with pytest.raises(KeyError):
+        ours(td.exclude("x"))
+    with pytest.raises(KeyError):
+        ref(td.exclude("x"))
+    done = td.clone().set("a", torch.zeros(4, 1)).set(("n", "b"), torch.zeros(4, 2))
+    with set_skip_existing(True):
+        assert torch.equal(ours(done.clone())["a"], ref(done.clone())["a"]) and not ours(done)["a"].any()
+
+
+def test_tensor_output_module_runs_hooks_and_selected_out_keys():
+    from torchrl_herdt.modules.actor_critic import TensorOutputModule
+
+    module = TensorOutputModule(_two_outputs("tuple"), in_keys=["x", "g"], out_keys=["a", "b"])
+    td = TensorDict(x=torch.randn(4, 3), g=torch.randn(4, 2), batch_size=[4])
+    seen = []
+    handle = module.register_forward_hook(lambda m, args, out: seen.append(sorted(out.keys())))
+    module(td.clone())
+    handle.remove()
+    assert seen == [["a", "b", "g", "x"]]
+    module.select_out_keys("b")
+    assert set(module(td.clone()).keys()) == {"x", "g", "b"}
+
+
 def test_xavier_init_gives_xavier_weights_and_zero_biases():
     torch.manual_seed(0)
     actor, critic, _ = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(64, 64), init="xavier")
@@ -173,3 +224,25 @@ def test_xavier_init_gives_xavier_weights_and_zero_biases():
     assert any(torch.count_nonzero(m.bias) for m in default.modules() if isinstance(m, torch.nn.Linear))
     with pytest.raises(ValueError, match="init"):
         make_ddpg_actor_critic(OBS, GOAL, ACT, init="orthogonal")
+
+
+def test_tensor_output_module_call_costs_little_beyond_its_network():
+    # not a timing test: the direct call makes 171 function calls for a one-env DDPG actor, its
+    # network alone 139 and TensorDictModule's path 288 (tensordict 0.14.3)
+    from tensordict.nn import TensorDictModule
+
+    from tests.call_count import function_calls
+
+    actor, _, _ = make_ddpg_actor_critic(OBS, GOAL, ACT)
+    reference = TensorDictModule(actor.module, in_keys=actor.in_keys, out_keys=actor.out_keys)
+    td = TensorDict(observation=torch.randn(1, OBS), desired_goal=torch.randn(1, GOAL), batch_size=[1])
+
+    def network():
+        td.set("action", actor.module(td.get("observation"), td.get("desired_goal")))
+
+    with torch.no_grad():
+        calls = {}
+        for name, call in (("network", network), ("ours", lambda: actor(td)), ("reference", lambda: reference(td))):
+            call()  # first-call caches
+            calls[name] = function_calls(call)
+    assert calls["ours"] - calls["network"] <= 0.5 * (calls["reference"] - calls["network"]), calls

@@ -159,24 +159,16 @@ def test_explore_keeps_the_random_stream_and_values(batch):
     assert torch.equal(got, want) and torch.equal(after, want_after)
 
 
-def test_package_actor_runs_its_network_directly_with_the_same_actions():
-    # the DDPG actor (a TensorOutputModule) runs as its network on the input entries; hooks on
-    # it, or any other actor module, go through the TensorDictModule call
+def test_exploration_around_the_package_actor_takes_its_actions():
+    # the DDPG actor (a TensorOutputModule) and any other actor module give the same actions
     from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
     actor, _, _ = make_ddpg_actor_critic(5, 2, 3, hidden_sizes=(8,))
     td = TensorDict(observation=torch.randn(4, 5), desired_goal=torch.randn(4, 2), batch_size=[4])
     policy = HERExploration(actor)
-    assert policy._network_only and not HERExploration(_actor())._network_only
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         assert torch.equal(policy(td.clone())["action"], actor(td.clone())["action"])
     torch.manual_seed(5)
-    direct = policy(td.clone())["action"]
+    explored = policy(td.clone())["action"]
     torch.manual_seed(5)
-    through_module = policy.explore(actor(td.clone())["action"])
-    assert torch.equal(direct, through_module)
-    seen = []
-    handle = actor.register_forward_hook(lambda module, args, out: seen.append(out))
-    policy(td.clone())
-    handle.remove()
-    assert len(seen) == 1  # the hook ran: the call went through the module
+    assert torch.equal(explored, policy.explore(actor(td.clone())["action"]))

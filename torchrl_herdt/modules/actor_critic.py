@@ -7,8 +7,9 @@ import copy
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
-from tensordict.utils import NestedKey
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, skip_existing
+from tensordict.utils import NestedKey, unravel_key_list
 from torch import nn
 
 from torchrl_herdt.modules.normalizer import GoalObservationNormalizer
@@ -25,12 +26,21 @@ __all__ = [
 
 
 class TensorOutputModule(TensorDictModule):
-    """A :class:`~tensordict.nn.TensorDictModule` that writes plain tensor outputs directly.
+    """A :class:`~tensordict.nn.TensorDictModule` that reads and writes plain tensors directly.
 
-    Behaves exactly like ``TensorDictModule``. It only skips ``TensorDict.from_any`` when
-    writing plain ``torch.Tensor`` outputs in place: in tensordict 0.14.3 ``from_any`` runs
-    ``importlib.util.find_spec("pandas")`` (a ``sys.path`` scan, ~0.15 ms) for every tensor
-    it writes, which is several percent of a DDPG update and of every collector step.
+    Behaves exactly like ``TensorDictModule``; two of its costs are skipped where they do
+    nothing:
+
+    - a call with one tensordict (no keyword inputs, no ``tensordict_out``, no
+      ``skip_existing``, every in-key present) runs the module on the entries and sets its
+      tensor outputs in place, without ``TensorDictModule.forward``'s dispatch, skip-existing
+      and key-unravelling wrappers: ~55 us per call, a third of a one-env actor step;
+    - writing plain ``torch.Tensor`` outputs skips ``TensorDict.from_any``: in tensordict
+      0.14.3 it runs ``importlib.util.find_spec("pandas")`` (a ``sys.path`` scan, ~0.15 ms)
+      for every tensor it writes, several percent of a DDPG update.
+
+    Forward hooks and pre-hooks run as for any module (``nn.Module.__call__`` runs them around
+    :meth:`forward`); every other call takes ``TensorDictModule``'s path.
 
     Args:
         module (nn.Module): the wrapped module.
@@ -44,6 +54,34 @@ class TensorOutputModule(TensorDictModule):
         >>> m(TensorDict(x=torch.randn(4, 3), batch_size=[4]))["y"].shape
         torch.Size([4, 2])
     """
+
+    def forward(self, *args, **kwargs):
+        if (
+            len(args) == 1
+            and not kwargs
+            and isinstance(args[0], TensorDictBase)
+            and self.inplace is True
+            and self._kwargs is None
+            and self.method is None
+            and not self.method_kwargs
+            and not self._get_kwargs
+            and not skip_existing()
+        ):
+            tensordict = args[0]
+            tensors = tuple(tensordict.get(key, None) for key in self.in_keys)
+            if all(type(t) is torch.Tensor for t in tensors):
+                return self._write_to_tensordict(tensordict, self._as_output_tuple(self.module(*tensors)))
+        return super().forward(*args, **kwargs)
+
+    def _as_output_tuple(self, out) -> tuple:
+        """The module's output as ``TensorDictModule.forward`` orders it: one entry per out-key."""
+        if out is None:
+            return ()
+        if isinstance(out, (dict, TensorDictBase)) and all(key in out for key in self.out_keys):
+            if isinstance(out, dict):
+                out = dict(zip(unravel_key_list(list(out.keys())), out.values()))
+            return tuple(out.get(key) for key in self.out_keys)
+        return out if isinstance(out, tuple) else (out,)
 
     def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
         if out_keys is None:

@@ -8,7 +8,6 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import exploration_type, ExplorationType
 from tensordict.utils import NestedKey
 
-from torchrl_herdt.modules.actor_critic import TensorOutputModule
 
 __all__ = ["HERExploration"]
 
@@ -97,10 +96,6 @@ class HERExploration(TensorDictModuleBase):
         if not bool((low_t < high_t).all()):
             raise ValueError(f"low must be < high everywhere, got low={low!r}, high={high!r}.")
         self.actor = actor
-        # the package's own actor writes its network's one tensor output: a collector step may
-        # run the network on the input entries directly (TensorDictModule's dispatch, key
-        # selection and skip-existing machinery around it cost as much as a small network)
-        self._network_only = type(actor) is TensorOutputModule and list(actor.out_keys) == [action_key]
         self.action_key = action_key
         self.generator = generator
         self.in_keys = list(actor.in_keys)
@@ -126,12 +121,8 @@ class HERExploration(TensorDictModuleBase):
         return torch.where(take_random.unsqueeze(-1), uniform, noisy)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        actor = self.actor
-        if self._network_only and not (actor._forward_hooks or actor._forward_pre_hooks):
-            action = actor.module(*(tensordict.get(key) for key in actor.in_keys))
-        else:
-            tensordict = actor(tensordict)
-            action = tensordict.get(self.action_key)
+        tensordict = self.actor(tensordict)
+        action = tensordict.get(self.action_key)
         expl = exploration_type()
         if expl is None or expl == ExplorationType.RANDOM:
             action = self.explore(action)

@@ -16,6 +16,7 @@ from torchrl.objectives import DDPGLoss
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 from torchrl.objectives.value import TD0Estimator
 
+from torchrl_herdt.modules.actor_critic import TensorOutputModule
 from torchrl_herdt.objectives._bound_modules import bind_module_copy
 
 __all__ = ["DEFAULT_GAMMA", "ClippedTD0Estimator", "HERDDPGLoss"]
@@ -100,7 +101,8 @@ def _plain_module(network) -> nn.Module | None:
     """The ``nn.Module`` a plain one-output ``TensorDictModule`` calls with its in-keys' tensors."""
     if (
         isinstance(network, TensorDictModule)
-        and type(network).forward is TensorDictModule.forward
+        # TensorOutputModule's forward is TensorDictModule's, minus wrappers that do nothing here
+        and type(network).forward in (TensorDictModule.forward, TensorOutputModule.forward)
         and isinstance(network.in_keys, list)
         and len(network.out_keys) == 1
     ):

@@ -41,6 +41,17 @@ class GoalOverrideTransform(Transform):
 
     _stash_key: str
 
+    def freeze(self) -> GoalOverrideTransform:
+        """Passes the env's own goals through and holds the transform's state still (for
+        warm-up and test episodes); returns ``self``."""
+        self.frozen = True
+        return self
+
+    def unfreeze(self) -> GoalOverrideTransform:
+        """Hands out the transform's goals again; returns ``self``."""
+        self.frozen = False
+        return self
+
     @property
     def _reset_key(self) -> NestedKey:
         """The partial-reset mask the env uses (its parent's reset key; ``"_reset"`` unattached)."""

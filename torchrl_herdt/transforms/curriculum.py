@@ -258,16 +258,6 @@ class CurriculumGoalTransform(GoalOverrideTransform):
     handover = _from_curriculum("handover")
     anchor = _from_curriculum("anchor")
 
-    def freeze(self) -> "CurriculumGoalTransform":
-        """Passes the env's goals through and holds the curriculum still; returns ``self``."""
-        self.frozen = True
-        return self
-
-    def unfreeze(self) -> "CurriculumGoalTransform":
-        """Hands out curriculum goals again; returns ``self``."""
-        self.frozen = False
-        return self
-
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # checkpoints written before the curriculum had its own module kept its buffers
         # and the trees at the transform's top level

@@ -321,16 +321,6 @@ class HGGGoalTransform(GoalOverrideTransform):
         self.next_goal.fill_(index)
         return self
 
-    def freeze(self) -> "HGGGoalTransform":
-        """Passes the env's goals through and keeps the plan; returns ``self``."""
-        self.frozen = True
-        return self
-
-    def unfreeze(self) -> "HGGGoalTransform":
-        """Hands out HGG goals again; returns ``self``."""
-        self.frozen = False
-        return self
-
     def add_episodes(self, rollout: TensorDictBase) -> int:
         """Feeds the pool with finished episodes; returns how many entered (moved ones).
 
