@@ -21,9 +21,13 @@ time): on a loaded machine the process's CPU time leaves out the time other proc
 core. ``--parts`` adds where each update spends its time, the recipe's and the floor's updates
 alternated one by one.
 
+``--losses td3 sac`` also times the recipe's update under ``loss=td3`` and ``loss=sac`` (their
+networks from ``recipes.utils.make_networks``, the same buffer), beside the DDPG one.
+
 Usage::
 
     python benchmarks/bench_recipe_update.py --batch 256 2048 --blocks 15 --rounds 2 --parts
+    python benchmarks/bench_recipe_update.py --batch 256 --losses td3 sac
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import os
 import statistics
 import sys
 import time
+import types
 import warnings
 
 import torch
@@ -42,22 +47,25 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from bench_her_sampling import GOAL, OBS, fetch_like_chunk
 from recipes.config import AUTHORS_SETTINGS, Config
 from recipes.utils import make_loss, make_optimizers, make_replay_buffer, make_update
+from recipes.utils import make_networks as make_recipe_networks
 from torchrl_herdt.envs.tasks import get_task
-from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
 
 ACT = 4
 UPDATES_PER_ROUND = 20  # the recipe's updates_per_episode: one soft update after them
 
 
-def make_config(batch: int) -> Config:
-    return Config(task="FetchPush", batch_size=batch, **AUTHORS_SETTINGS)
+def make_config(batch: int, loss: str = "ddpg") -> Config:
+    return Config(task="FetchPush", batch_size=batch, loss=loss, **AUTHORS_SETTINGS)
 
 
 def make_networks(cfg: Config):
+    """The recipe's networks for ``cfg.loss`` (``recipes.utils.make_networks``), sized as a Fetch env's."""
     torch.manual_seed(0)
-    return make_ddpg_actor_critic(
-        OBS, GOAL, ACT, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init, clip=cfg.normalizer_clip
+    specs = types.SimpleNamespace(
+        observation_spec={"observation": torch.zeros(OBS), "desired_goal": torch.zeros(GOAL)},
+        action_spec=torch.zeros(ACT),
     )
+    return make_recipe_networks(cfg, specs)
 
 
 class RecipeUpdate:
@@ -245,7 +253,7 @@ def parts_table(recipe: RecipeUpdate, plain: PlainUpdate, updates: int, clock) -
     return {side: {n: statistics.median(v) * 1e3 for n, v in parts.items()} for side, parts in times.items()}
 
 
-def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock) -> dict:
+def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock, losses=()) -> dict:
     cfg = make_config(batch)
     rb = make_replay_buffer(cfg, get_task(cfg.task), torch.device("cpu"))
     plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=batch)
@@ -255,6 +263,8 @@ def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, c
         "plain + uniform sample": PlainUpdate(cfg, uniform_td_sampler(plain_rb)),
         "plain + randint index": PlainUpdate(cfg, uniform_tensor_sampler(plain_rb, batch)),
     }
+    # the other losses' updates on the same buffer (their sampling is the same)
+    impls.update({f"recipe, loss={loss}": RecipeUpdate(make_config(batch, loss), rb) for loss in losses})
     stats = rb.storage._storage[: min(len(rb), 100_000)]
     for impl in impls.values():
         impl.normalizer.update(stats)
@@ -281,6 +291,13 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=2, help="rounds of 20 updates per block")
     parser.add_argument("--parts", action="store_true", help="also time the parts of one update")
     parser.add_argument(
+        "--losses",
+        nargs="*",
+        choices=("td3", "sac"),
+        default=[],
+        help="also time the recipe's update under these losses (loss=td3|sac), beside the DDPG one",
+    )
+    parser.add_argument(
         "--clock",
         choices=("cpu", "wall"),
         default="cpu",
@@ -303,7 +320,7 @@ def main(argv=None) -> int:
     print("|---:|---:|---:|---:|---:|---:|")
     results = {}
     for batch in args.batch:
-        res = results[batch] = bench(batch, args.transitions, args.blocks, args.rounds, args.parts, clock)
+        res = results[batch] = bench(batch, args.transitions, args.blocks, args.rounds, args.parts, clock, args.losses)
         ms = res["ms"]
         print(
             f"| {batch} | {ms['recipe']:.2f} | {ms['plain + uniform sample']:.2f} | "
@@ -311,6 +328,17 @@ def main(argv=None) -> int:
             f"{ms['recipe'] / ms['plain + randint index']:.3f} |",
             flush=True,
         )
+    if args.losses:
+        print("\n| batch | loss | recipe update (ms) | / the DDPG recipe update | / plain DDPG + uniform sample |")
+        print("|---:|---|---:|---:|---:|")
+        for batch, res in results.items():
+            ms = res["ms"]
+            for loss in args.losses:
+                own = ms[f"recipe, loss={loss}"]
+                print(
+                    f"| {batch} | {loss} | {own:.2f} | {own / ms['recipe']:.3f} | "
+                    f"{own / ms['plain + uniform sample']:.3f} |"
+                )
     if args.parts:
         for batch, res in results.items():
             recipe, plain = res["parts"]["recipe"], res["parts"]["plain"]

@@ -193,3 +193,36 @@ def test_the_update_never_swaps_parameters_into_the_networks(updates, monkeypatc
     monkeypatch.setattr(TensorDictBase, "to_module", counting_to_module)
     recipe_update()
     assert not swaps
+
+
+#: Function calls of one update of the recipe's TD3 and SAC losses at batch 64 under the
+#: authors' settings (tensordict 0.14.3, torchrl 0.14.1: TD3 11,963 / 12,199 with and without
+#: the delayed actor step, SAC 13,220; DDPG's 2,619), with a margin of 1.4x. Most of it is
+#: TorchRL's vmapped Q heads and the parameter swaps around each network call
+#: (benchmarks/studies/performance.md): a path twice as heavy fails.
+OTHER_LOSS_BUDGET = {"td3": 17_100, "sac": 18_500}
+
+
+@pytest.mark.parametrize("loss", sorted(OTHER_LOSS_BUDGET))
+def test_td3_and_sac_updates_stay_within_their_call_budgets(loss):
+    cfg = Config(task="FetchPush", batch_size=BATCH, buffer_size=5_000, hidden_size=32, loss=loss, **AUTHORS_SETTINGS)
+    task = types.SimpleNamespace(threshold=0.05, height_dim=2)
+    rb = recipes_utils.make_replay_buffer(cfg, task, torch.device("cpu"))
+    data = _episodes(60, torch.Generator().manual_seed(0))
+    rb.extend(data)
+    specs = types.SimpleNamespace(
+        observation_spec={"observation": torch.zeros(OBS), "desired_goal": torch.zeros(GOAL)},
+        action_spec=torch.zeros(ACT),
+    )
+    torch.manual_seed(0)
+    actor, critic, normalizer = recipes_utils.make_networks(cfg, specs)
+    normalizer.update(data)
+    loss_module, _ = recipes_utils.make_loss(cfg, actor, critic)
+    update = recipes_utils.make_update(
+        loss_module, *recipes_utils.make_optimizers(cfg, loss_module).values(), compile=False
+    )
+    for _ in range(4):  # first calls build caches and optimiser state
+        update(rb.sample())
+    # two updates: TD3 steps its actor on every second one
+    calls = [function_calls(lambda: update(rb.sample())) for _ in range(2)]
+    assert max(calls) <= OTHER_LOSS_BUDGET[loss], calls
