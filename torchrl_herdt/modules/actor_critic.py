@@ -34,7 +34,8 @@ class TensorOutputModule(TensorDictModule):
     - a call with one tensordict (no keyword inputs, no ``tensordict_out``, no
       ``skip_existing``, every in-key present) runs the module on the entries and sets its
       tensor outputs in place, without ``TensorDictModule.forward``'s dispatch, skip-existing
-      and key-unravelling wrappers: ~55 us per call, a third of a one-env actor step;
+      and key-unravelling wrappers (a one-env DDPG actor call: 171 Python and C function
+      calls instead of 288; the network alone makes 139);
     - writing plain ``torch.Tensor`` outputs skips ``TensorDict.from_any``: in tensordict
       0.14.3 it runs ``importlib.util.find_spec("pandas")`` (a ``sys.path`` scan, ~0.15 ms)
       for every tensor it writes, several percent of a DDPG update.
