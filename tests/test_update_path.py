@@ -123,23 +123,12 @@ def _kernels(fn) -> collections.Counter:
     return counter.ops
 
 
-@pytest.fixture(scope="module", params=["default", "authors"])
-def updates(request):
-    """The recipe's update and the plain one, each with its sample, over the same episodes."""
-    settings = AUTHORS_SETTINGS if request.param == "authors" else {}
-    cfg = Config(task="FetchPush", batch_size=BATCH, buffer_size=5_000, hidden_size=32, **settings)
+def _recipe_update(cfg: Config, actor, critic, data: TensorDict):
+    """The recipe's update, ``make_update``'s step on an ``rb.sample()`` of ``data`` from the
+    recipe's buffer, and the loss's soft update."""
     task = types.SimpleNamespace(threshold=0.05, height_dim=2)  # all make_replay_buffer reads of the task
     rb = recipes_utils.make_replay_buffer(cfg, task, torch.device("cpu"))
-    plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=BATCH)
-    data = _episodes(60, torch.Generator().manual_seed(0))
     rb.extend(data.clone())
-    plain_rb.extend(data)
-    torch.manual_seed(0)
-    actor, critic, normalizer = make_ddpg_actor_critic(
-        OBS, GOAL, ACT, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init
-    )
-    normalizer.update(data)
-    plain = _PlainUpdate(cfg, copy.deepcopy(actor), copy.deepcopy(critic))
     loss_module, target_updater = recipes_utils.make_loss(cfg, actor, critic)
     update = recipes_utils.make_update(
         loss_module, *recipes_utils.make_optimizers(cfg, loss_module).values(), compile=False
@@ -147,6 +136,25 @@ def updates(request):
 
     def recipe_update():
         update(rb.sample())
+
+    return recipe_update, target_updater
+
+
+@pytest.fixture(scope="module", params=["default", "authors"])
+def updates(request):
+    """The recipe's update and the plain one, each with its sample, over the same episodes."""
+    settings = AUTHORS_SETTINGS if request.param == "authors" else {}
+    cfg = Config(task="FetchPush", batch_size=BATCH, buffer_size=5_000, hidden_size=32, **settings)
+    plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=BATCH)
+    data = _episodes(60, torch.Generator().manual_seed(0))
+    plain_rb.extend(data)
+    torch.manual_seed(0)
+    actor, critic, normalizer = make_ddpg_actor_critic(
+        OBS, GOAL, ACT, hidden_sizes=(cfg.hidden_size,) * 3, init=cfg.init
+    )
+    normalizer.update(data)
+    plain = _PlainUpdate(cfg, copy.deepcopy(actor), copy.deepcopy(critic))
+    recipe_update, target_updater = _recipe_update(cfg, actor, critic, data)
 
     def plain_update():
         plain(plain_rb.sample())
@@ -206,23 +214,17 @@ OTHER_LOSS_BUDGET = {"td3": 17_100, "sac": 18_500}
 @pytest.mark.parametrize("loss", sorted(OTHER_LOSS_BUDGET))
 def test_td3_and_sac_updates_stay_within_their_call_budgets(loss):
     cfg = Config(task="FetchPush", batch_size=BATCH, buffer_size=5_000, hidden_size=32, loss=loss, **AUTHORS_SETTINGS)
-    task = types.SimpleNamespace(threshold=0.05, height_dim=2)
-    rb = recipes_utils.make_replay_buffer(cfg, task, torch.device("cpu"))
     data = _episodes(60, torch.Generator().manual_seed(0))
-    rb.extend(data)
-    specs = types.SimpleNamespace(
+    specs = types.SimpleNamespace(  # all make_networks reads of the env
         observation_spec={"observation": torch.zeros(OBS), "desired_goal": torch.zeros(GOAL)},
         action_spec=torch.zeros(ACT),
     )
     torch.manual_seed(0)
     actor, critic, normalizer = recipes_utils.make_networks(cfg, specs)
     normalizer.update(data)
-    loss_module, _ = recipes_utils.make_loss(cfg, actor, critic)
-    update = recipes_utils.make_update(
-        loss_module, *recipes_utils.make_optimizers(cfg, loss_module).values(), compile=False
-    )
+    recipe_update, _ = _recipe_update(cfg, actor, critic, data)
     for _ in range(4):  # first calls build caches and optimiser state
-        update(rb.sample())
+        recipe_update()
     # two updates: TD3 steps its actor on every second one
-    calls = [function_calls(lambda: update(rb.sample())) for _ in range(2)]
+    calls = [function_calls(recipe_update) for _ in range(2)]
     assert max(calls) <= OTHER_LOSS_BUDGET[loss], calls
