@@ -22,12 +22,14 @@ core. ``--parts`` adds where each update spends its time, the recipe's and the f
 alternated one by one.
 
 ``--losses td3 sac`` also times the recipe's update under ``loss=td3`` and ``loss=sac`` (their
-networks from ``recipes.utils.make_networks``, the same buffer), beside the DDPG one.
+networks from ``recipes.utils.make_networks``, the same buffer), beside the DDPG one;
+``--vmapped-heads`` adds each of them once more with TorchRL's own vmapped Q-head calls (the
+``TD3Loss`` / ``SACLoss`` path) instead of the package's stacked one.
 
 Usage::
 
     python benchmarks/bench_recipe_update.py --batch 256 2048 --blocks 15 --rounds 2 --parts
-    python benchmarks/bench_recipe_update.py --batch 256 --losses td3 sac
+    python benchmarks/bench_recipe_update.py --batch 256 --losses td3 sac --vmapped-heads
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ import warnings
 
 import torch
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.objectives import SACLoss, TD3Loss
 
 from bench_her_sampling import GOAL, OBS, fetch_like_chunk
 from recipes.config import AUTHORS_SETTINGS, Config
@@ -71,10 +74,13 @@ def make_networks(cfg: Config):
 class RecipeUpdate:
     """The recipe's round: ``update(rb.sample())`` ``UPDATES_PER_ROUND`` times, then the soft update."""
 
-    def __init__(self, cfg: Config, rb) -> None:
+    def __init__(self, cfg: Config, rb, *, vmapped_heads: bool = False) -> None:
         self.rb = rb
         actor, critic, self.normalizer = make_networks(cfg)
         self.loss_module, self.target_updater = make_loss(cfg, actor, critic)
+        if vmapped_heads:  # TorchRL's own Q-head calls, as the loss's TorchRL base builds them
+            base = next(b for b in (TD3Loss, SACLoss) if isinstance(self.loss_module, b))
+            base._make_vmap(self.loss_module)
         self.optimizers = make_optimizers(cfg, self.loss_module)
         self.update = make_update(self.loss_module, *self.optimizers.values(), compile=False)
 
@@ -253,7 +259,9 @@ def parts_table(recipe: RecipeUpdate, plain: PlainUpdate, updates: int, clock) -
     return {side: {n: statistics.median(v) * 1e3 for n, v in parts.items()} for side, parts in times.items()}
 
 
-def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock, losses=()) -> dict:
+def bench(
+    batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock, losses=(), vmapped_heads=False
+) -> dict:
     cfg = make_config(batch)
     rb = make_replay_buffer(cfg, get_task(cfg.task), torch.device("cpu"))
     plain_rb = TensorDictReplayBuffer(storage=LazyTensorStorage(cfg.buffer_size), batch_size=batch)
@@ -265,6 +273,13 @@ def bench(batch: int, transitions: int, blocks: int, rounds: int, parts: bool, c
     }
     # the other losses' updates on the same buffer (their sampling is the same)
     impls.update({f"recipe, loss={loss}": RecipeUpdate(make_config(batch, loss), rb) for loss in losses})
+    if vmapped_heads:
+        impls.update(
+            {
+                f"recipe, loss={loss}, vmapped heads": RecipeUpdate(make_config(batch, loss), rb, vmapped_heads=True)
+                for loss in losses
+            }
+        )
     stats = rb.storage._storage[: min(len(rb), 100_000)]
     for impl in impls.values():
         impl.normalizer.update(stats)
@@ -298,6 +313,11 @@ def main(argv=None) -> int:
         help="also time the recipe's update under these losses (loss=td3|sac), beside the DDPG one",
     )
     parser.add_argument(
+        "--vmapped-heads",
+        action="store_true",
+        help="with --losses: also time each with TorchRL's vmapped Q-head calls instead of the stacked ones",
+    )
+    parser.add_argument(
         "--clock",
         choices=("cpu", "wall"),
         default="cpu",
@@ -320,7 +340,9 @@ def main(argv=None) -> int:
     print("|---:|---:|---:|---:|---:|---:|")
     results = {}
     for batch in args.batch:
-        res = results[batch] = bench(batch, args.transitions, args.blocks, args.rounds, args.parts, clock, args.losses)
+        res = results[batch] = bench(
+            batch, args.transitions, args.blocks, args.rounds, args.parts, clock, args.losses, args.vmapped_heads
+        )
         ms = res["ms"]
         print(
             f"| {batch} | {ms['recipe']:.2f} | {ms['plain + uniform sample']:.2f} | "
@@ -334,11 +356,12 @@ def main(argv=None) -> int:
         for batch, res in results.items():
             ms = res["ms"]
             for loss in args.losses:
-                own = ms[f"recipe, loss={loss}"]
-                print(
-                    f"| {batch} | {loss} | {own:.2f} | {own / ms['recipe']:.3f} | "
-                    f"{own / ms['plain + uniform sample']:.3f} |"
-                )
+                for label in (loss, f"{loss}, vmapped heads") if args.vmapped_heads else (loss,):
+                    own = ms[f"recipe, loss={label}"]
+                    print(
+                        f"| {batch} | {label} | {own:.2f} | {own / ms['recipe']:.3f} | "
+                        f"{own / ms['plain + uniform sample']:.3f} |"
+                    )
     if args.parts:
         for batch, res in results.items():
             recipe, plain = res["parts"]["recipe"], res["parts"]["plain"]

@@ -204,11 +204,12 @@ def test_the_update_never_swaps_parameters_into_the_networks(updates, monkeypatc
 
 
 #: Function calls of one update of the recipe's TD3 and SAC losses at batch 64 under the
-#: authors' settings (tensordict 0.14.3, torchrl 0.14.1: TD3 11,963 / 12,199 with and without
-#: the delayed actor step, SAC 13,220; DDPG's 2,619), with a margin of 1.4x. Most of it is
-#: TorchRL's vmapped Q heads and the parameter swaps around each network call
-#: (benchmarks/studies/performance.md): a path twice as heavy fails.
-OTHER_LOSS_BUDGET = {"td3": 17_100, "sac": 18_500}
+#: authors' settings (tensordict 0.14.3, torchrl 0.14.1: TD3 6,866 / 7,102 with and without
+#: the delayed actor step, SAC 8,041; DDPG's 2,619), with a margin of 1.4x. Most of it is
+#: TorchRL's loss bookkeeping and the actors' parameter swaps; with TorchRL's vmapped Q heads
+#: instead of the stacked ones it was 11,963 / 12,199 and 13,220
+#: (benchmarks/studies/performance.md), which fails.
+OTHER_LOSS_BUDGET = {"td3": 9_900, "sac": 11_200}
 
 
 @pytest.mark.parametrize("loss", sorted(OTHER_LOSS_BUDGET))

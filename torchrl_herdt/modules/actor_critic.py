@@ -189,6 +189,78 @@ class GoalConditionedCriticNet(nn.Module):
         obs, goal = self.normalizer(observation, goal)
         return self.mlp(torch.cat([obs, goal, action / self.max_action], -1))
 
+    @property
+    def stackable(self) -> bool:
+        """Whether :meth:`forward_stacked` can run this network (its MLP is Linear and ReLU layers)."""
+        return all(type(layer) in (nn.Linear, nn.ReLU) for layer in self.mlp)
+
+    def forward_stacked(
+        self,
+        params: TensorDictBase,
+        observation: torch.Tensor,
+        goal: torch.Tensor,
+        action: torch.Tensor,
+        *,
+        per_head_inputs: bool,
+    ) -> torch.Tensor:
+        """The Q values of ``K`` networks of this structure at once, each with its own weights.
+
+        What ``torch.vmap`` of :meth:`forward` over stacked weights computes (TorchRL's TD3 and
+        SAC losses evaluate their Q heads that way), as one batched matrix product per layer:
+        no functional swap of the weights into the module per call.
+
+        Args:
+            params (TensorDictBase): every parameter and buffer of this network, keyed as
+                ``TensorDict.from_module(self)`` keys them, each with a leading dim ``K``.
+            observation, goal, action (torch.Tensor): the inputs, ``[*B, D]`` (the same for
+                every head) or ``[K, *B, D]`` (one per head, ``per_head_inputs=True``).
+
+        Keyword Args:
+            per_head_inputs (bool): whether the inputs carry the leading ``K`` dim.
+
+        Returns:
+            the values, ``[K, *B, 1]``.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> net = GoalConditionedCriticNet(GoalObservationNormalizer(4, 2), 2, hidden_sizes=(8,))
+            >>> params = TensorDict.from_module(net).expand(3).clone()
+            >>> q = net.forward_stacked(params, torch.randn(5, 4), torch.randn(5, 2), torch.rand(5, 2),
+            ...     per_head_inputs=False)
+            >>> q.shape
+            torch.Size([3, 5, 1])
+        """
+        weights = params.get("mlp")
+        heads = weights.get((next(iter(self.mlp._modules)), "weight")).shape[0]
+        batch = observation.shape[1:-1] if per_head_inputs else observation.shape[:-1]
+        # the statistics as [K, 1, ..., 1, D], to broadcast over the batch dims
+        stats = params.get("normalizer")
+
+        def normalise(x, key, normalizer):
+            loc, scale = stats.get((key, "loc")), stats.get((key, "scale"))
+            view = (heads,) + (1,) * len(batch) + loc.shape[1:]
+            return ((x - loc.reshape(view)) / scale.reshape(view)).clamp(-normalizer.clip, normalizer.clip)
+
+        obs = normalise(observation, "observation", self.normalizer.observation)
+        goal = normalise(goal, "goal", self.normalizer.goal)
+        action = action / self.max_action
+        if not per_head_inputs:
+            action = action.expand(heads, *action.shape)
+        x = torch.cat([obs, goal, action.expand(*obs.shape[:-1], action.shape[-1])], -1)
+        x = x.reshape(heads, -1, x.shape[-1])
+        for name, layer in self.mlp.named_children():
+            if type(layer) is nn.Linear:
+                weight, bias = weights.get((name, "weight")), weights.get((name, "bias"))
+                x = torch.baddbmm(bias.unsqueeze(-2), x, weight.transpose(-1, -2))
+            elif type(layer) is nn.ReLU:
+                x = x.relu()
+            else:
+                raise TypeError(
+                    f"forward_stacked runs Linear and ReLU layers (see stackable), not {type(layer).__name__}."
+                )
+        return x.reshape(heads, *batch, x.shape[-1])
+
 
 def make_ddpg_actor_critic(
     observation_dim: int,

@@ -10,6 +10,7 @@ import torch
 from torch import nn
 from torchrl.objectives.utils import ValueEstimators
 
+from torchrl_herdt.objectives._stacked_q_heads import StackedQHeads
 from torchrl_herdt.objectives.ddpg_her import CLIP_PLACEMENTS, DEFAULT_GAMMA, ClippedTD0Estimator, _check_gamma
 
 __all__ = ["SharedNormalizerLossMixin"]
@@ -78,6 +79,19 @@ class SharedNormalizerLossMixin:
         self._tie_normalizer_buffers()
         # built now, so that a fresh loss's state_dict has a trained one's entries
         self.make_value_estimator()
+
+    def _make_vmap(self) -> None:
+        # TorchRL's hook for its vmapped Q-head calls (TD3Loss: in_dims (0, 0), SACLoss: (None,
+        # 0)); the package's critic computes them as batched matrix products, without vmap and
+        # the parameter swap inside it (same values up to float rounding)
+        super()._make_vmap()
+        for name, per_head_inputs in (("_vmap_qvalue_network00", True), ("_vmap_qnetworkN0", False)):
+            vmapped = self.__dict__.get(name)
+            if vmapped is not None:
+                stacked = StackedQHeads.wrap(
+                    self.qvalue_network, self.qvalue_network_params, vmapped, per_head_inputs=per_head_inputs
+                )
+                setattr(self, name, stacked)
 
     # ------------------------------------------------------------------ ties
     def _tie_normalizer_buffers(self) -> None:
