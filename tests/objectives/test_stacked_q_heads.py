@@ -16,7 +16,7 @@ from torchrl_herdt.modules.actor_critic import (
     make_q_heads,
     make_sac_actor,
 )
-from torchrl_herdt.modules.normalizer import GoalObservationNormalizer
+from torchrl_herdt.modules.normalizer import GoalObservationNormalizer, RunningNormalizer
 from torchrl_herdt.objectives import HERSACLoss, HERTD3Loss
 
 OBS, GOAL, ACT = 5, 3, 2
@@ -41,11 +41,13 @@ def _batch(n=48, seed=0):
     )
 
 
-def _loss(kind, critic_cls=None):
+def _loss(kind, critic_cls=None, goal_normalizer_cls=None):
     torch.manual_seed(0)
     actor, critic, normalizer = make_ddpg_actor_critic(OBS, GOAL, ACT, hidden_sizes=(16, 16))
     if critic_cls is not None:
         critic.module.__class__ = critic_cls
+    if goal_normalizer_cls is not None:
+        normalizer.goal.__class__ = goal_normalizer_cls
     normalizer.update(_batch(200, seed=1))  # statistics away from (0, 1), so the normaliser matters
     heads = make_q_heads(critic, 2)
     if kind == "sac":
@@ -123,6 +125,24 @@ def test_a_critic_that_changes_forward_keeps_torchrls_call():
     # and its shift is in the values the loss reads
     shifted = _losses_and_grads(_loss("td3"), td)[0]["loss_actor"]
     assert not torch.allclose(got["loss_actor"], shifted)
+
+
+class ShiftedNormalizer(RunningNormalizer):
+    """A user's normaliser with its own ``forward``: a critic holding it keeps TorchRL's call."""
+
+    def forward(self, x):
+        return super().forward(x) + 0.5
+
+
+def test_a_critic_with_its_own_normaliser_keeps_torchrls_call():
+    loss = _loss("td3")
+    td = _batch()
+    baseline = _losses_and_grads(loss, td)[0]["loss_qvalue"]
+    shifted = _loss("td3", goal_normalizer_cls=ShiftedNormalizer)
+    got, _ = _losses_and_grads(shifted, td)
+    want, _ = _losses_and_grads(_with_torchrls_vmap(shifted), td)
+    torch.testing.assert_close(got["loss_qvalue"], want["loss_qvalue"])
+    assert not torch.allclose(got["loss_qvalue"], baseline)
 
 
 def test_a_hooked_critic_runs_its_hook():

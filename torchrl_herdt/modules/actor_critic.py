@@ -12,7 +12,7 @@ from tensordict.nn import TensorDictModule, skip_existing
 from tensordict.utils import NestedKey, unravel_key_list
 from torch import nn
 
-from torchrl_herdt.modules.normalizer import GoalObservationNormalizer
+from torchrl_herdt.modules.normalizer import GoalObservationNormalizer, RunningNormalizer
 
 __all__ = [
     "GoalConditionedActorNet",
@@ -191,8 +191,15 @@ class GoalConditionedCriticNet(nn.Module):
 
     @property
     def stackable(self) -> bool:
-        """Whether :meth:`forward_stacked` can run this network (its MLP is Linear and ReLU layers)."""
-        return all(type(layer) in (nn.Linear, nn.ReLU) for layer in self.mlp)
+        """Whether :meth:`forward_stacked` computes what :meth:`forward` does for this network: its
+        MLP is Linear and ReLU layers and its normaliser the package's own (not a subclass)."""
+        norm = self.normalizer
+        return (
+            type(norm) is GoalObservationNormalizer
+            and type(norm.observation) is RunningNormalizer
+            and type(norm.goal) is RunningNormalizer
+            and all(type(layer) in (nn.Linear, nn.ReLU) for layer in self.mlp)
+        )
 
     def forward_stacked(
         self,
