@@ -254,7 +254,7 @@ class GoalConditionedCriticNet(nn.Module):
         action = action / self.max_action
         if not per_head_inputs:
             action = action.expand(heads, *action.shape)
-        x = torch.cat([obs, goal, action.expand(*obs.shape[:-1], action.shape[-1])], -1)
+        x = torch.cat([obs, goal, action], -1)
         x = x.reshape(heads, -1, x.shape[-1])
         for name, layer in self.mlp.named_children():
             if type(layer) is nn.Linear:

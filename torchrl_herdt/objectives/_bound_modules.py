@@ -20,9 +20,33 @@ import copy
 import itertools
 
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from torch import nn
 
-__all__ = ["bind_module_copy"]
+from torchrl_herdt.modules.actor_critic import TensorOutputModule
+
+__all__ = ["bind_module_copy", "plain_module", "tensor_keys"]
+
+
+def plain_module(network) -> nn.Module | None:
+    """The ``nn.Module`` a plain one-output ``TensorDictModule`` calls with its in-keys' tensors."""
+    if (
+        isinstance(network, TensorDictModule)
+        # TensorOutputModule's forward is TensorDictModule's, minus wrappers that do nothing here
+        and type(network).forward in (TensorDictModule.forward, TensorOutputModule.forward)
+        and isinstance(network.in_keys, list)
+        and len(network.out_keys) == 1
+    ):
+        return network.module
+    return None
+
+
+def tensor_keys(module: nn.Module) -> set[tuple[str, ...]]:
+    """The key of every parameter and buffer of ``module``, as ``TensorDict.from_module`` keys them."""
+    named = itertools.chain(
+        module.named_parameters(remove_duplicate=False), module.named_buffers(remove_duplicate=False)
+    )
+    return {tuple(name.split(".")) for name, _ in named}
 
 
 def bind_module_copy(module: nn.Module, params: TensorDictBase) -> nn.Module | None:
@@ -40,9 +64,7 @@ def bind_module_copy(module: nn.Module, params: TensorDictBase) -> nn.Module | N
     own = itertools.chain(module.parameters(), module.buffers())
     # the memo hands the copy the originals' tensors (no data copied); they are replaced below
     bound = copy.deepcopy(module, memo={id(t): t for t in own})
-    slots = {tuple(name.split(".")) for name, _ in bound.named_parameters(remove_duplicate=False)} | {
-        tuple(name.split(".")) for name, _ in bound.named_buffers(remove_duplicate=False)
-    }
+    slots = tensor_keys(bound)
     seen = set()
     for key, tensor in params.items(include_nested=True, leaves_only=True):
         key = (key,) if isinstance(key, str) else tuple(key)

@@ -19,7 +19,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torch.nn.modules.module import _global_forward_hooks, _global_forward_pre_hooks
 
-from torchrl_herdt.modules.actor_critic import TensorOutputModule
+from torchrl_herdt.objectives._bound_modules import plain_module, tensor_keys
 
 __all__ = ["StackedQHeads"]
 
@@ -67,21 +67,14 @@ class StackedQHeads:
         ``forward_stacked`` beside its ``forward`` (so a subclass that changes ``forward`` alone
         is not taken for its parent) and ``params`` naming exactly its tensors. (A call while
         the network has hooks takes TorchRL's path, so that they run.)"""
-        if type(qvalue_network) not in (TensorDictModule, TensorOutputModule) or len(qvalue_network.out_keys) != 1:
+        module = plain_module(qvalue_network)
+        if module is None:
             return False
-        module = qvalue_network.module
         owner = _defining_class(type(module), "forward_stacked")
         if owner is None or owner is not _defining_class(type(module), "forward") or not module.stackable:
             return False
-        names = {
-            ("module", *name.split("."))
-            for name, _ in (
-                *module.named_parameters(remove_duplicate=False),
-                *module.named_buffers(remove_duplicate=False),
-            )
-        }
         keys = {(k,) if isinstance(k, str) else tuple(k) for k in params.keys(include_nested=True, leaves_only=True)}
-        return keys == names
+        return keys == tensor_keys(qvalue_network)
 
     @classmethod
     def wrap(cls, qvalue_network: nn.Module, params: TensorDictBase, vmapped: Callable, *, per_head_inputs: bool):

@@ -16,8 +16,7 @@ from torchrl.objectives import DDPGLoss
 from torchrl.objectives.utils import ValueEstimators, distance_loss
 from torchrl.objectives.value import TD0Estimator
 
-from torchrl_herdt.modules.actor_critic import TensorOutputModule
-from torchrl_herdt.objectives._bound_modules import bind_module_copy
+from torchrl_herdt.objectives._bound_modules import bind_module_copy, plain_module
 
 __all__ = ["DEFAULT_GAMMA", "ClippedTD0Estimator", "HERDDPGLoss"]
 
@@ -95,19 +94,6 @@ class _BoundNetworks(NamedTuple):
     target_critic: nn.Module
     actor_in_keys: tuple  # what the actor reads, in its order
     critic_in_keys: tuple  # what the critic reads; the action key stands for the actor's action
-
-
-def _plain_module(network) -> nn.Module | None:
-    """The ``nn.Module`` a plain one-output ``TensorDictModule`` calls with its in-keys' tensors."""
-    if (
-        isinstance(network, TensorDictModule)
-        # TensorOutputModule's forward is TensorDictModule's, minus wrappers that do nothing here
-        and type(network).forward in (TensorDictModule.forward, TensorOutputModule.forward)
-        and isinstance(network.in_keys, list)
-        and len(network.out_keys) == 1
-    ):
-        return network.module
-    return None
 
 
 def _rebind_after_load(module, incompatible_keys) -> None:
@@ -377,7 +363,7 @@ class HERDDPGLoss(DDPGLoss):
         return target if target is not None else getattr(self, f"{name}_params").data
 
     def _bind_networks(self) -> _BoundNetworks | None:
-        actor, critic = _plain_module(self.actor_network), _plain_module(self.value_network)
+        actor, critic = plain_module(self.actor_network), plain_module(self.value_network)
         keys = self.tensor_keys
         if (
             actor is None
