@@ -20,6 +20,15 @@ share of it: the test rollouts and the updates stay in the learner's process). W
 a copy of the cycle's weights: the second cycle's time then holds the updates, with the
 first cycle's test and the next round's collection played beside them (the second cycle's
 own test runs after its row is written, beside the cycle that would come next).
+
+Where the learner's part of the cycle goes: the recipe's update calls and its waits for the
+collector's rounds are timed inside the same run (``recipes.train``'s ``make_update`` and
+``next_round`` wrapped), the rest of the cycle being HER sampling, storing the rounds and the
+bookkeeping. ``--learner-threads N`` runs the updates on ``N`` torch threads while the
+collector's and the evaluator's processes keep 1 (with ``--collection sync`` the learner's
+process collects too)::
+
+    python benchmarks/bench_cycle_overhead.py --collection async --evaluation async --learner-threads 2
 """
 
 from __future__ import annotations
@@ -75,6 +84,47 @@ def plain_update_seconds(updates: int) -> float:
     return time.perf_counter() - start
 
 
+class LearnerTimes:
+    """Times the recipe's update calls and its waits for rounds inside ``recipes.train.train``,
+    by wrapping the two names the training loop calls; the first update sets the learner's
+    torch threads (the collector's and evaluator's processes are started with the run's 1)."""
+
+    def __init__(self, *, learner_threads: int):
+        self.learner_threads = learner_threads
+        self.updates: list[float] = []
+        self.waits: list[float] = []
+
+    def install(self) -> None:
+        import recipes.train as train_module
+
+        make_update, next_round = train_module.make_update, train_module.next_round
+
+        def timed_make_update(*args, **kwargs):
+            update = make_update(*args, **kwargs)
+
+            def timed_update(sample):
+                if not self.updates:
+                    torch.set_num_threads(self.learner_threads)
+                start = time.perf_counter()
+                out = update(sample)
+                self.updates.append(time.perf_counter() - start)
+                return out
+
+            return timed_update
+
+        def timed_next_round(*args, **kwargs):
+            start = time.perf_counter()
+            out = next_round(*args, **kwargs)
+            self.waits.append(time.perf_counter() - start)
+            return out
+
+        train_module.make_update, train_module.next_round = timed_make_update, timed_next_round
+
+    def last(self, updates: int, rounds: int) -> tuple[float, float]:
+        """Seconds in the last ``updates`` update calls and the last ``rounds`` waits."""
+        return sum(self.updates[-updates:]), sum(self.waits[-rounds:])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--task", default="FetchPush")
@@ -85,8 +135,11 @@ def main() -> None:
     parser.add_argument("--algo", default="her")
     parser.add_argument("--collection", default="sync", choices=("sync", "async"))
     parser.add_argument("--evaluation", default="sync", choices=("sync", "async"))
+    parser.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learner's updates")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    learner = LearnerTimes(learner_threads=args.learner_threads)
+    learner.install()
 
     with tempfile.TemporaryDirectory() as out:
         cfg = parse_config(
@@ -120,15 +173,17 @@ def main() -> None:
     sim = raw_sim_seconds(args.task, args.goal_distribution, train_steps + test_steps)
     upd = plain_update_seconds(updates)
     floor = sim + upd
+    # the second cycle's rounds: one per num_envs episodes (the recipe's default num_envs is 1)
+    in_cycle_updates, waits = learner.last(updates, args.episodes)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
     print(
-        "| task | collection | evaluation | env steps (train + test) | updates | recipe cycle (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | peak RSS (MB) |"
+        "| task | collection | evaluation | learner threads | env steps (train + test) | updates | recipe cycle (s) | its updates (s) | its waits for rounds (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | plain updates / floor | peak RSS (MB) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print(
-        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
-        f"{sim:.2f} | {upd:.2f} | {floor:.2f} | {cycle['cycle_time_s'] / floor:.2f} | {peak_mb:.0f} |"
+        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {args.learner_threads} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
+        f"{in_cycle_updates:.2f} | {waits:.2f} | {sim:.2f} | {upd:.2f} | {floor:.2f} | {cycle['cycle_time_s'] / floor:.2f} | {upd / floor:.2f} | {peak_mb:.0f} |"
     )
 
 
