@@ -1,4 +1,4 @@
-"""Learning curve of stable-baselines3 DDPG + ``HerReplayBuffer`` under the workers protocol.
+"""Learning curve of stable-baselines3 DDPG or SAC + ``HerReplayBuffer`` under the recipe's protocols.
 
 The peer of the workers protocol with the plain settings in the lever study
 (benchmarks/studies/sixty-minute-target.md): the same task and goals, the same number of envs played side by side
@@ -9,6 +9,11 @@ env step), 3 x 256 ReLU actor and critic, Adam 1e-3, gamma 0.98, ``future`` rela
 What is SB3's own, as a user runs it: its target update (``tau=0.05`` after every gradient
 step, where the recipe updates once per round with polyak 0.95), no observation
 normaliser, no random-action share, no target clip or action penalty.
+
+``--algo sac`` runs SB3's ``SAC`` instead, with its own automatic entropy coefficient and no
+action noise (2 critics, the same sizes and samples): the peer of the recipe's ``loss=sac``.
+Under the single-worker protocol (``--n-envs 1 --batch-size 256 --episodes-per-cycle 50
+--cycles 80``) it is the recipe's ``preset=FetchPush goal_distribution=standard loss=sac`` run.
 
 It writes ``metrics.csv`` in the recipe's format (one row per cycle of ``--episodes-per-cycle``
 episodes: ``cycle, env_steps, success_rate, train_success_rate, wall_s``) and a ``config.yaml``
@@ -23,6 +28,8 @@ Usage::
 
     python benchmarks/bench_sb3_learning.py --out benchmarks/runs/sb3/FetchPush-standard-sb3-workers8-seed0 --seed 0
     python benchmarks/bench_sb3_learning.py --out ... --seed 0 --resume     # after an interruption
+    python benchmarks/bench_sb3_learning.py --algo sac --n-envs 1 --batch-size 256 --episodes-per-cycle 50 \
+        --cycles 80 --out benchmarks/runs/losses/FetchPush-standard-sb3-sac-her-single-seed0 --seed 0
 
 Needs the optional extra ``pip install -e .[sb3]``.
 """
@@ -48,6 +55,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, required=True, help="run folder (metrics.csv, config.json, model)")
     parser.add_argument("--task", default="FetchPush-v4")
+    parser.add_argument("--algo", choices=("ddpg", "sac"), default="ddpg", help="SB3's DDPG or SAC")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=8)
     parser.add_argument("--batch-size", type=int, default=2048)
@@ -92,7 +100,8 @@ def sweep_config(args: argparse.Namespace, config: dict) -> dict:
         "test_every": args.test_every,
         "threads": args.threads,
     }
-    sb3 = {k: config[k] for k in ("tau", "gamma", "learning_rate", "net_arch", "n_sampled_goal", "action_noise")}
+    keys = ("tau", "gamma", "learning_rate", "net_arch", "n_sampled_goal", "action_noise", "ent_coef")
+    sb3 = {k: config[k] for k in keys if k in config}
     sb3["versions"] = {k: str(v) for k, v in config["versions"].items()}  # torch's is a str subclass yaml refuses
     return {**shared, "sb3": sb3}
 
@@ -104,13 +113,14 @@ def main(argv=None) -> int:
     import numpy as np
     import stable_baselines3
     import torch
-    from stable_baselines3 import DDPG, HerReplayBuffer
+    from stable_baselines3 import DDPG, SAC, HerReplayBuffer
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
 
     torch.set_num_threads(args.threads)
     gym.register_envs(gymnasium_robotics)
+    model_class = DDPG if args.algo == "ddpg" else SAC
     out: Path = args.out
     model_path, buffer_path, metrics_path = out / "model.zip", out / "replay_buffer.pkl", out / "metrics.csv"
     if args.resume and not model_path.exists():
@@ -125,14 +135,15 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     config = {
         **{k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "resume"},
-        "algo": "sb3-ddpg-her",
+        "algo": f"sb3-{args.algo}-her",
         "goal_distribution": "standard",
         "tau": 0.05,
         "gamma": 0.98,
         "learning_rate": 1e-3,
         "net_arch": [256, 256, 256],
         "n_sampled_goal": 4,
-        "action_noise": 0.2,
+        # DDPG explores with Gaussian action noise, SAC with its own policy's entropy
+        **({"action_noise": 0.2} if args.algo == "ddpg" else {"ent_coef": "auto"}),
         "versions": {
             "stable_baselines3": stable_baselines3.__version__,
             "torch": torch.__version__,
@@ -162,7 +173,7 @@ def main(argv=None) -> int:
         return float(np.mean(successes[: args.test_rollouts]))
 
     if args.resume:
-        model = DDPG.load(model_path, env=env, device="cpu")
+        model = model_class.load(model_path, env=env, device="cpu")
         model.load_replay_buffer(buffer_path)
         with metrics_path.open() as f:
             rows = [r for r in csv.DictReader(f) if int(r["env_steps"]) <= model.num_timesteps]
@@ -172,8 +183,12 @@ def main(argv=None) -> int:
             writer.writerows(rows)
         wall_before = float(rows[-1]["wall_s"]) if rows else 0.0
     else:
-        noise = NormalActionNoise(np.zeros(4), 0.2 * np.ones(4))
-        model = DDPG(
+        if args.algo == "ddpg":
+            noise = NormalActionNoise(np.zeros(4), 0.2 * np.ones(4))
+            exploration = {"action_noise": VectorizedActionNoise(noise, args.n_envs)}
+        else:
+            exploration = {"ent_coef": "auto"}
+        model = model_class(
             "MultiInputPolicy",
             env,
             replay_buffer_class=HerReplayBuffer,
@@ -187,7 +202,7 @@ def main(argv=None) -> int:
             learning_starts=args.warmup_steps,
             train_freq=(EPISODE_LENGTH, "step"),
             gradient_steps=args.gradient_steps,
-            action_noise=VectorizedActionNoise(noise, args.n_envs),
+            **exploration,
             device="cpu",
             seed=args.seed,
             verbose=0,

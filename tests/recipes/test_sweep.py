@@ -522,7 +522,8 @@ def test_a_setting_a_config_predates_counts_at_its_default(tmp_path):
     assert sorted((r["label"], r["seed"]) for r in runs) == [("her-single", 0), ("her-single", 2)]
 
 
-def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
+@pytest.mark.parametrize("algo, exploration", [("ddpg", {"action_noise": 0.2}), ("sac", {"ent_coef": "auto"})])
+def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path, algo, exploration):
     # benchmarks/bench_sb3_learning.py writes its settings under the recipe's names: its run is
     # an arm of the recipe's panel, labelled by its algorithm, published under a folder of its own
     import importlib.util
@@ -534,17 +535,19 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
     )
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    args = bench.parse_args(["--out", str(tmp_path / "sb3"), "--seed", "1"])
+    args = bench.parse_args(["--out", str(tmp_path / "sb3"), "--seed", "1", "--algo", algo])
     config = {
-        "algo": "sb3-ddpg-her",
+        "algo": f"sb3-{algo}-her",
         "tau": 0.05,
         "gamma": 0.98,
         "learning_rate": 1e-3,
         "net_arch": [256] * 3,
         "n_sampled_goal": 4,
-        "action_noise": 0.2,
+        **exploration,
         "versions": {"torch": "2"},
     }
+    # the run's own exploration setting is recorded, the other algorithm's is not
+    assert bench.sweep_config(args, config)["sb3"].keys() & {"action_noise", "ent_coef"} == exploration.keys()
     for name, settings in {
         "sb3": bench.sweep_config(args, config),
         "her": config_dict(parse_config(["preset=FetchPush-workers", "settings=plain", "goal_distribution=standard"])),
@@ -553,10 +556,10 @@ def test_the_sb3_peers_runs_figure_beside_the_recipes(tmp_path):
         (tmp_path / name / "config.yaml").write_text(yaml.safe_dump(settings))
         (tmp_path / name / "metrics.csv").write_text("cycle,env_steps,success_rate\n1,12400,0.1\n")
     runs = sorted((r["label"], r["seed"]) for r in sweep.discover_runs(tmp_path))
-    assert runs == [("her-workers8", 0), ("sb3-ddpg-her-workers8", 1)]
+    assert runs == [("her-workers8", 0), (f"sb3-{algo}-her-workers8", 1)]
     (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
     (published,) = sweep.publish([tmp_path / "sb3"], tmp_path / "learning")
-    assert published.name == "FetchPush-standard-sb3-ddpg-her-workers8-seed1"
+    assert published.name == f"FetchPush-standard-sb3-{algo}-her-workers8-seed1"
 
 
 def _benchmark_figures():
