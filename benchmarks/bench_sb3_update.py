@@ -52,14 +52,19 @@ ZOO_TQC = dict(
     tau=0.05,
     policy_kwargs=dict(net_arch=[512, 512, 512], n_critics=2),
 )
-SB3_SAC_RECIPE_SIZE = dict(
-    batch_size=256,
-    buffer_size=1_000_000,
-    gamma=0.98,
-    learning_rate=1e-3,
-    tau=0.05,
-    policy_kwargs=dict(net_arch=[256, 256, 256], n_critics=2),
-)
+
+
+def sb3_settings_of(cfg) -> dict:
+    """SB3's SAC at the recipe's sizes (``cfg``: the recipe's ``Config``), with SB3's own tau
+    after every gradient step (the recipe's polyak update is once per round, not an SB3 option)."""
+    return dict(
+        batch_size=cfg.batch_size,
+        buffer_size=cfg.buffer_size,
+        gamma=cfg.gamma,
+        learning_rate=cfg.lr_critic,
+        tau=0.05,
+        policy_kwargs=dict(net_arch=[cfg.hidden_size] * 3, n_critics=2),
+    )
 
 
 def make_sb3_model(algo: str, settings: dict, *, fill_steps: int, time_feature: bool):
@@ -115,7 +120,7 @@ def main(argv=None) -> int:
     fill(args.transitions, rb)
     recipe = RecipeUpdate(cfg, rb)
     recipe.normalizer.update(rb.storage._storage[: len(rb)])
-    sb3_sac = make_sb3_model("sac", SB3_SAC_RECIPE_SIZE, fill_steps=args.fill_steps, time_feature=False)
+    sb3_sac = make_sb3_model("sac", sb3_settings_of(cfg), fill_steps=args.fill_steps, time_feature=False)
     zoo_tqc = make_sb3_model("tqc", ZOO_TQC, fill_steps=args.fill_steps, time_feature=True)
 
     def recipe_block() -> None:
