@@ -173,8 +173,8 @@ def main() -> None:
     sim = raw_sim_seconds(args.task, args.goal_distribution, train_steps + test_steps)
     upd = plain_update_seconds(updates)
     floor = sim + upd
-    # the second cycle's rounds: one per num_envs episodes (the recipe's default num_envs is 1)
-    in_cycle_updates, waits = learner.last(updates, args.episodes)
+    # the second cycle's rounds: one per num_envs episodes
+    in_cycle_updates, waits = learner.last(updates, cfg.episodes_per_cycle // cfg.num_envs)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
     print(

@@ -40,7 +40,7 @@ import warnings
 
 import torch
 
-from bench_recipe_update import RecipeUpdate, fill, make_config
+from bench_recipe_update import UPDATES_PER_ROUND, RecipeUpdate, fill, make_config
 from recipes.utils import make_replay_buffer
 from torchrl_herdt.envs.tasks import get_task
 
@@ -107,8 +107,10 @@ def main(argv=None) -> int:
     parser.add_argument("--fill-steps", type=int, default=5_000, help="random env steps in each SB3 buffer")
     parser.add_argument("--transitions", type=int, default=20_000, help="transitions in the recipe's buffer")
     args = parser.parse_args(argv)
-    if args.steps % 20:
-        parser.error(f"--steps ({args.steps}) must be a multiple of the recipe's 20 updates per round.")
+    if args.steps % UPDATES_PER_ROUND:
+        parser.error(
+            f"--steps ({args.steps}) must be a multiple of the recipe's {UPDATES_PER_ROUND} updates per round."
+        )
     warnings.filterwarnings("ignore")
     torch.set_num_threads(1)
     import sb3_contrib
@@ -124,14 +126,17 @@ def main(argv=None) -> int:
     zoo_tqc = make_sb3_model("tqc", ZOO_TQC, fill_steps=args.fill_steps, time_feature=True)
 
     def recipe_block() -> None:
-        for _ in range(args.steps // 20):
+        for _ in range(args.steps // UPDATES_PER_ROUND):
             recipe.round()
 
+    recipe_name = "recipe, loss=sac (batch 256, 3 x 256)"
     candidates = {
-        "recipe, loss=sac (batch 256, 3 x 256)": recipe_block,
-        "SB3 SAC + HER (batch 256, 3 x 256)": lambda: sb3_sac.train(gradient_steps=args.steps, batch_size=256),
+        recipe_name: recipe_block,
+        "SB3 SAC + HER (batch 256, 3 x 256)": lambda: sb3_sac.train(
+            gradient_steps=args.steps, batch_size=sb3_sac.batch_size
+        ),
         "sb3-contrib TQC + HER, rl-zoo's FetchPush (batch 2048, 3 x 512)": lambda: zoo_tqc.train(
-            gradient_steps=args.steps, batch_size=2048
+            gradient_steps=args.steps, batch_size=zoo_tqc.batch_size
         ),
     }
     for block in candidates.values():
@@ -143,7 +148,7 @@ def main(argv=None) -> int:
             block()
             times[name].append((time.process_time() - start) / args.steps * 1e3)
     ms = {name: statistics.median(v) for name, v in times.items()}
-    base = ms["recipe, loss=sac (batch 256, 3 x 256)"]
+    base = ms[recipe_name]
     print(
         f"torch {torch.__version__}, stable-baselines3 {stable_baselines3.__version__}, sb3-contrib "
         f"{sb3_contrib.__version__}; 1 thread, CPU time, medians of {args.blocks} interleaved blocks of "
