@@ -29,6 +29,11 @@ collector's and the evaluator's processes keep 1 (with ``--collection sync`` the
 process collects too)::
 
     python benchmarks/bench_cycle_overhead.py --collection async --evaluation async --learner-threads 2
+
+``--parallel-update`` runs the recipe with ``parallel_update=true``: each update's actor branch
+in a thread of its own beside the critic's (one torch thread each)::
+
+    python benchmarks/bench_cycle_overhead.py --collection async --evaluation async --parallel-update
 """
 
 from __future__ import annotations
@@ -136,6 +141,9 @@ def main() -> None:
     parser.add_argument("--collection", default="sync", choices=("sync", "async"))
     parser.add_argument("--evaluation", default="sync", choices=("sync", "async"))
     parser.add_argument("--learner-threads", type=int, default=1, help="torch threads of the learner's updates")
+    parser.add_argument(
+        "--parallel-update", action="store_true", help="parallel_update=true: the actor's branch in a thread of its own"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     learner = LearnerTimes(learner_threads=args.learner_threads)
@@ -153,6 +161,7 @@ def main() -> None:
                 f"test_rollouts={args.test_rollouts}",
                 f"collection={args.collection}",
                 f"evaluation={args.evaluation}",
+                f"parallel_update={str(args.parallel_update).lower()}",
                 "warmup_steps=1000",
                 "buffer_size=200000",
                 "progress=false",
@@ -178,11 +187,11 @@ def main() -> None:
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch thread; torch {torch.__version__}")
     print(
-        "| task | collection | evaluation | learner threads | env steps (train + test) | updates | recipe cycle (s) | its updates (s) | its waits for rounds (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | plain updates / floor | peak RSS (MB) |"
+        "| task | collection | evaluation | learner threads | parallel update | env steps (train + test) | updates | recipe cycle (s) | its updates (s) | its waits for rounds (s) | raw sim (s) | plain updates (s) | floor (s) | cycle / floor | plain updates / floor | peak RSS (MB) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print(
-        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {args.learner_threads} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
+        f"| {args.task} ({args.goal_distribution}) | {args.collection} | {args.evaluation} | {args.learner_threads} | {'yes' if args.parallel_update else 'no'} | {train_steps} + {test_steps} | {updates} | {cycle['cycle_time_s']:.2f} | "
         f"{in_cycle_updates:.2f} | {waits:.2f} | {sim:.2f} | {upd:.2f} | {floor:.2f} | {cycle['cycle_time_s'] / floor:.2f} | {upd / floor:.2f} | {peak_mb:.0f} |"
     )
 

@@ -251,6 +251,11 @@ class Config:
     # machinery
     device: str = setting("cpu", "torch device of the networks and the buffer")
     threads: int = setting(1, "torch threads")
+    parallel_update: bool = setting(
+        False,
+        "loss=ddpg: each update's actor loss and backward pass in a thread of their own beside the critic's "
+        "(the same gradients bit for bit; faster where a core is free, e.g. collection=async on 2 cores)",
+    )
     compile: bool = setting(
         False,
         "torch.compile the DDPG loss (its forward and backward), as TorchRL's sota recipes' compile option; "
@@ -743,6 +748,11 @@ def validate_config(cfg: Config) -> None:
         raise ValueError(
             f"episodes_per_cycle ({cfg.episodes_per_cycle}) must be a multiple of num_envs ({cfg.num_envs})."
         )
+    if cfg.parallel_update and (cfg.loss != "ddpg" or cfg.compile):
+        raise ValueError(
+            "parallel_update=true splits the eager DDPG update: it needs loss=ddpg and compile=false, "
+            f"got loss={cfg.loss} compile={str(cfg.compile).lower()}."
+        )
     if cfg.collection == "async" and cfg.collector != "single":
         raise ValueError(
             f"collection=async plays the rounds in one process of its own; it needs collector=single, got {cfg.collector}."
@@ -798,6 +808,7 @@ _RESUMABLE = (
     "wandb_project",
     "device",
     "threads",
+    "parallel_update",
     "compile",
     "compile_backend",
     # where the test episodes are played, not what they measure; which cycles' weights are kept for a retest

@@ -87,7 +87,13 @@ def train(cfg: Config) -> dict:
     probe.close()
     loss_module, target_updater = make_loss(cfg, actor, critic)
     optimizers = make_optimizers(cfg, loss_module)  # by checkpoint key: actor_opt, critic_opt (, alpha_opt)
-    update = make_update(loss_module, *optimizers.values(), compile=cfg.compile, backend=cfg.compile_backend)
+    update = make_update(
+        loss_module,
+        *optimizers.values(),
+        compile=cfg.compile,
+        backend=cfg.compile_backend,
+        parallel_branches=cfg.parallel_update,
+    )
     rb = make_replay_buffer(cfg, task, device)
 
     # environments: the curriculum (HERDT) or the goal generation (HGG) sits on the training env

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import random
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,16 @@ def make_exploration(cfg: Config, actor):
     return HERExploration(actor, random_action_prob=cfg.random_action_prob, noise_std=cfg.noise_std)
 
 
-def make_update(loss_module, actor_opt, critic_opt, alpha_opt=None, *, compile: bool, backend: str = "inductor"):
+def make_update(
+    loss_module,
+    actor_opt,
+    critic_opt,
+    alpha_opt=None,
+    *,
+    compile: bool,
+    backend: str = "inductor",
+    parallel_branches: bool = False,
+):
     """One update on a sampled batch (the losses, one backward, the Adam steps); returns the
     detached ``loss_actor`` and ``loss_value`` (TD3's and SAC's ``loss_qvalue``). ``compile``:
     the loss (its forward and, through AOT autograd, its backward) goes through
@@ -180,12 +190,28 @@ def make_update(loss_module, actor_opt, critic_opt, alpha_opt=None, *, compile: 
     A loss with a ``policy_delay`` (:class:`~torchrl_herdt.objectives.HERTD3Loss`) moves the
     actor on every ``policy_delay``-th call only (the count restarts with the update function:
     a resumed run's delay phase is a fresh run's when a cycle's updates are a multiple of it).
-    ``alpha_opt``: SAC's temperature optimiser, stepped on ``loss_alpha``."""
+    ``alpha_opt``: SAC's temperature optimiser, stepped on ``loss_alpha``.
+
+    ``parallel_branches`` (``HERDDPGLoss``, eager): the actor's loss and backward run in a
+    thread of their own beside the critic's (:meth:`~torchrl_herdt.objectives.HERDDPGLoss.compute_gradients`),
+    the same gradients bit for bit; the thread lives as long as the update function."""
     loss_fn = loss_module
     if compile:
         from torchrl._utils import compile_with_warmup
 
         loss_fn = compile_with_warmup(loss_module, warmup=1, backend=backend)
+    if isinstance(loss_module, HERDDPGLoss) and parallel_branches and not compile:
+        executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="actor-branch")
+
+        def update(sample: TensorDictBase) -> TensorDictBase:
+            actor_opt.zero_grad(set_to_none=True)
+            critic_opt.zero_grad(set_to_none=True)
+            loss = loss_module.compute_gradients(sample, executor=executor)
+            actor_opt.step()
+            critic_opt.step()
+            return loss.select("loss_actor", "loss_value")
+
+        return update  # the executor's thread ends when the update function is dropped
     if isinstance(loss_module, HERDDPGLoss):
 
         def update(sample: TensorDictBase) -> TensorDictBase:

@@ -553,3 +553,89 @@ def test_bound_networks_follow_the_networks_train_and_eval_modes():
         assert torch.equal(got[key], want[key]), key
     critic.train()
     assert not torch.equal(loss(td.clone())["loss_value"], loss(td.clone())["loss_value"])  # dropout again
+
+
+def _train_with_gradients(loss, batches, *, executor):
+    # the recipe's update with parallel_update: compute_gradients, then the Adam steps
+    from torchrl_herdt.objectives import ForeachSoftUpdate
+
+    updater = ForeachSoftUpdate(loss, tau=0.05)
+    opts = [
+        torch.optim.Adam(loss.actor_network_params.parameters(), lr=1e-2),
+        torch.optim.Adam(loss.value_network_params.parameters(), lr=1e-2),
+    ]
+    outs = []
+    for i, td in enumerate(batches):
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
+        out = loss.compute_gradients(td, executor=executor)
+        for opt in opts:
+            opt.step()
+        if i % 2:
+            updater.step()
+        outs.append((out, td["td_error"]))
+    return outs
+
+
+def test_compute_gradients_in_two_threads_trains_bit_for_bit_as_forward_and_backward():
+    # the actor's branch in the executor's thread, the critic's in the caller's: every loss,
+    # td_error and trained parameter the same bits as forward() and one backward of the sum
+    from concurrent.futures import ThreadPoolExecutor
+
+    torch.manual_seed(0)
+    batches = [_batch(64, terminated=torch.rand(64, 1) < 0.2, truncated=torch.rand(64, 1) < 0.2) for _ in range(8)]
+    results = []
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        for threaded in (False, True):
+            torch.manual_seed(1)
+            actor, critic, normalizer = _nets(hidden=(32, 32))
+            normalizer.update(_batch(100))
+            loss = _loss(actor, critic, gamma=0.9)
+            batch_copies = [td.clone() for td in batches]
+            if threaded:
+                outs = _train_with_gradients(loss, batch_copies, executor=executor)
+            else:
+                outs = _train(loss, batch_copies, swapping=False)
+            results.append((outs, _tensors(loss)))
+    (plain_outs, plain_params), (threaded_outs, threaded_params) = results
+    for (a, ea), (b, eb) in zip(plain_outs, threaded_outs):
+        assert list(a.keys()) == list(b.keys())
+        for key in a.keys():
+            assert torch.equal(a[key], b[key]), key
+        assert torch.equal(ea, eb)
+    assert all(torch.equal(a, b) for a, b in zip(plain_params, threaded_params))
+
+
+def test_compute_gradients_raises_the_critic_branch_error_after_the_actor_branch_ends():
+    # a NaN critic raises from the caller's branch; the actor's branch, already submitted, has
+    # finished writing its gradients when the error reaches the caller
+    from concurrent.futures import ThreadPoolExecutor
+
+    actor, critic, _ = _nets()
+    with torch.no_grad():
+        critic.module.mlp[-1].bias.fill_(float("nan"))
+    loss = HERDDPGLoss(actor, critic)
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        with pytest.raises(ValueError, match="non-finite"):
+            loss.compute_gradients(_batch(4), executor=executor)
+        # read before the executor's shutdown could wait for a branch still running
+        actor_grads = [p.grad for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    assert all(g is not None for g in actor_grads)
+
+
+def test_compute_gradients_without_executor_is_forward_and_backward():
+    torch.manual_seed(0)
+    td = _batch(16)
+    grads = []
+    for use_method in (False, True):
+        torch.manual_seed(1)
+        actor, critic, normalizer = _nets()
+        loss = HERDDPGLoss(actor, critic)
+        if use_method:
+            out = loss.compute_gradients(td.clone())
+        else:
+            out = loss(td.clone())
+            (out["loss_actor"] + out["loss_value"]).backward()
+        grads.append([p.grad for p in loss.parameters() if p.grad is not None])
+    assert len(grads[0]) == len(grads[1]) > 0
+    assert all(torch.equal(a, b) for a, b in zip(*grads))

@@ -219,3 +219,17 @@ def test_every_documented_train_command_parses():
         except Exception as error:  # noqa: BLE001 - reported with the command below
             broken.append(f"{doc}: `python recipes/train.py {command}`: {error}")
     assert not broken, "\n".join(broken)
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["parallel_update=true", "loss=sac"], "needs loss=ddpg and compile=false, got loss=sac compile=false"),
+        (["parallel_update=true", "compile=true"], "needs loss=ddpg and compile=false, got loss=ddpg compile=true"),
+    ],
+)
+def test_parallel_update_is_refused_where_it_would_do_nothing(overrides, message):
+    # the split runs the eager DDPG update only: a switch that would be ignored is an error
+    with pytest.raises(ValueError, match=message):
+        parse_config(overrides)
+    assert parse_config(["parallel_update=true"]).parallel_update is True

@@ -114,6 +114,21 @@ def test_compiled_update_trains_as_the_eager_one(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("algo", ["her", "herdt"])
+def test_parallel_update_trains_bit_for_bit_as_the_sequential_one(tmp_path, algo):
+    # parallel_update=true runs each update's actor branch in a thread of its own: the same
+    # operations on the same tensors, so the same metrics and weights to the last digit (a
+    # resume may switch it on or off)
+    common = ("task=Point2D", "goal_distribution=interval", f"algo={algo}", "cycles=2")
+    sequential, _ = run_tiny(tmp_path, *common, name="sequential")
+    parallel, _ = run_tiny(tmp_path, *common, "parallel_update=true", name="parallel")
+    keys = ("cycle", "env_steps", "success_rate", "loss_actor", "loss_value")
+    rows_s, rows_p = read_rows(tmp_path / "sequential"), read_rows(tmp_path / "parallel")
+    assert [[r[k] for k in keys] for r in rows_p] == [[r[k] for k in keys] for r in rows_s]
+    assert _state_equal(parallel["loss"].state_dict(), sequential["loss"].state_dict())
+
+
+@pytest.mark.slow
 def test_energy_prioritised_run_resumes_with_its_priorities(tmp_path):
     common = ("task=Point2D", "goal_distribution=interval", "replay_priority=energy")
     first, _ = run_tiny(tmp_path, *common, "cycles=1", name="a")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from concurrent.futures import Executor, wait
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -498,6 +499,20 @@ class HERDDPGLoss(DDPGLoss):
 
     def _forward_bound(self, tensordict: TensorDictBase, nets: _BoundNetworks) -> TensorDict:
         # DDPGLoss.loss_value, then HERDDPGLoss.loss_actor, op for op, on the bound networks
+        inputs, next_inputs, weights = self._bound_inputs(tensordict, nets)
+        critic = self._critic_branch(tensordict, nets, inputs, next_inputs, weights)
+        actor = self._actor_branch(tensordict, nets, inputs, weights)
+        return self._losses(critic, actor)
+
+    @staticmethod
+    def _losses(critic: dict, actor: dict) -> TensorDict:
+        # the entries in forward's order since before the branches were split
+        return TensorDict(
+            {"loss_actor": actor["loss_actor"], **critic, "action_penalty": actor["action_penalty"]}, batch_size=[]
+        )
+
+    def _bound_inputs(self, tensordict: TensorDictBase, nets: _BoundNetworks) -> tuple[dict, dict, torch.Tensor | None]:
+        """The batch's entries the two branches read: ``(inputs, next_inputs, weights)``."""
         if not torch.compiler.is_compiling():
             self.raise_if_nonfinite(wait=False)  # earlier updates' checks that have completed
         keys = self.tensor_keys
@@ -512,9 +527,12 @@ class HERDDPGLoss(DDPGLoss):
         ):
             self._check_keys(tensordict)  # raises, naming every missing key
         inputs = {key: value.detach() for key, value in inputs.items()}
-        weights = self._maybe_get_priority_weight(tensordict)
+        return inputs, next_inputs, self._maybe_get_priority_weight(tensordict)
 
+    def _critic_branch(self, tensordict, nets: _BoundNetworks, inputs, next_inputs, weights) -> dict:
         # critic loss: Q(s, a) against the (clipped) TD(0) target of the target networks
+        keys = self.tensor_keys
+        action_key = unravel_key(keys.action)
         pred_value = nets.critic(*(inputs[key] for key in nets.critic_in_keys)).squeeze(-1)
         with torch.no_grad():
             next_action = nets.target_actor(*(next_inputs[key] for key in nets.actor_in_keys))
@@ -532,8 +550,18 @@ class HERDDPGLoss(DDPGLoss):
         loss_value = self._reduce_loss(loss_value, tensordict=tensordict, weights=weights)
         self._check_finite(pred_value, 0)
         self._check_finite(target_value, 1)
+        return {
+            "loss_value": loss_value,
+            "td_error": td_error,
+            "pred_value": pred_value.detach(),
+            "target_value": target_value,
+            "target_value_max": target_value_max,
+            "pred_value_max": pred_value_max,
+        }
 
+    def _actor_branch(self, tensordict, nets: _BoundNetworks, inputs, weights) -> dict:
         # actor loss: -Q(s, pi(s)) through the critic's values only, plus the action penalty
+        action_key = unravel_key(self.tensor_keys.action)
         action = nets.actor(*(inputs[key] for key in nets.actor_in_keys))
         value = nets.detached_critic(*(action if key == action_key else inputs[key] for key in nets.critic_in_keys))
         loss_actor = -value.squeeze(-1)
@@ -541,19 +569,84 @@ class HERDDPGLoss(DDPGLoss):
         if self.action_l2:
             loss_actor = loss_actor + self.action_l2 * penalty
         loss_actor = self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights)
-        return TensorDict(
-            {
-                "loss_actor": loss_actor,
-                "loss_value": loss_value,
-                "td_error": td_error,
-                "pred_value": pred_value.detach(),
-                "target_value": target_value,
-                "target_value_max": target_value_max,
-                "pred_value_max": pred_value_max,
-                "action_penalty": penalty.detach().mean(),
-            },
-            batch_size=[],
-        )
+        return {"loss_actor": loss_actor, "action_penalty": penalty.detach().mean()}
+
+    def compute_gradients(self, tensordict: TensorDictBase, *, executor: Executor | None = None) -> TensorDict:
+        """The losses of :meth:`forward` and the gradients of ``loss_actor + loss_value``,
+        accumulated into the parameters' ``.grad`` as that sum's ``backward()`` would.
+
+        The two losses share no parameter with gradients (the actor's loss reads the critic's
+        detached parameters, the critic's reads the target actor), so with an ``executor`` the
+        actor's loss and its backward pass run in one of the executor's threads while the
+        critic's run in the caller's: the same operations on the same tensors, hence the same
+        losses and gradients bit for bit, in about 0.7x the time of one after the other where a
+        second core is free (PyTorch's kernels and backward passes release the GIL;
+        benchmarks/studies/performance.md). Step the optimisers after this returns: both
+        branches read the critic's parameters until then. Networks or value estimators that
+        take ``DDPGLoss``'s own path, and compiled code, compute the two one after the other.
+
+        Args:
+            tensordict (TensorDictBase): a batch of transitions, as for :meth:`forward`.
+
+        Keyword Args:
+            executor (concurrent.futures.Executor, optional): where the actor's branch runs,
+                e.g. a ``ThreadPoolExecutor(max_workers=1)`` kept for the whole training.
+                Defaults to ``None`` (both in the caller's thread).
+
+        Returns:
+            the losses of :meth:`forward`, detached.
+
+        Examples:
+            >>> import torch
+            >>> from concurrent.futures import ThreadPoolExecutor
+            >>> from tensordict import TensorDict
+            >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+            >>> actor, critic, normalizer = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(16,))
+            >>> loss = HERDDPGLoss(actor, critic)
+            >>> n = 8
+            >>> data = TensorDict(
+            ...     {
+            ...         "observation": torch.randn(n, 4),
+            ...         "desired_goal": torch.randn(n, 2),
+            ...         "action": torch.rand(n, 2) * 2 - 1,
+            ...         ("next", "observation"): torch.randn(n, 4),
+            ...         ("next", "desired_goal"): torch.randn(n, 2),
+            ...         ("next", "reward"): -torch.ones(n, 1),
+            ...         ("next", "done"): torch.zeros(n, 1, dtype=torch.bool),
+            ...         ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool),
+            ...     },
+            ...     batch_size=[n],
+            ... )
+            >>> with ThreadPoolExecutor(max_workers=1) as executor:
+            ...     out = loss.compute_gradients(data, executor=executor)
+            >>> all(p.grad is not None for p in loss.actor_network_params.values(True, True) if p.requires_grad)
+            True
+        """
+        nets = self._bound_networks()
+        if (
+            executor is None
+            or nets is None
+            or not isinstance(self.value_estimator, TD0Estimator)
+            or torch.compiler.is_compiling()
+        ):
+            out = self(tensordict)
+            (out["loss_actor"] + out["loss_value"]).backward()
+            return out.detach()
+        inputs, next_inputs, weights = self._bound_inputs(tensordict, nets)
+
+        def actor_backward() -> dict:
+            actor = self._actor_branch(tensordict, nets, inputs, weights)
+            actor["loss_actor"].backward()
+            return actor
+
+        actor_future = executor.submit(actor_backward)
+        try:
+            critic = self._critic_branch(tensordict, nets, inputs, next_inputs, weights)
+            critic["loss_value"].backward()
+        except BaseException:
+            wait([actor_future])  # its backward writes into .grad: let it end before the caller goes on
+            raise
+        return self._losses(critic, actor_future.result()).detach()
 
     def loss_value(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
         # DDPGLoss's own critic loss; the clip lives in the value estimator
