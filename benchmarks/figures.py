@@ -3,7 +3,8 @@
 Each entry of :data:`FIGURES` is one figure (``benchmarks/figures/<name>.png``) and its table
 (``<name>.md``): either the folders of ``benchmarks/learning`` whose runs it compares and the
 selection ``recipes/sweep.py`` makes among them (:class:`Figure`), or the goals one HERDT or HGG
-run handed out, the Fig. 3 analogue (:class:`CurriculumFigure`); or a table alone, the leading
+run handed out, the Fig. 3 analogue (:class:`CurriculumFigure`), or those of several runs side by side
+(:class:`GoalComparisonFigure`); or a table alone, the leading
 indicators of runs at equal env steps (:class:`IndicatorTable`); or the paper's table over seeds and
 its Fig. 6 analogue (:class:`PaperTable`). The study pages
 (``benchmarks/studies/*.md``) name the entry under each figure; this file is the one place that
@@ -27,7 +28,7 @@ from pathlib import Path
 from typing import ClassVar, Optional, Sequence, Union
 
 from recipes import plots, sweep
-from recipes.curriculum_history import read_curriculum, read_hgg_goals
+from recipes.curriculum_history import HGGGoalHistory, read_curriculum, read_hgg_goals, shortfall_table
 from recipes.run_folder import read_config
 from torchrl_herdt.envs import get_task
 
@@ -100,13 +101,8 @@ class CurriculumFigure:
     def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
         """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
         run_dir = learning / self.run
-        history, plot = read_curriculum(run_dir), plots.plot_curriculum
-        if history is None:
-            history, plot = read_hgg_goals(run_dir), plots.plot_hgg_goals
-        if history is None:
-            raise FileNotFoundError(
-                f"{run_dir} holds neither a curriculum nor HGG goals (publish the run with recipes/sweep.py --publish)."
-            )
+        history = _read_goals(run_dir)
+        plot = plots.plot_hgg_goals if isinstance(history, HGGGoalHistory) else plots.plot_curriculum
         cfg = read_config(run_dir)
         out.mkdir(parents=True, exist_ok=True)
         plot(
@@ -116,6 +112,59 @@ class CurriculumFigure:
             obstacles=get_task(cfg.task).obstacles_of(cfg.goal_distribution),
         )
         table = history.summary_table()
+        (out / f"{name}.md").write_text(table)
+        return table
+
+
+def _read_goals(run_dir: Path):
+    """A published run's goals: its curriculum (HERDT) or its HGG goals."""
+    history = read_curriculum(run_dir)
+    if history is None:
+        history = read_hgg_goals(run_dir)
+    if history is None:
+        raise FileNotFoundError(
+            f"{run_dir} holds neither a curriculum nor HGG goals (publish the run with recipes/sweep.py --publish)."
+        )
+    return history
+
+
+@dataclass(frozen=True)
+class GoalComparisonFigure:
+    """Where the goals of several runs of one scene went (e.g. HGG and HERDT on obstacle Push, HER
+    being the task's own goals): each run's goals over its targets and the scene's obstacle boxes,
+    and their median shortfall from the task's goals per cycle
+    (:func:`recipes.plots.plot_goal_comparison`), with the table of it per block of cycles
+    (:func:`recipes.curriculum_history.shortfall_table`). ``runs`` are published folders of
+    ``benchmarks/learning``, ``labels`` their names in the figure (one per run)."""
+
+    runs: tuple[str, ...]
+    labels: tuple[str, ...]
+    what: str
+    #: what :meth:`draw` writes (RESULTS.md or a study page shows the first)
+    files: ClassVar[tuple[str, ...]] = (".png", ".md")
+
+    def __post_init__(self) -> None:
+        if len(self.runs) != len(self.labels) or not self.runs:
+            raise ValueError(f"a goal comparison needs one label per run, got {len(self.labels)} for {len(self.runs)}.")
+
+    @property
+    def roots(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(str(Path(run).parent) for run in self.runs))
+
+    def draw(self, name: str, *, learning: Path = LEARNING, out: Path = FIGURE_DIR) -> str:
+        """Writes ``out/<name>.png`` and ``out/<name>.md``; returns the table."""
+        histories = {label: _read_goals(learning / run) for label, run in zip(self.labels, self.runs)}
+        scenes = {(cfg.task, cfg.goal_distribution) for cfg in (read_config(learning / run) for run in self.runs)}
+        if len(scenes) != 1:
+            raise ValueError(
+                f"the runs of a goal comparison share one task and goal distribution, got {sorted(scenes)}."
+            )
+        ((task, goal_distribution),) = scenes
+        out.mkdir(parents=True, exist_ok=True)
+        plots.plot_goal_comparison(
+            histories, out / f"{name}.png", title=self.what, obstacles=get_task(task).obstacles_of(goal_distribution)
+        )
+        table = shortfall_table(histories)
         (out / f"{name}.md").write_text(table)
         return table
 
@@ -239,7 +288,7 @@ _PNP_REFERENCE = Figure(
     labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
 )
 
-FIGURES: dict[str, Union[Figure, CurriculumFigure, IndicatorTable, PaperTable]] = {
+FIGURES: dict[str, Union[Figure, CurriculumFigure, GoalComparisonFigure, IndicatorTable, PaperTable]] = {
     # Learning the object tasks (#11): FetchPush, standard goals
     "push_standard_levers": _LEVERS,
     "push_standard_levers_moved": _LEVERS.showing(*_MOVED),

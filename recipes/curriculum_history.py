@@ -56,19 +56,24 @@ class _EpisodeRecord:
         Raises:
             ValueError: for a record without episodes (``what`` names what it lacks).
         """
-        n = self.cycles
-        if n == 0:
+        if self.cycles == 0:
             raise ValueError(f"the run handed out no {what}: there is nothing to tabulate.")
-        block = max(1, math.ceil(n / rows))
-        for first in range(1, n + 1, block):
-            last = min(first + block - 1, n)
-            label = f"{first}-{last}" if last > first else f"{first}"
+        for label, first, last in _cycle_ranges(self.cycles, rows):
             yield label, last, (self.cycle >= first) & (self.cycle <= last)
 
     def save(self, path: Path) -> None:
         """Writes every column to one compressed ``.npz`` (the published form :func:`read_curriculum`
         and :func:`read_hgg_goals` read back), in the order the dataclass declares them."""
         np.savez_compressed(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+
+
+def _cycle_ranges(cycles: int, rows: int):
+    """Cycles ``1..cycles`` in about ``rows`` blocks: ``(label, first, last)``, the label
+    ``"first-last"`` (``"first"`` for a block of one)."""
+    block = max(1, math.ceil(cycles / rows))
+    for first in range(1, cycles + 1, block):
+        last = min(first + block - 1, cycles)
+        yield (f"{first}-{last}" if last > first else f"{first}"), first, last
 
 
 def _read_published(path: Path) -> dict[str, np.ndarray]:
@@ -99,6 +104,16 @@ class CurriculumHistory(_EpisodeRecord):
     targets: np.ndarray
 
     _RUN_COLUMNS: ClassVar[tuple[str, ...]] = ("starts", "targets")
+
+    @property
+    def on_own_goals(self) -> np.ndarray:
+        """``[E]``: the episode played a curriculum goal (not the env's, after its track's hand-over)."""
+        return ~self.handover
+
+    def shortfall(self) -> np.ndarray:
+        """``[E]``: how far short of the goal the task itself would have set each episode's goal
+        stopped (m): from a curriculum goal to its track's target, 0 after the hand-over."""
+        return np.where(self.handover, 0.0, np.linalg.norm(self.goal - self.targets[self.track], axis=-1))
 
     def summary_table(self, *, rows: int = 8) -> str:
         """The Fig. 3 analogue's table: per block of cycles (about ``rows`` blocks), the share of
@@ -206,6 +221,16 @@ class HGGGoalHistory(_EpisodeRecord):
     initial: np.ndarray
     from_pool: np.ndarray
 
+    @property
+    def on_own_goals(self) -> np.ndarray:
+        """``[E]``: the episode played a goal matched from the pool (not the env's)."""
+        return self.from_pool
+
+    def shortfall(self) -> np.ndarray:
+        """``[E]``: how far short of the env's desired goal each episode's goal stopped (m): from
+        a pool goal to the desired goal it was matched against, 0 where the env's goal was played."""
+        return np.where(self.from_pool, np.linalg.norm(self.goal - self.desired, axis=-1), 0.0)
+
     def summary_table(self, *, rows: int = 8) -> str:
         """The Fig. 3 analogue's table of an HGG run: per block of cycles (about ``rows`` blocks),
 
@@ -289,3 +314,44 @@ def read_hgg_goals(run_dir: Path) -> HGGGoalHistory | None:
         initial=column("initial_achieved_goal"),
         from_pool=column("trajectory") >= 0,
     )
+
+
+def shortfall_table(histories: dict[str, CurriculumHistory | HGGGoalHistory], *, rows: int = 8) -> str:
+    """Where each run's goals went, side by side: per block of cycles (about ``rows`` blocks of
+    the longest run), each run's share of episodes on its own goals (HERDT's curriculum, HGG's
+    pool) and the median :meth:`~CurriculumHistory.shortfall` of its episodes, in cm (0 for an
+    episode on the env's goal, as HER's every episode). ``histories``: the runs' records by label.
+
+    Raises:
+        ValueError: without runs, or where no run has episodes.
+
+    Examples:
+        >>> import numpy as np
+        >>> hgg = HGGGoalHistory(
+        ...     cycle=np.array([1, 2]),
+        ...     goal=np.array([[0.1, 0.0], [0.3, 0.0]]),
+        ...     desired=np.array([[0.1, 0.01], [0.5, 0.0]]),
+        ...     initial=np.zeros((2, 2)),
+        ...     from_pool=np.array([False, True]),
+        ... )
+        >>> print(shortfall_table({"HGG": hgg}).splitlines()[-1])
+        | 2 | 1.00 | 20.0 |
+    """
+    if not histories:
+        raise ValueError("shortfall_table needs at least one run's goals.")
+    cycles = max(h.cycles for h in histories.values())
+    if cycles == 0:
+        raise ValueError("none of the runs handed out goals: there is nothing to tabulate.")
+    header = " | ".join(f"{label}: on its own goals | {label}: shortfall (cm, median)" for label in histories)
+    lines = [f"| cycles | {header} |", "|---|" + "---|---|" * len(histories)]
+    for label, first, last in _cycle_ranges(cycles, rows):
+        cells = []
+        for history in histories.values():
+            here = (history.cycle >= first) & (history.cycle <= last)
+            if not here.any():
+                cells += ["-", "-"]
+                continue
+            cells.append(f"{history.on_own_goals[here].mean():.2f}")
+            cells.append(f"{100 * np.median(history.shortfall()[here]):.1f}")
+        lines.append(f"| {label} | {' | '.join(cells)} |")
+    return "\n".join(lines) + "\n"

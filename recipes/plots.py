@@ -19,6 +19,8 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from recipes.curriculum_history import HGGGoalHistory  # noqa: E402
+
 
 def plot_training_curves(history: Sequence[Mapping], path: Path, *, title: str = "") -> None:
     """Success rate and both losses against cycles (and env steps on the top axis)."""
@@ -88,34 +90,37 @@ def plot_curriculum(history, path: Path, *, title: str = "curriculum goals", obs
 
 def curriculum_figure(history, *, title: str = "curriculum goals", obstacles=()) -> Figure:
     """The figure :func:`plot_curriculum` saves, left open for the caller (who closes it)."""
-    return goals_figure(
-        history.goal,
-        history.cycle,
-        targets=history.targets,
-        starts=history.starts,
-        fallback=history.handover,
-        layers=CURRICULUM_LAYERS,
-        title=title,
-        obstacles=obstacles,
-    )
+    return goals_figure(**_goal_layers_of(history), title=title, obstacles=obstacles)
 
 
 def plot_hgg_goals(history, path: Path, *, title: str = "HGG goals", obstacles=()) -> None:
     """The Fig. 3 analogue of an HGG run: every goal the pool gave an episode, coloured by cycle,
     over the episodes' desired goals (grey) and starts (``history``: a
     :class:`recipes.curriculum_history.HGGGoalHistory`); laid out as :func:`plot_curriculum`."""
-    fig = goals_figure(
-        history.goal,
-        history.cycle,
-        targets=history.desired,
-        starts=history.initial,
-        fallback=~history.from_pool,
-        layers=HGG_LAYERS,
-        title=title,
-        obstacles=obstacles,
-    )
+    fig = goals_figure(**_goal_layers_of(history), title=title, obstacles=obstacles)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _goal_layers_of(history) -> dict:
+    """:func:`goals_figure`'s layers of a HERDT run's curriculum or an HGG run's goals."""
+    if isinstance(history, HGGGoalHistory):
+        return dict(
+            goals=history.goal,
+            cycles=history.cycle,
+            targets=history.desired,
+            starts=history.initial,
+            fallback=~history.from_pool,
+            layers=HGG_LAYERS,
+        )
+    return dict(
+        goals=history.goal,
+        cycles=history.cycle,
+        targets=history.targets,
+        starts=history.starts,
+        fallback=history.handover,
+        layers=CURRICULUM_LAYERS,
+    )
 
 
 def goals_figure(
@@ -139,43 +144,106 @@ def goals_figure(
     fig, axes = plt.subplots(1, len(axes_pairs), figsize=(5.5 * len(axes_pairs), 5), squeeze=False)
     last = max(int(cycles.max()) if cycles.size else 0, 2)
     for ax, pair in zip(axes[0], axes_pairs):
-        for k, box in enumerate(obstacles):
-            low, high = np.asarray(box.low)[list(pair)], np.asarray(box.high)[list(pair)]
-            ax.add_patch(
-                Rectangle(
-                    low, *(high - low), facecolor="0.85", edgecolor="0.3", hatch="//", label=None if k else "obstacle"
-                )
-            )
-        ax.scatter(*targets[:, pair].T, c="0.6", s=layers.target_size, marker="s", label=layers.targets)
-        ax.scatter(*starts[:, pair].T, c="k", s=layers.start_size, marker="x", label=layers.starts)
-        sc = ax.scatter(
-            *goals[~fallback][:, pair].T,
-            c=cycles[~fallback],
-            cmap="coolwarm_r",
-            s=8,
-            alpha=0.8,
-            vmin=1,
-            vmax=last,
-            label=layers.goals,
+        sc = _draw_goals(
+            ax,
+            pair,
+            goals,
+            cycles,
+            targets=targets,
+            starts=starts,
+            fallback=fallback,
+            layers=layers,
+            obstacles=obstacles,
+            last=last,
         )
-        if fallback.any():
-            ax.scatter(
-                *goals[fallback][:, pair].T,
-                facecolors="none",
-                edgecolors="0.4",
-                s=14,
-                linewidths=0.6,
-                label=layers.fallback,
-            )
-        names = "xyz"
-        ax.set_xlabel(f"{names[pair[0]]} (m)")
-        ax.set_ylabel(f"{names[pair[1]]} (m)")
-        ax.set_aspect("equal", adjustable="datalim")
-    colorbar = fig.colorbar(sc, ax=list(axes[0]), label="cycle")
-    colorbar.locator = MaxNLocator(integer=True)  # cycles are whole numbers: no tick at cycle 1.5
-    colorbar.update_ticks()
+    _cycle_colorbar(fig, sc, list(axes[0]))
     axes[0][0].legend(loc="best", fontsize=8)
     fig.suptitle(textwrap.fill(title, 48 * len(axes_pairs)), fontsize=9)
+    return fig
+
+
+def _draw_goals(ax, pair, goals, cycles, *, targets, starts, fallback, layers: GoalLayers, obstacles, last: int):
+    """One plane (the coordinates ``pair``) of :func:`goals_figure`; returns the goals' scatter."""
+    for k, box in enumerate(obstacles):
+        low, high = np.asarray(box.low)[list(pair)], np.asarray(box.high)[list(pair)]
+        ax.add_patch(
+            Rectangle(
+                low, *(high - low), facecolor="0.85", edgecolor="0.3", hatch="//", label=None if k else "obstacle"
+            )
+        )
+    ax.scatter(*targets[:, pair].T, c="0.6", s=layers.target_size, marker="s", label=layers.targets)
+    ax.scatter(*starts[:, pair].T, c="k", s=layers.start_size, marker="x", label=layers.starts)
+    sc = ax.scatter(
+        *goals[~fallback][:, pair].T,
+        c=cycles[~fallback],
+        cmap="coolwarm_r",
+        s=8,
+        alpha=0.8,
+        vmin=1,
+        vmax=last,
+        label=layers.goals,
+    )
+    if fallback.any():
+        ax.scatter(
+            *goals[fallback][:, pair].T,
+            facecolors="none",
+            edgecolors="0.4",
+            s=14,
+            linewidths=0.6,
+            label=layers.fallback,
+        )
+    names = "xyz"
+    ax.set_xlabel(f"{names[pair[0]]} (m)")
+    ax.set_ylabel(f"{names[pair[1]]} (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    return sc
+
+
+def _cycle_colorbar(fig: Figure, scatter, axes) -> None:
+    colorbar = fig.colorbar(scatter, ax=axes, label="cycle")
+    colorbar.locator = MaxNLocator(integer=True)  # cycles are whole numbers: no tick at cycle 1.5
+    colorbar.update_ticks()
+
+
+def plot_goal_comparison(histories: Mapping, path: Path, *, title: str, obstacles=()) -> None:
+    """Where each run's goals went, side by side: :func:`goal_comparison_figure`, saved."""
+    fig = goal_comparison_figure(histories, title=title, obstacles=obstacles)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def goal_comparison_figure(histories: Mapping, *, title: str, obstacles=()) -> Figure:
+    """One x-y panel per run of ``histories`` (label: a HERDT run's
+    :class:`~recipes.curriculum_history.CurriculumHistory` or an HGG run's
+    :class:`~recipes.curriculum_history.HGGGoalHistory`), its goals coloured by cycle over its
+    targets and the ``obstacles``, as :func:`goals_figure` draws them; and a last panel with each
+    run's median shortfall per cycle (the distance from its episodes' goals to the goals the task
+    would have set, :meth:`~recipes.curriculum_history.CurriculumHistory.shortfall`), where HER,
+    which plays the task's goals, sits at 0. Left open for the caller (who closes it)."""
+    if not histories:
+        raise ValueError("goal_comparison_figure needs at least one run's goals.")
+    n = len(histories)
+    fig, axes = plt.subplots(1, n + 1, figsize=(5.0 * (n + 1), 4.8), squeeze=False)
+    last = max(max(h.cycles for h in histories.values()), 2)
+    scatter = None
+    for ax, (label, history) in zip(axes[0], histories.items()):
+        scatter = _draw_goals(ax, (0, 1), **_goal_layers_of(history), obstacles=obstacles, last=last)
+        ax.set_title(label, fontsize=9)
+        ax.legend(loc="best", fontsize=7)
+    _cycle_colorbar(fig, scatter, list(axes[0][:n]))
+    ax = axes[0][n]
+    for label, history in histories.items():
+        shortfall = history.shortfall()
+        cycles = np.unique(history.cycle)
+        medians = [100 * np.median(shortfall[history.cycle == c]) for c in cycles]
+        ax.plot(cycles, medians, marker="o", markersize=2, label=label)
+    ax.axhline(0.0, color="0.4", linestyle="--", linewidth=1, label="HER (the task's goals)")
+    ax.set_xlabel("cycle")
+    ax.set_ylabel("goal's shortfall from the task's goal (cm, median)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.suptitle(textwrap.fill(title, 60 * (n + 1)), fontsize=9)
     return fig
 
 

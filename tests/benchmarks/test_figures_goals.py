@@ -3,6 +3,7 @@ drawn over the obstacle boxes of its scene, and the table of their pace."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 from pathlib import Path
@@ -137,3 +138,61 @@ def test_a_folder_without_goals_is_refused_with_the_command_that_publishes_them(
     with pytest.raises(FileNotFoundError, match="neither a curriculum nor HGG goals.*--publish"):
         entry.draw("her", learning=tmp_path / "learning", out=tmp_path / "figures")
     assert not (tmp_path / "figures").exists()
+
+
+def test_a_goal_comparison_draws_each_runs_goals_over_the_obstacle_and_tabulates_their_shortfall(
+    tmp_path, monkeypatch, figures
+):
+    learning = tmp_path / "learning"
+    hgg_run, hgg = _published(learning, algo="hgg", goal_distribution="obstacle")
+    herdt_run, herdt = _published(learning, algo="herdt", goal_distribution="obstacle")
+    calls = []
+    real = plots.plot_goal_comparison
+
+    def spy(histories, path, **kwargs):
+        calls.append((dict(histories), kwargs))
+        real(histories, path, **kwargs)
+
+    monkeypatch.setattr(plots, "plot_goal_comparison", spy)
+    entry = figures.GoalComparisonFigure(
+        (f"push/{hgg_run.name}", f"push/{herdt_run.name}"), ("HGG", "HERDT"), "obstacle Push, seed 0"
+    )
+    assert entry.roots == ("push",)
+    table = entry.draw("goals_compared", learning=learning, out=tmp_path / "figures")
+
+    assert (tmp_path / "figures" / "goals_compared.png").stat().st_size > 0
+    assert (tmp_path / "figures" / "goals_compared.md").read_text() == table
+    ((histories, kwargs),) = calls
+    assert list(histories) == ["HGG", "HERDT"]
+    assert kwargs["obstacles"] == get_task("FetchPush").obstacles_of("obstacle")
+    rows = _table_rows(table)
+    assert [r[0] for r in rows] == ["1", "2"]
+    # HGG: its first cycle's episodes played the env's goals (shortfall 0), its second the pool's;
+    # HERDT: every episode on its curriculum, the distance from its goal to its track's target
+    for row, cycle in zip(rows, (1, 2)):
+        pooled = hgg.from_pool[hgg.cycle == cycle]
+        to_desired = np.linalg.norm(hgg.goal - hgg.desired, axis=-1)[hgg.cycle == cycle]
+        expected_hgg = 100 * np.median(np.where(pooled, to_desired, 0.0))
+        here = herdt.cycle == cycle
+        expected_herdt = 100 * np.median(np.linalg.norm(herdt.goal[here] - herdt.targets[herdt.track[here]], axis=-1))
+        assert row[1:] == [f"{pooled.mean():.2f}", f"{expected_hgg:.1f}", "1.00", f"{expected_herdt:.1f}"]
+
+
+def test_a_handed_over_track_falls_short_of_nothing():
+    curriculum = _curriculum(3)
+    handed = dataclasses.replace(curriculum, handover=np.array([False, True, False, True]))
+    shortfall = handed.shortfall()
+    assert shortfall[1] == shortfall[3] == 0.0 and (shortfall[[0, 2]] > 0).all()
+    assert handed.on_own_goals.tolist() == [True, False, True, False]
+
+
+def test_a_goal_comparison_refuses_runs_of_different_scenes_and_labels_that_do_not_match(tmp_path, figures):
+    learning = tmp_path / "learning"
+    hgg_run, _ = _published(learning, algo="hgg", goal_distribution="obstacle")
+    herdt_run, _ = _published(learning, algo="herdt", goal_distribution="interval")
+    entry = figures.GoalComparisonFigure((f"push/{hgg_run.name}", f"push/{herdt_run.name}"), ("HGG", "HERDT"), "mixed")
+    with pytest.raises(ValueError, match="share one task and goal distribution"):
+        entry.draw("mixed", learning=learning, out=tmp_path / "figures")
+    assert not (tmp_path / "figures").exists()
+    with pytest.raises(ValueError, match="one label per run"):
+        figures.GoalComparisonFigure((f"push/{hgg_run.name}",), ("HGG", "HERDT"), "two labels")
