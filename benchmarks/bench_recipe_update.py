@@ -26,9 +26,15 @@ networks from ``recipes.utils.make_networks``, the same buffer), beside the DDPG
 ``--vmapped-heads`` adds each of them once more with TorchRL's own vmapped Q-head calls (the
 ``TD3Loss`` / ``SACLoss`` path) instead of the package's stacked one.
 
+``--parallel-update`` also times the recipe's update with ``parallel_update=true`` (the actor's
+branch in a thread of its own beside the critic's, ``HERDDPGLoss.compute_gradients``); it is
+read in wall time (``--clock wall``: the process's CPU time counts both threads' work) and pays
+off only where the second core is free.
+
 Usage::
 
     python benchmarks/bench_recipe_update.py --batch 256 2048 --blocks 15 --rounds 2 --parts
+    python benchmarks/bench_recipe_update.py --batch 256 2048 --parallel-update --clock wall
     python benchmarks/bench_recipe_update.py --batch 256 --losses td3 sac --vmapped-heads
 """
 
@@ -74,7 +80,7 @@ def make_networks(cfg: Config):
 class RecipeUpdate:
     """The recipe's round: ``update(rb.sample())`` ``UPDATES_PER_ROUND`` times, then the soft update."""
 
-    def __init__(self, cfg: Config, rb, *, vmapped_heads: bool = False) -> None:
+    def __init__(self, cfg: Config, rb, *, vmapped_heads: bool = False, parallel_branches: bool = False) -> None:
         self.rb = rb
         actor, critic, self.normalizer = make_networks(cfg)
         self.loss_module, self.target_updater = make_loss(cfg, actor, critic)
@@ -82,7 +88,9 @@ class RecipeUpdate:
             base = next(b for b in (TD3Loss, SACLoss) if isinstance(self.loss_module, b))
             base._make_vmap(self.loss_module)
         self.optimizers = make_optimizers(cfg, self.loss_module)
-        self.update = make_update(self.loss_module, *self.optimizers.values(), compile=False)
+        self.update = make_update(
+            self.loss_module, *self.optimizers.values(), compile=False, parallel_branches=parallel_branches
+        )
 
     def round(self, device: str = "cpu") -> None:
         for _ in range(UPDATES_PER_ROUND):
@@ -260,7 +268,15 @@ def parts_table(recipe: RecipeUpdate, plain: PlainUpdate, updates: int, clock) -
 
 
 def bench(
-    batch: int, transitions: int, blocks: int, rounds: int, parts: bool, clock, losses=(), vmapped_heads=False
+    batch: int,
+    transitions: int,
+    blocks: int,
+    rounds: int,
+    parts: bool,
+    clock,
+    losses=(),
+    vmapped_heads=False,
+    parallel_update=False,
 ) -> dict:
     cfg = make_config(batch)
     rb = make_replay_buffer(cfg, get_task(cfg.task), torch.device("cpu"))
@@ -271,6 +287,8 @@ def bench(
         "plain + uniform sample": PlainUpdate(cfg, uniform_td_sampler(plain_rb)),
         "plain + randint index": PlainUpdate(cfg, uniform_tensor_sampler(plain_rb, batch)),
     }
+    if parallel_update:
+        impls["recipe, parallel_update"] = RecipeUpdate(cfg, rb, parallel_branches=True)
     # the other losses' updates on the same buffer (their sampling is the same)
     impls.update({f"recipe, loss={loss}": RecipeUpdate(make_config(batch, loss), rb) for loss in losses})
     if vmapped_heads:
@@ -318,6 +336,11 @@ def main(argv=None) -> int:
         help="with --losses: also time each with TorchRL's vmapped Q-head calls instead of the stacked ones",
     )
     parser.add_argument(
+        "--parallel-update",
+        action="store_true",
+        help="also time the DDPG update with parallel_update=true (read it with --clock wall)",
+    )
+    parser.add_argument(
         "--clock",
         choices=("cpu", "wall"),
         default="cpu",
@@ -341,7 +364,15 @@ def main(argv=None) -> int:
     results = {}
     for batch in args.batch:
         res = results[batch] = bench(
-            batch, args.transitions, args.blocks, args.rounds, args.parts, clock, args.losses, args.vmapped_heads
+            batch,
+            args.transitions,
+            args.blocks,
+            args.rounds,
+            args.parts,
+            clock,
+            args.losses,
+            args.vmapped_heads,
+            args.parallel_update,
         )
         ms = res["ms"]
         print(
@@ -362,6 +393,13 @@ def main(argv=None) -> int:
                         f"| {batch} | {label} | {own:.2f} | {own / ms['recipe']:.3f} | "
                         f"{own / ms['plain + uniform sample']:.3f} |"
                     )
+    if args.parallel_update:
+        print("\n| batch | recipe, parallel_update (ms) | / the recipe update | / plain DDPG + uniform sample |")
+        print("|---:|---:|---:|---:|")
+        for batch, res in results.items():
+            ms = res["ms"]
+            own = ms["recipe, parallel_update"]
+            print(f"| {batch} | {own:.2f} | {own / ms['recipe']:.3f} | {own / ms['plain + uniform sample']:.3f} |")
     if args.parts:
         for batch, res in results.items():
             recipe, plain = res["parts"]["recipe"], res["parts"]["plain"]
