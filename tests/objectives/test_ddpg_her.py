@@ -434,9 +434,10 @@ def test_buffers_stay_tied_after_casting_the_loss():
 
 
 # ---------------------------------------------------------------------- the bound networks
-def _train(loss, batches, *, swapping: bool):
+def _train(loss, batches, *, swapping: bool = False, executor=None):
     """Updates (both losses, Adam on both nets, a soft update every other one) through the
-    bound networks, or through DDPGLoss's swapping forward (``params.to_module`` per call)."""
+    bound networks, through DDPGLoss's swapping forward (``params.to_module`` per call), or,
+    given an ``executor``, through ``compute_gradients`` with the actor's branch in its thread."""
     from torchrl_herdt.objectives import ForeachSoftUpdate
 
     updater = ForeachSoftUpdate(loss, tau=0.05)
@@ -446,10 +447,13 @@ def _train(loss, batches, *, swapping: bool):
     ]
     outs = []
     for i, td in enumerate(batches):
-        out = DDPGLoss.forward(loss, td) if swapping else loss(td)
         for opt in opts:
             opt.zero_grad(set_to_none=True)
-        (out["loss_actor"] + out["loss_value"]).backward()
+        if executor is not None:
+            out = loss.compute_gradients(td, executor=executor)
+        else:
+            out = DDPGLoss.forward(loss, td) if swapping else loss(td)
+            (out["loss_actor"] + out["loss_value"]).backward()
         for opt in opts:
             opt.step()
         if i % 2:
@@ -555,28 +559,6 @@ def test_bound_networks_follow_the_networks_train_and_eval_modes():
     assert not torch.equal(loss(td.clone())["loss_value"], loss(td.clone())["loss_value"])  # dropout again
 
 
-def _train_with_gradients(loss, batches, *, executor):
-    # the recipe's update with parallel_update: compute_gradients, then the Adam steps
-    from torchrl_herdt.objectives import ForeachSoftUpdate
-
-    updater = ForeachSoftUpdate(loss, tau=0.05)
-    opts = [
-        torch.optim.Adam(loss.actor_network_params.parameters(), lr=1e-2),
-        torch.optim.Adam(loss.value_network_params.parameters(), lr=1e-2),
-    ]
-    outs = []
-    for i, td in enumerate(batches):
-        for opt in opts:
-            opt.zero_grad(set_to_none=True)
-        out = loss.compute_gradients(td, executor=executor)
-        for opt in opts:
-            opt.step()
-        if i % 2:
-            updater.step()
-        outs.append((out, td["td_error"]))
-    return outs
-
-
 def test_compute_gradients_in_two_threads_trains_bit_for_bit_as_forward_and_backward():
     # the actor's branch in the executor's thread, the critic's in the caller's: every loss,
     # td_error and trained parameter the same bits as forward() and one backward of the sum
@@ -591,11 +573,7 @@ def test_compute_gradients_in_two_threads_trains_bit_for_bit_as_forward_and_back
             actor, critic, normalizer = _nets(hidden=(32, 32))
             normalizer.update(_batch(100))
             loss = _loss(actor, critic, gamma=0.9)
-            batch_copies = [td.clone() for td in batches]
-            if threaded:
-                outs = _train_with_gradients(loss, batch_copies, executor=executor)
-            else:
-                outs = _train(loss, batch_copies, swapping=False)
+            outs = _train(loss, [td.clone() for td in batches], executor=executor if threaded else None)
             results.append((outs, _tensors(loss)))
     (plain_outs, plain_params), (threaded_outs, threaded_params) = results
     for (a, ea), (b, eb) in zip(plain_outs, threaded_outs):
