@@ -344,14 +344,15 @@ def shortfall_table(histories: dict[str, CurriculumHistory | HGGGoalHistory], *,
         raise ValueError("none of the runs handed out goals: there is nothing to tabulate.")
     header = " | ".join(f"{label}: on its own goals | {label}: shortfall (cm, median)" for label in histories)
     lines = [f"| cycles | {header} |", "|---|" + "---|---|" * len(histories)]
+    shortfalls = {label: history.shortfall() for label, history in histories.items()}
     for label, first, last in _cycle_ranges(cycles, rows):
         cells = []
-        for history in histories.values():
+        for run, history in histories.items():
             here = (history.cycle >= first) & (history.cycle <= last)
             if not here.any():
                 cells += ["-", "-"]
                 continue
             cells.append(f"{history.on_own_goals[here].mean():.2f}")
-            cells.append(f"{100 * np.median(history.shortfall()[here]):.1f}")
+            cells.append(f"{100 * np.median(shortfalls[run][here]):.1f}")
         lines.append(f"| {label} | {' | '.join(cells)} |")
     return "\n".join(lines) + "\n"

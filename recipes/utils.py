@@ -200,25 +200,25 @@ def make_update(
         from torchrl._utils import compile_with_warmup
 
         loss_fn = compile_with_warmup(loss_module, warmup=1, backend=backend)
-    if isinstance(loss_module, HERDDPGLoss) and parallel_branches and not compile:
-        executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="actor-branch")
-
-        def update(sample: TensorDictBase) -> TensorDictBase:
-            actor_opt.zero_grad(set_to_none=True)
-            critic_opt.zero_grad(set_to_none=True)
-            loss = loss_module.compute_gradients(sample, executor=executor)
-            actor_opt.step()
-            critic_opt.step()
-            return loss.select("loss_actor", "loss_value")
-
-        return update  # the executor's thread ends when the update function is dropped
     if isinstance(loss_module, HERDDPGLoss):
+        if parallel_branches and not compile:
+            # the executor's thread ends when the update function is dropped
+            executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="actor-branch")
+
+            def gradients(sample: TensorDictBase) -> TensorDictBase:
+                return loss_module.compute_gradients(sample, executor=executor)
+
+        else:
+
+            def gradients(sample: TensorDictBase) -> TensorDictBase:
+                loss = loss_fn(sample)
+                (loss["loss_actor"] + loss["loss_value"]).backward()
+                return loss
 
         def update(sample: TensorDictBase) -> TensorDictBase:
-            loss = loss_fn(sample)
             actor_opt.zero_grad(set_to_none=True)
             critic_opt.zero_grad(set_to_none=True)
-            (loss["loss_actor"] + loss["loss_value"]).backward()
+            loss = gradients(sample)
             actor_opt.step()
             critic_opt.step()
             return loss.select("loss_actor", "loss_value").detach()

@@ -492,10 +492,16 @@ class HERDDPGLoss(DDPGLoss):
         Also writes the squared TD error under ``tensor_keys.priority`` (``"td_error"``) into
         ``tensordict``, as ``DDPGLoss`` does, for prioritised replay.
         """
-        nets = self._bound_networks()
-        if nets is None or not isinstance(self.value_estimator, TD0Estimator):
+        nets = self._bound_path_networks()
+        if nets is None:
             return super().forward(tensordict)
         return self._forward_bound(tensordict, nets)
+
+    def _bound_path_networks(self) -> _BoundNetworks | None:
+        """The bound networks where the loss takes its own path (plain networks, TD(0));
+        ``None`` where it takes ``DDPGLoss``'s."""
+        nets = self._bound_networks()
+        return nets if isinstance(self.value_estimator, TD0Estimator) else None
 
     def _forward_bound(self, tensordict: TensorDictBase, nets: _BoundNetworks) -> TensorDict:
         # DDPGLoss.loss_value, then HERDDPGLoss.loss_actor, op for op, on the bound networks
@@ -622,13 +628,8 @@ class HERDDPGLoss(DDPGLoss):
             >>> all(p.grad is not None for p in loss.actor_network_params.values(True, True) if p.requires_grad)
             True
         """
-        nets = self._bound_networks()
-        if (
-            executor is None
-            or nets is None
-            or not isinstance(self.value_estimator, TD0Estimator)
-            or torch.compiler.is_compiling()
-        ):
+        nets = self._bound_path_networks()
+        if executor is None or nets is None or torch.compiler.is_compiling():
             out = self(tensordict)
             (out["loss_actor"] + out["loss_value"]).backward()
             return out.detach()
