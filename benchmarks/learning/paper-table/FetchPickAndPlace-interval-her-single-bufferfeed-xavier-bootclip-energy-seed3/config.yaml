@@ -2,7 +2,7 @@ task: FetchPickAndPlace
 algo: her
 goal_distribution: interval
 seed: 3
-cycles: 100
+cycles: 400
 episodes_per_cycle: 50
 updates_per_episode: 20
 batch_size: 256
