@@ -7,19 +7,21 @@ episodes is timed two ways, interleaved in one process, 1 torch thread:
   off for N > 1) stepped with the recipe's actor network called on the step's observations
   (``torch.from_numpy`` of the observation and the goal, the ``nn.Module`` forward, the action
   back to numpy), a reset every 50 steps: what any collection has to pay;
-- **collection**: the recipe's single-process collector (TorchRL's ``Collector`` over
+- **collection**: the recipe's single-process collector (``recipes.collectors.EpisodeCollector``,
+  TorchRL's ``Collector`` without trajectory ids, over
   ``make_fetch_env("FetchPush", goal_distribution="interval", num_envs=N)``, the devices named as
   ``recipes/collectors.py`` names them, HER's exploration around the same actor), one
   ``frames_per_batch = 50 N`` batch per round.
 
 It prints, per N, the CPU time (``time.process_time``: fairer than the wall clock on a loaded
 machine) per env step of each and their ratio "collection / floor", medians over ``--repeats``
-interleaved pairs. With ``--profile`` it also prints where a collection round's time goes
+interleaved pairs. ``--traj-ids`` adds TorchRL's ``Collector`` with its default trajectory ids
+(what the recipe collected with before) as a third path in the same rounds. With ``--profile`` it also prints where a collection round's time goes
 (``cProfile``, grouped by the code that spends it).
 
 Usage::
 
-    python benchmarks/bench_collection_floor.py --repeats 7 --envs 1 8 16 [--profile]
+    python benchmarks/bench_collection_floor.py --repeats 7 --envs 1 8 16 [--profile] [--traj-ids]
 """
 
 from __future__ import annotations
@@ -99,11 +101,13 @@ def make_wrapper_env(num_envs: int, seed: int):
     return env
 
 
-def make_collection(num_envs: int, actor, seed: int, *, wrapper: bool = False):
+def make_collection(num_envs: int, actor, seed: int, *, wrapper: bool = False, traj_ids: bool = False):
     """The recipe's single collector over ``num_envs`` batched copies; an iterator of rounds.
-    ``wrapper``: over :func:`make_wrapper_env` instead of ``make_fetch_env``."""
+    ``wrapper``: over :func:`make_wrapper_env` instead of ``make_fetch_env``; ``traj_ids``:
+    TorchRL's ``Collector`` with its trajectory ids instead of the recipe's ``EpisodeCollector``."""
     from torchrl.collectors import Collector
 
+    from recipes.collectors import EpisodeCollector
     from torchrl_herdt.envs.fetch import make_fetch_env
     from torchrl_herdt.modules.exploration import HERExploration
 
@@ -111,7 +115,7 @@ def make_collection(num_envs: int, actor, seed: int, *, wrapper: bool = False):
         env = make_wrapper_env(num_envs, seed)
     else:
         env = make_fetch_env(TASK, goal_distribution="interval", num_envs=num_envs, seed=seed)
-    collector = Collector(
+    collector = (Collector if traj_ids else EpisodeCollector)(
         env,
         HERExploration(actor),
         frames_per_batch=EPISODE * num_envs,
@@ -193,6 +197,7 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--wrapper", action="store_true", help="also time the old batched env (GymWrapper + DoubleToFloat), N > 1"
     )
+    parser.add_argument("--traj-ids", action="store_true", help="also time TorchRL's Collector with its trajectory ids")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -202,6 +207,8 @@ def main(argv=None) -> None:
     for n in args.envs:
         floor = Floor(n, actor.module, seed=0)
         paths = {"collection": make_collection(n, actor, seed=0)}
+        if args.traj_ids:
+            paths["Collector with traj ids"] = make_collection(n, actor, seed=0, traj_ids=True)
         if args.wrapper and n > 1:
             paths["GymWrapper + DoubleToFloat"] = make_collection(n, actor, seed=0, wrapper=True)
         floor.round()  # warm-up

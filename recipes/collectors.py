@@ -16,6 +16,25 @@ from recipes.config import Config, envs_in_learner
 from torchrl_herdt.envs.tasks import GoalTask, get_task
 
 
+class EpisodeCollector(Collector):
+    """TorchRL's single-process :class:`~torchrl.collectors.Collector` without trajectory ids.
+
+    Every round the recipe asks for holds whole episodes (``num_envs`` of them, each ending at
+    its last step), and the HER and energy transforms find the episodes of a batch from its
+    done flags where it has no ``("collector", "traj_ids")``. Keeping the ids is the collector's
+    per-step bookkeeping the recipe never reads: a one-env round costs ~10% more CPU time with
+    them (``benchmarks/bench_collection_floor.py --traj-ids``). The rounds are otherwise the
+    same to the last bit. A buffer written with the ids (a checkpoint from before) takes rounds
+    without them: its sampling reads neither.
+
+    The class (rather than ``functools.partial``) is what ``collection=async`` hands TorchRL as
+    its worker's ``collector_class``: TorchRL sets class attributes on it.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, track_traj_ids=False, **kwargs)
+
+
 def make_worker_env(task: GoalTask, goal_distribution: str, num_envs: int, seed: int) -> EnvBase:
     """A collector worker's envs, built in the worker's process and seeded there, with the
     worker's torch generator (its exploration's random actions and noise). The task object
@@ -46,6 +65,8 @@ def make_collector(
     so each round is played by the policy of the last updates.
     ``collection="async"`` plays all ``num_envs`` envs in one ``AsyncCollector`` process that
     starts the next round while the learner trains (a policy lag of at most one round).
+    ``single`` and ``collection="async"`` collect with :class:`EpisodeCollector` (no trajectory
+    ids); ``multiprocess`` keeps TorchRL's, which stitch its workers' batches together.
     """
     common = dict(frames_per_batch=frames_per_batch, init_random_frames=init_random_frames)
     if cfg.collection == "async":
@@ -61,10 +82,11 @@ def make_collector(
             device="cpu",
             auto_register_policy_transforms=False,
             num_threads=cfg.threads,
+            collector_class=EpisodeCollector,
             **common,
         )
     if cfg.collector == "single":
-        return Collector(
+        return EpisodeCollector(
             train_env,
             policy,
             total_frames=-1,

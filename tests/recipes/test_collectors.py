@@ -91,12 +91,14 @@ def test_worker_rounds_are_the_single_collectors_rounds(networks, kind, launcher
     got = _rounds(kind, actor, normalizer, launcher=launcher)
     for want, have in zip(expected, got):
         assert have.batch_size == want.batch_size == torch.Size([4, EPISODE])
+        # the worker collectors' trajectory ids (TorchRL's, numbered per worker) are theirs alone:
+        # the single collector keeps none (recipes.collectors.EpisodeCollector)
+        have = have.exclude("collector")
         assert set(have.keys(True, True)) == set(want.keys(True, True))
         # worker i's envs carry the seeds of the batched env's copies i*2, i*2+1, and every
         # worker plays the second round with the changed weights and normaliser statistics
         for key in want.keys(True, True):
-            if key != ("collector", "traj_ids"):  # numbered per worker
-                torch.testing.assert_close(have[key], want[key], msg=lambda m: f"{key}: {m}")
+            torch.testing.assert_close(have[key], want[key], msg=lambda m: f"{key}: {m}")
 
 
 @pytest.mark.parametrize("collection", [["collector=multiprocess"], ["collection=async"]])
@@ -166,9 +168,9 @@ def test_async_collection_plays_the_first_round_as_sync_and_keeps_the_layout(net
     got = _rounds("single", actor, normalizer, collection="async")
     # the first round precedes any update; the second was (partly) played while the weights
     # changed, so only its layout is the sync round's
+    assert set(got[0].keys(True, True)) == set(expected[0].keys(True, True))
     for key in expected[0].keys(True, True):
-        if key != ("collector", "traj_ids"):
-            torch.testing.assert_close(got[0][key], expected[0][key], msg=lambda m: f"{key}: {m}")
+        torch.testing.assert_close(got[0][key], expected[0][key], msg=lambda m: f"{key}: {m}")
     assert got[1].batch_size == expected[1].batch_size and set(got[1].keys(True, True)) == set(
         expected[1].keys(True, True)
     )
