@@ -55,6 +55,21 @@ def cycles_done(metrics: Path) -> int:
         return sum(1 for _ in csv.DictReader(f))
 
 
+def walls(metrics: Path) -> list[float]:
+    """``wall_s`` of each cycle of ``metrics.csv``, in order."""
+    with metrics.open() as f:
+        return [float(row["wall_s"]) for row in csv.DictReader(f)]
+
+
+def last_wall(metrics: Path) -> float:
+    return walls(metrics)[-1]
+
+
+def folders_of(out: Path, arm: str, seed: int) -> Path:
+    """The run folder of ``arm`` and ``seed`` under ``out``."""
+    return out / arm / f"seed{seed}"
+
+
 def run_chunk(tree: Path, overrides: list[str], out_dir: Path, cycles: int, log: Path) -> None:
     """Trains (or resumes) the run in ``out_dir`` to ``cycles`` with the code of ``tree``."""
     args = [sys.executable, "recipes/train.py", *overrides, f"out_dir={out_dir}", f"cycles={cycles}", "progress=false"]
@@ -95,7 +110,7 @@ def main(argv=None) -> None:
     out = args.out.resolve()
     rows = []
     for seed in args.seeds:
-        folders = {arm: out / arm / f"seed{seed}" for arm in arms}
+        folders = {arm: folders_of(out, arm, seed) for arm in arms}
         for folder in folders.values():
             folder.mkdir(parents=True, exist_ok=True)
         turn = 0
@@ -120,9 +135,10 @@ def main(argv=None) -> None:
         rows.append((seed, hits))
 
     print(
-        "| seed | baseline: cycle, env steps, wall (min) | candidate: cycle, env steps, wall (min) | candidate / baseline, wall |"
+        "| seed | baseline: cycle, env steps, wall (min) | candidate: cycle, env steps, wall (min) "
+        "| candidate / baseline, wall to the level | candidate / baseline, wall at cycle c (c) |"
     )
-    print("|---|---|---|---|")
+    print("|---|---|---|---|---|")
     ratios = []
     for seed, hits in rows:
         cells = []
@@ -137,7 +153,17 @@ def main(argv=None) -> None:
         if all(hits.values()):
             ratios.append(float(hits["candidate"]["wall_s"]) / float(hits["baseline"]["wall_s"]))
             ratio = f"{ratios[-1]:.2f}"
-        print(f"| {seed} | {cells[0]} | {cells[1]} | {ratio} |")
+        elif any(hits.values()):  # censored: the other run's wall at its last cycle bounds the ratio
+            hit_arm = "candidate" if hits["candidate"] else "baseline"
+            other = "baseline" if hit_arm == "candidate" else "candidate"
+            bound = float(hits[hit_arm]["wall_s"]) / last_wall(folders_of(out, other, seed) / "metrics.csv")
+            ratio = f"< {bound:.2f}" if hit_arm == "candidate" else f"> {1 / bound:.2f}"
+        # the same cycle of both runs (the sooner hit, else the shorter run): the code's speed apart
+        # from how many cycles each seed's run happened to need
+        paths = {arm: folders_of(out, arm, seed) / "metrics.csv" for arm in arms}
+        common = min([int(h["cycle"]) for h in hits.values() if h] or [len(walls(p)) for p in paths.values()])
+        at = {arm: walls(p)[common - 1] for arm, p in paths.items()}
+        print(f"| {seed} | {cells[0]} | {cells[1]} | {ratio} | {at['candidate'] / at['baseline']:.2f} ({common}) |")
     if ratios:
         print(
             f"median ratio over {len(ratios)} seed(s): {statistics.median(ratios):.2f} [{min(ratios):.2f}, {max(ratios):.2f}]"

@@ -22,13 +22,27 @@ class EpisodeCollector(Collector):
     Every round the recipe asks for holds whole episodes (``num_envs`` of them, each ending at
     its last step), and the HER and energy transforms find the episodes of a batch from its
     done flags where it has no ``("collector", "traj_ids")``. Keeping the ids is the collector's
-    per-step bookkeeping the recipe never reads: a one-env round costs ~10% more CPU time with
-    them (``benchmarks/bench_collection_floor.py --traj-ids``). The rounds are otherwise the
+    per-step bookkeeping the recipe never reads: with them a one-env round makes 1,501 function
+    calls per step against 1,252 and takes ~7% more CPU time
+    (``benchmarks/bench_collection_floor.py --traj-ids``). The rounds are otherwise the
     same to the last bit. A buffer written with the ids (a checkpoint from before) takes rounds
     without them: its sampling reads neither.
 
     The class (rather than ``functools.partial``) is what ``collection=async`` hands TorchRL as
     its worker's ``collector_class``: TorchRL sets class attributes on it.
+
+    Examples:
+        >>> from torchrl_herdt import PointGoalEnv
+        >>> from torchrl_herdt.modules.actor_critic import make_ddpg_actor_critic
+        >>> actor, _, _ = make_ddpg_actor_critic(4, 2, 2, hidden_sizes=(16,))
+        >>> env = PointGoalEnv(2, batch_size=(2,))
+        >>> collector = EpisodeCollector(
+        ...     env, actor, frames_per_batch=100, total_frames=-1, auto_register_policy_transforms=False
+        ... )
+        >>> batch = next(iter(collector))
+        >>> batch.batch_size, "collector" in batch.keys()
+        (torch.Size([2, 50]), False)
+        >>> collector.shutdown()
     """
 
     def __init__(self, *args, **kwargs) -> None:

@@ -1,0 +1,66 @@
+task: FetchPush
+algo: her
+goal_distribution: standard
+seed: 0
+cycles: 60
+episodes_per_cycle: 50
+updates_per_episode: 20
+batch_size: 256
+warmup_steps: 10000
+test_rollouts: 100
+test_every: 5
+evaluation: async
+num_envs: 1
+collector: single
+collector_workers: 2
+collection: async
+collector_launcher: mp
+collector_slurm_partition: cpu
+collector_slurm_timeout_min: 720
+collector_ray_address: null
+buffer_size: 1000000
+gamma: 0.98
+polyak: 0.95
+lr_actor: 0.001
+lr_critic: 0.001
+action_l2: 1.0
+random_action_prob: 0.3
+noise_std: 0.2
+her_ratio: 0.8
+her_strategy: future
+replay_priority: energy
+normalizer_feed: buffer
+init: xavier
+clip_placement: bootstrap
+normalizer_clip: 5.0
+hidden_size: 256
+device: cpu
+threads: 1
+compile: false
+compile_backend: inductor
+logger: csv
+wandb_project: torchrl_herdt
+out_dir: benchmarks/runs/wall-pair/baseline/seed0
+resume: true
+checkpoint_buffer: true
+keep_policies: false
+progress: false
+herdt:
+  num_tracks: 50
+  step: null
+  c: -1.0
+  q_scale: null
+  n_recursive: 1
+  feedback: true
+  grid: null
+  grid_cells: 20
+  grid_padding: 0.1
+  grid_reward: negative_distance
+  handover: cell
+  anchor: track
+  tree: per_pair
+  population: 50
+  bracket_share: 0.5
+  early_stop: shortest
+  generations: null
+  episodes_per_evaluation: 50
