@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import os
 import statistics
 import subprocess
 import sys
@@ -72,11 +71,20 @@ def folders_of(out: Path, arm: str, seed: int) -> Path:
 
 def run_chunk(tree: Path, overrides: list[str], out_dir: Path, cycles: int, log: Path) -> None:
     """Trains (or resumes) the run in ``out_dir`` to ``cycles`` with the code of ``tree``."""
-    args = [sys.executable, "recipes/train.py", *overrides, f"out_dir={out_dir}", f"cycles={cycles}", "progress=false"]
+    # -m from the tree: its own recipes and torchrl_herdt come first on the import path
+    args = [
+        sys.executable,
+        "-m",
+        "recipes.train",
+        *overrides,
+        f"out_dir={out_dir}",
+        f"cycles={cycles}",
+        "progress=false",
+    ]
     if (out_dir / "checkpoint.pt").is_file():
         args.append("resume=true")
     with log.open("a") as out:
-        done = subprocess.run(args, cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, stdout=out, stderr=out)
+        done = subprocess.run(args, cwd=tree, stdout=out, stderr=out)
     if done.returncode != 0:
         raise SystemExit(f"{tree}: {' '.join(args[1:])} failed (exit {done.returncode}); see {log}")
 
