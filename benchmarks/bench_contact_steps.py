@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -38,7 +39,7 @@ class TimedSteps:
     """Wraps a gymnasium env's ``step``: the seconds spent in it and the active contacts after each call."""
 
     def __init__(self, gym_env) -> None:
-        self.gym_env, self.step = gym_env, gym_env.step
+        self.step = gym_env.step
         self.data = gym_env.unwrapped.data
         self.seconds, self.steps, self.contacts = 0.0, 0, 0
         gym_env.step = self
@@ -79,7 +80,8 @@ def main(argv=None) -> None:
     cfg = read_config(args.run)
     missing = sorted({args.early, args.late} - set(kept_cycles(args.run)))
     if missing:
-        raise SystemExit(f"{args.run} keeps no policy of cycle(s) {missing}")
+        print(f"bench_contact_steps.py: {args.run} keeps no policy of cycle(s) {missing}", file=sys.stderr)
+        raise SystemExit(2)
     task = get_task(cfg.task)
     env = task.make(cfg.goal_distribution, num_envs=1)
     timer = TimedSteps(gym_goal_env(env).gym_env)

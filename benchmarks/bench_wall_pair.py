@@ -25,48 +25,20 @@ are ``OUT/<baseline|candidate>/seed<S>``; a rerun of the script resumes them.
 from __future__ import annotations
 
 import argparse
-import csv
-import math
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
+from recipes.run_folder import read_metrics
+
 HERE = Path(__file__).resolve().parents[1]
 
 
-def first_at(metrics: Path, level: float) -> dict | None:
-    """The first row of ``metrics.csv`` whose test success is >= ``level``."""
-    if not metrics.is_file():
-        return None
-    with metrics.open() as f:
-        for row in csv.DictReader(f):
-            value = float(row["success_rate"] or "nan")
-            if not math.isnan(value) and value >= level:
-                return row
-    return None
-
-
-def cycles_done(metrics: Path) -> int:
-    if not metrics.is_file():
-        return 0
-    with metrics.open() as f:
-        return sum(1 for _ in csv.DictReader(f))
-
-
-def walls(metrics: Path) -> list[float]:
-    """``wall_s`` of each cycle of ``metrics.csv``, in order."""
-    with metrics.open() as f:
-        return [float(row["wall_s"]) for row in csv.DictReader(f)]
-
-
-def last_wall(metrics: Path) -> float:
-    return walls(metrics)[-1]
-
-
-def folders_of(out: Path, arm: str, seed: int) -> Path:
-    """The run folder of ``arm`` and ``seed`` under ``out``."""
-    return out / arm / f"seed{seed}"
+def first_at(rows: list[dict], level: float) -> dict | None:
+    """The first of a run's metrics rows whose test success is >= ``level`` (a NaN, an untested
+    cycle, is not)."""
+    return next((row for row in rows if row["success_rate"] >= level), None)
 
 
 def run_chunk(tree: Path, overrides: list[str], out_dir: Path, cycles: int, log: Path) -> None:
@@ -116,31 +88,24 @@ def main(argv=None) -> None:
         "candidate": (HERE, [*base, *args.candidate]),
     }
     out = args.out.resolve()
-    rows = []
+    results = []
     for seed in args.seeds:
-        folders = {arm: folders_of(out, arm, seed) for arm in arms}
+        folders = {arm: out / arm / f"seed{seed}" for arm in arms}
         for folder in folders.values():
             folder.mkdir(parents=True, exist_ok=True)
         turn = 0
         while True:
-            open_arms = [
-                arm
-                for arm in arms
-                if first_at(folders[arm] / "metrics.csv", args.level) is None
-                and cycles_done(folders[arm] / "metrics.csv") < budget
-            ]
+            runs = {arm: read_metrics(folder) for arm, folder in folders.items()}
+            open_arms = [arm for arm in arms if first_at(runs[arm], args.level) is None and len(runs[arm]) < budget]
             if not open_arms:
                 break
-            target = min(
-                budget, (min(cycles_done(folders[a] / "metrics.csv") for a in open_arms) // args.chunk + 1) * args.chunk
-            )
+            target = min(budget, (min(len(runs[arm]) for arm in open_arms) // args.chunk + 1) * args.chunk)
             for arm in open_arms if turn % 2 == 0 else reversed(open_arms):
-                tree, overrides = arms[arm]
-                if cycles_done(folders[arm] / "metrics.csv") < target:
+                if len(runs[arm]) < target:
+                    tree, overrides = arms[arm]
                     run_chunk(tree, [*overrides, f"seed={seed}"], folders[arm], target, out / f"{arm}-seed{seed}.log")
             turn += 1
-        hits = {arm: first_at(folders[arm] / "metrics.csv", args.level) for arm in arms}
-        rows.append((seed, hits))
+        results.append((seed, runs))
 
     print(
         "| seed | baseline: cycle, env steps, wall (min) | candidate: cycle, env steps, wall (min) "
@@ -148,29 +113,27 @@ def main(argv=None) -> None:
     )
     print("|---|---|---|---|---|")
     ratios = []
-    for seed, hits in rows:
-        cells = []
-        for arm in arms:
-            hit = hits[arm]
-            cells.append(
-                f"{hit['cycle']}, {hit['env_steps']}, {float(hit['wall_s']) / 60:.2f}"
-                if hit
-                else f"not in {budget} cycles"
-            )
+    for seed, runs in results:
+        hits = {arm: first_at(rows, args.level) for arm, rows in runs.items()}
+        cells = [
+            f"{int(hit['cycle'])}, {int(hit['env_steps'])}, {hit['wall_s'] / 60:.2f}"
+            if hit
+            else f"not in {budget} cycles"
+            for hit in hits.values()
+        ]
         ratio = "-"
         if all(hits.values()):
-            ratios.append(float(hits["candidate"]["wall_s"]) / float(hits["baseline"]["wall_s"]))
+            ratios.append(hits["candidate"]["wall_s"] / hits["baseline"]["wall_s"])
             ratio = f"{ratios[-1]:.2f}"
         elif any(hits.values()):  # censored: the other run's wall at its last cycle bounds the ratio
             hit_arm = "candidate" if hits["candidate"] else "baseline"
             other = "baseline" if hit_arm == "candidate" else "candidate"
-            bound = float(hits[hit_arm]["wall_s"]) / last_wall(folders_of(out, other, seed) / "metrics.csv")
+            bound = hits[hit_arm]["wall_s"] / runs[other][-1]["wall_s"]
             ratio = f"< {bound:.2f}" if hit_arm == "candidate" else f"> {1 / bound:.2f}"
         # the same cycle of both runs (the sooner hit, else the shorter run): the code's speed apart
         # from how many cycles each seed's run happened to need
-        paths = {arm: folders_of(out, arm, seed) / "metrics.csv" for arm in arms}
-        common = min([int(h["cycle"]) for h in hits.values() if h] or [len(walls(p)) for p in paths.values()])
-        at = {arm: walls(p)[common - 1] for arm, p in paths.items()}
+        common = min([int(hit["cycle"]) for hit in hits.values() if hit] or [len(rows) for rows in runs.values()])
+        at = {arm: rows[common - 1]["wall_s"] for arm, rows in runs.items()}
         print(f"| {seed} | {cells[0]} | {cells[1]} | {ratio} | {at['candidate'] / at['baseline']:.2f} ({common}) |")
     if ratios:
         print(
