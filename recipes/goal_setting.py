@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Callable
 
 import torch
 from tensordict import TensorDict
@@ -16,6 +17,7 @@ from recipes import run_folder
 from recipes.config import Config
 from recipes.curriculum_history import save_hgg_goals
 from recipes.utils import episode_seed, make_base_env
+from torchrl_herdt.goals import detour_distance
 from torchrl_herdt.envs.tasks import GoalTask, get_task
 from torchrl_herdt.objectives import LossQValue
 
@@ -189,14 +191,27 @@ def seeded_resets(env: EnvBase, seeds) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.cat(achieved), torch.cat(desired)
 
 
-def largest_reset_distance(env: EnvBase, *, seed: int, resets: int = MAX_DIS_RESETS) -> float:
+def largest_reset_distance(
+    env: EnvBase,
+    *,
+    seed: int,
+    resets: int = MAX_DIS_RESETS,
+    distance: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+) -> float:
     """HGG's ``max_dis``: the largest distance between achieved and desired goal over ``resets``
-    seeded resets of ``env`` (a batched env's copies count one each)."""
+    seeded resets of ``env`` (a batched env's copies count one each), Euclidean or, with
+    ``distance``, ``distance(achieved, desired)`` (over the last dimension, as
+    :func:`~torchrl_herdt.goals.detour_distance`)."""
     env.set_seed(seed)
     distances = []
     while sum(d.numel() for d in distances) < resets:
         reset = env.reset()
-        distances.append(torch.linalg.vector_norm(reset["achieved_goal"] - reset["desired_goal"], dim=-1).reshape(-1))
+        achieved, desired = reset["achieved_goal"], reset["desired_goal"]
+        if distance is None:
+            apart = torch.linalg.vector_norm(achieved - desired, dim=-1)
+        else:
+            apart = distance(achieved, desired)
+        distances.append(apart.reshape(-1))
     return float(torch.cat(distances)[:resets].max())
 
 
@@ -205,18 +220,25 @@ def make_hgg(cfg: Config, task: GoalTask, planning_env: EnvBase, loss_module):
     of 1000 trajectories that moved more than 1 cm, ``c = 3``, ``L = 5``, noise of the task's
     success threshold on x and y), ``max_dis`` measured on ``planning_env`` (an env of the
     training env's task, goal distribution and copies), and the value ``V(s, g) = Q(s, pi(s, g), g)``
-    of the critic the loss trains (the min over the Q heads for ``td3`` and ``sac``)."""
+    of the critic the loss trains (the min over the Q heads for ``td3`` and ``sac``).
+
+    With ``goal_distribution=obstacle``, ``max_dis``, the cost's initial-state term and the pool's
+    1 cm test measure the distance around the box
+    (:func:`~torchrl_herdt.goals.detour_distance`), as the authors' code does in that
+    setting; elsewhere they are Euclidean."""
     from torchrl_herdt.transforms.hgg import HGGGoalTransform
 
     q = _trained_q_value(loss_module)
+    distance = detour_distance if cfg.goal_distribution == "obstacle" else None
 
     def value(observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         td = TensorDict(observation=observation, desired_goal=goal, batch_size=goal.shape[:1])
         return q(td.to(q.device) if q.device is not None else td).to(goal.device)
 
     return HGGGoalTransform(
-        largest_reset_distance(planning_env, seed=cfg.seed + MAX_DIS_SEED),
+        largest_reset_distance(planning_env, seed=cfg.seed + MAX_DIS_SEED, distance=distance),
         value_fn=value,
+        distance=distance,
         gamma=cfg.gamma,
         threshold=task.threshold,
         seed=cfg.seed,

@@ -154,6 +154,8 @@ def train(cfg: Config) -> dict:
             batch = next_round(collected, collector, cfg, task.episode_length)
             env_steps += batch.numel()
             store(batch, rb, normalizer, cfg.normalizer_feed)
+            if cfg.algo == "hgg":  # as the authors' first, random-action cycles, they fill HGG's pool
+                curriculum.add_episodes(batch)
     if curriculum is not None:
         curriculum.unfreeze()
     # evaluation=async: the tests are played in a process of their own from a copy of the

@@ -1,10 +1,10 @@
-"""Sparse goal reward and success (paper Eq. 1), vectorised over any batch shape."""
+"""Goal distances, and the sparse goal reward and success (paper Eq. 1), vectorised over any batch shape."""
 
 from __future__ import annotations
 
 import torch
 
-__all__ = ["goal_distance", "episode_progress", "MOVED_DISTANCE", "SparseGoalReward"]
+__all__ = ["goal_distance", "detour_distance", "episode_progress", "MOVED_DISTANCE", "SparseGoalReward"]
 
 
 def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
@@ -30,6 +30,94 @@ def goal_distance(achieved_goal: torch.Tensor, desired_goal: torch.Tensor) -> to
     if not (difference.is_floating_point() or difference.is_complex()):  # integer goals (grid cells)
         difference = difference.to(torch.float32)
     return torch.linalg.vector_norm(difference, dim=-1)
+
+
+def detour_distance(
+    goal_a: torch.Tensor,
+    goal_b: torch.Tensor,
+    *,
+    x: float = 1.45,
+    y_low: float = 0.6,
+    y_high: float = 0.9,
+    z: float = 0.425,
+) -> torch.Tensor:
+    """How far apart two goals are along a U-shaped detour path, plus how far each is off it.
+
+    The path lies in the plane ``z``: a lower leg along ``y = y_low`` from ``x = -inf`` to
+    ``x``, a connecting leg along ``x`` from ``y_low`` to ``y_high``, and an upper leg back
+    along ``y = y_high``. Each goal is projected onto its nearest point of the path (a goal
+    as near the connecting leg as a ``y`` leg goes to the connecting leg; one as near both
+    ``y`` legs, to the upper one); the distance is the difference of the two projections'
+    arc lengths along the path plus each goal's Euclidean distance to its projection.
+    Measured from the corner ``(x, y_low)``, the arc coordinate is ``x' - x`` (negative) on
+    the lower leg, ``y' - y_low`` on the connecting leg and ``(y_high - y_low) + (x - x')`` on
+    the upper leg.
+
+    It is not a metric: a goal off the path is twice its distance to the path away from
+    itself. It is never less than the Euclidean distance, and equals it for two goals on the
+    same leg of the path.
+
+    Args:
+        goal_a (torch.Tensor): goals ``[..., 3]``.
+        goal_b (torch.Tensor): goals ``[..., 3]``, broadcastable with ``goal_a``.
+
+    Keyword Args:
+        x (float, optional): the connecting leg's ``x``, where the ``y`` legs end. Defaults to
+            ``1.45`` (the authors').
+        y_low (float, optional): the lower leg's ``y``. Defaults to ``0.6`` (the authors').
+        y_high (float, optional): the upper leg's ``y``, above ``y_low``. Defaults to ``0.9``
+            (the authors').
+        z (float, optional): the height of the path. Defaults to ``0.425`` (the authors').
+
+    Returns:
+        the distances, of the broadcast batch shape ``[...]``.
+
+    Examples:
+        >>> import torch
+        >>> start = torch.tensor([1.2, 0.6, 0.425])  # on the lower leg
+        >>> goal = torch.tensor([1.2, 0.9, 0.425])  # straight across, on the upper leg
+        >>> detour_distance(start, goal)  # 0.25 to the right, 0.3 up, 0.25 back
+        tensor(0.8000)
+        >>> torch.linalg.vector_norm(goal - start)
+        tensor(0.3000)
+        >>> pool, episodes = torch.rand(5, 3), torch.rand(4, 3)
+        >>> detour_distance(pool[:, None], episodes[None]).shape  # every pair
+        torch.Size([5, 4])
+    """
+    # Why: in the obstacle setting HGG matches pool trajectories to episodes by how far their
+    # starts are apart (the c-term), takes max_dis over the resets and keeps the trajectories
+    # that moved more than 1 cm, and the authors measure all three around the box rather than
+    # through it: the path is their HGG code's detour past the box's right end. The min over a
+    # trajectory's goals stays Euclidean.
+    x, y_low, y_high, z = float(x), float(y_low), float(y_high), float(z)
+    if not y_low < y_high:
+        raise ValueError(f"y_low must be below y_high, got y_low={y_low} and y_high={y_high}.")
+    for name, goal in (("goal_a", goal_a), ("goal_b", goal_b)):
+        if goal.shape[-1:] != (3,):
+            raise ValueError(f"{name} must be [..., 3] goals (x, y, z), got shape {tuple(goal.shape)}.")
+    arc_a, off_a = _along_and_off(goal_a, x, y_low, y_high, z)
+    arc_b, off_b = _along_and_off(goal_b, x, y_low, y_high, z)
+    return (arc_a - arc_b).abs() + (off_a + off_b)  # bracketed: exactly symmetric
+
+
+def _along_and_off(goal: torch.Tensor, x: float, y_low: float, y_high: float, z: float):
+    """Each goal's arc coordinate on the path and its distance to its projection, ``[...]`` each."""
+    if not goal.is_floating_point():
+        goal = goal.to(torch.get_default_dtype())
+    # the nearest point of the half-strip x' <= x, y_low <= y' <= y_high, then of its border
+    cx = goal[..., 0].clamp(max=x)
+    cy = goal[..., 1].clamp(y_low, y_high)
+    to_x_leg = x - cx
+    to_y_leg = torch.minimum(cy - y_low, y_high - cy)
+    on_y_leg = to_y_leg < to_x_leg  # strictly: a tie goes to the connecting leg
+    upper = cy >= (y_low + y_high) / 2  # the middle goes to the upper leg
+    leg_y = torch.where(upper, torch.full_like(cy, y_high), torch.full_like(cy, y_low))
+    px = torch.where(on_y_leg, cx, torch.full_like(cx, x))
+    py = torch.where(on_y_leg, leg_y, cy)
+    along_y_leg = torch.where(upper, (y_high - y_low) + to_x_leg, -to_x_leg)
+    arc = torch.where(on_y_leg, along_y_leg, cy - y_low)
+    off = torch.stack([goal[..., 0] - px, goal[..., 1] - py, goal[..., 2] - z], dim=-1)
+    return arc, torch.linalg.vector_norm(off, dim=-1)
 
 
 #: An episode "moved the object" when its achieved goal ended this far from where it started

@@ -36,7 +36,8 @@ def _table_rows(table: str) -> list[list[str]]:
 @pytest.mark.slow
 def test_a_published_hgg_run_draws_its_goals_and_the_table_of_their_pace(tmp_path, figures):
     (tmp_path / ".git").mkdir()  # a repository root: publishing stores run folders relative to it
-    _, run = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=hgg")
+    # no warm-up episodes: the pool starts empty
+    _, run = run_tiny(tmp_path, "task=Point2D", "goal_distribution=interval", "algo=hgg", "warmup_steps=0")
     (published,) = sweep.publish([run], tmp_path / "learning" / "point-hgg")
     entry = figures.CurriculumFigure(f"point-hgg/{published.name}", "Point2D interval, HGG, seed 0")
     assert entry.roots == ("point-hgg",)
@@ -47,7 +48,7 @@ def test_a_published_hgg_run_draws_its_goals_and_the_table_of_their_pace(tmp_pat
     metrics = read_rows(run)
     rows = _table_rows(table)
     # a block per cycle (2 cycles of 2 episodes); the share from the pool is the run's own column:
-    # the pool starts empty, so the first cycle plays the env's goals and has no pool goal to measure
+    # the first cycle plays the env's goals and has no pool goal to measure
     assert [r[:3] for r in rows] == [[m["cycle"], "2", f"{float(m['hgg_from_pool']):.2f}"] for m in metrics]
     assert [r[2] for r in rows] == ["0.00", "1.00"]
     assert rows[0][3:5] == ["-", "-"]

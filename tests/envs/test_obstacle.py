@@ -1,4 +1,4 @@
-"""The obstacle tasks: the interval setting of Push and PickAndPlace with a fixed box on the table."""
+"""The obstacle tasks: Push and PickAndPlace with the authors' box on the table and their draws."""
 
 import numpy as np
 import pytest
@@ -17,7 +17,9 @@ def test_the_box_and_the_registry_entries_need_no_simulator():
     assert box == ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04), mass=1000.0)
     np.testing.assert_allclose(box.low, (1.15, 0.675, 0.40))
     np.testing.assert_allclose(box.high, (1.35, 0.725, 0.48))
-    assert FETCH_OBSTACLES["FetchPickAndPlace"] == FETCH_OBSTACLES["FetchPush"]
+    # PickAndPlace's box is the authors' smaller one, shifted 5 cm to the left
+    pick = FETCH_OBSTACLES["FetchPickAndPlace"][0]
+    assert pick == ObstacleBox((1.20, 0.70, 0.44), (0.05, 0.025, 0.04), mass=1000.0)
     for name in OBSTACLE_TASKS:
         task = get_task(name)
         assert task.goal_distributions == ("standard", "interval", "obstacle")
@@ -79,11 +81,19 @@ def test_the_box_stands_on_the_table_between_the_starts_and_the_goals(task):
         starts.append(obs["achieved_goal"])
         goals.append(obs["desired_goal"])
     starts, goals = np.array(starts), np.array(goals)
+    # the authors' draws: object and goal 4.5-15 cm to the gripper's left, 15 cm before and
+    # behind it (the interval setting draws x within 15 cm on either side)
+    g0 = fetch.initial_gripper_xpos
+    for points, dy in ((starts, -0.15), (goals, 0.15)):
+        dx = points[:, 0] - g0[0]
+        assert dx.min() >= -0.15 and dx.max() <= -0.045 and np.ptp(dx) > 0.09
+        np.testing.assert_allclose(points[:, 1], g0[1] + dy, atol=1e-6)
     # along y the box lies between the object's start (with its half-width) and every goal
     assert (starts[:, 1] + OBJECT_HALF < box.low[1]).all() and (goals[:, 1] > box.high[1]).all()
-    # along x it covers a good share of the starts: their straight push runs into it
+    # along x it stands in the way of the straight pushes: of all of them on Push, of most on
+    # PickAndPlace, whose box is half as long
     in_its_way = np.abs(starts[:, 0] - box.centre[0]) < box.half_size[0] + OBJECT_HALF
-    assert 0.3 < in_its_way.mean() < 0.8
+    assert in_its_way.mean() == (1.0 if task == "FetchPush" else pytest.approx(0.8, abs=0.1))
     assert not any(box.contains(p, margin=OBJECT_HALF) for p in np.concatenate([starts, goals]))
 
 
@@ -145,9 +155,13 @@ def test_obstacle_envs_through_the_registry():
     assert batched.batch_size == (2,) and batched.reset()["desired_goal"][:, 1].gt(0.725).all()
 
 
-def test_the_pick_and_place_gripper_starts_where_it_does_without_the_box():
-    # PickAndPlace's gripper starts 20 cm higher, clear of the box; Push's starts beside the
-    # box's end (below its top), and settles against it about 1 cm further along +x
-    for task, tolerance in (("FetchPickAndPlace", 1e-9), ("FetchPush", 0.015)):
-        with_box, without = _gym_env(task, "obstacle"), _gym_env(task, "interval")
-        np.testing.assert_allclose(with_box.initial_gripper_xpos, without.initial_gripper_xpos, atol=tolerance)
+def test_the_gripper_starts_above_the_box():
+    # the authors' obstacle scenes start the gripper 20 cm higher than gymnasium-robotics'
+    # Push, where PickAndPlace's starts anyway: above the box's top, not against its corner
+    start = _gym_env("FetchPickAndPlace", "interval").initial_gripper_xpos
+    for task in OBSTACLE_TASKS:
+        (box,) = FETCH_OBSTACLES[task]
+        fetch = _gym_env(task, "obstacle")
+        np.testing.assert_allclose(fetch.initial_gripper_xpos, start, atol=1e-6)
+        assert fetch.initial_gripper_xpos[2] > box.high[2] + 0.05
+        assert fetch.height_offset == pytest.approx(_gym_env(task, "interval").height_offset)

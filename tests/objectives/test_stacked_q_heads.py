@@ -170,3 +170,22 @@ def test_forward_stacked_is_forward_per_head():
     assert shared.shape == per_head.shape == (3, 4, 7, 1)
     torch.testing.assert_close(shared, want)
     torch.testing.assert_close(per_head, want)
+
+
+@pytest.mark.parametrize("kind", ["td3", "sac"])
+def test_the_critics_learn_the_squared_td_error_as_ddpgs_does(kind):
+    # TorchRL's TD3Loss and SACLoss default to smooth_l1; the HER losses train the critics on
+    # the squared error, as HERDDPGLoss does, unless told otherwise
+    def q_loss(loss_function=None):
+        loss = _loss(kind)
+        if loss_function is not None:
+            loss.loss_function = loss_function
+        torch.manual_seed(1)  # the same target noise / sampled actions
+        td = _batch()
+        return loss.loss_function, loss(td)["loss_qvalue"], td["td_error"]
+
+    default, value, td_error = q_loss()
+    assert default == "l2"
+    assert torch.equal(value, q_loss("l2")[1])
+    assert td_error.max() > 1.0  # errors where the squared error and Huber's part ways
+    assert value > q_loss("smooth_l1")[1]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import shutil
 import subprocess
 import sys
@@ -49,19 +50,16 @@ def test_hgg_run_trains_records_its_goals_draws_them_and_checkpoints(tmp_path):
     rows = read_rows(out)
     # 100 warm-up steps round up to 2 episodes of 50, then 2 episodes per cycle, as for HER
     assert [(int(r["cycle"]), int(r["env_steps"])) for r in rows] == [(1, 200), (2, 300)]
-    # the pool starts empty (warm-up episodes do not enter it): the first cycle plays the env's
-    # goals (with noise); the second takes its goals from the first cycle's trajectories
-    assert [float(r["hgg_from_pool"]) for r in rows] == [0.0, 1.0]
+    # the warm-up's random-action episodes fill the pool, as the authors' first cycles do: the
+    # first cycle already takes its goals from their trajectories; each cycle's 2 episodes join
+    assert [float(r["hgg_from_pool"]) for r in rows] == [1.0, 1.0]
     hgg = result["curriculum"]
-    assert [int(r["hgg_pool"]) for r in rows][-1] == len(hgg.pool) > 0
+    assert [int(r["hgg_pool"]) for r in rows] == [4, 6] and len(hgg.pool) == 6
     for name in ("curves.png", "curriculum.png", "checkpoint.pt"):
         assert (out / name).stat().st_size > 0, name
     history = read_hgg_goals(out)
     assert history.cycle.tolist() == [1, 1, 2, 2]
-    assert history.from_pool.tolist() == [False, False, True, True]
-    # without a pool an episode's goal is the env's own with the threshold-sized noise (the authors')
-    offset = np.abs(history.goal[:2] - history.desired[:2])
-    assert (offset > 0).all() and offset.max() < 5 * hgg.noise
+    assert history.from_pool.tolist() == [True, True, True, True]
     # the checkpoint holds the pool and the plan: what a resume continues from
     saved = torch.load(out / "checkpoint.pt", weights_only=False)["curriculum"]
     assert torch.equal(saved["pool._achieved"][: len(hgg.pool)], hgg.pool.achieved_goals)
@@ -189,6 +187,48 @@ def test_fetch_push_rounds_start_from_the_resets_the_plan_was_made_for(tmp_path)
     assert 0.2 < hgg.max_dis < 0.6
     collector.shutdown()
     planning_env.close()
+
+
+def _make_hgg_measuring_fewer_resets(cfg, monkeypatch, resets=100):
+    """make_hgg on a fresh env of ``cfg``'s task and goal distribution, its ``max_dis`` taken over
+    ``resets`` resets (the authors' 1000 take seconds on Fetch): ``(hgg, env, measure)``, with
+    ``measure`` the unpatched :func:`largest_reset_distance` over the same resets."""
+    from recipes import goal_setting
+    from recipes.utils import make_base_env, make_loss, make_networks
+    from torchrl_herdt.envs.tasks import get_task
+
+    measured = goal_setting.largest_reset_distance
+    monkeypatch.setattr(goal_setting, "largest_reset_distance", functools.partial(measured, resets=resets))
+    env = make_base_env(cfg.task, cfg.goal_distribution)
+    actor, critic, _ = make_networks(cfg, env)
+    loss_module, _ = make_loss(cfg, actor, critic)
+    hgg = goal_setting.make_hgg(cfg, get_task(cfg.task), env, loss_module)
+    seed = cfg.seed + goal_setting.MAX_DIS_SEED
+    return hgg, env, functools.partial(measured, env, seed=seed, resets=resets)
+
+
+@pytest.mark.fetch
+def test_hgg_measures_around_the_box_in_the_obstacle_setting(tmp_path, monkeypatch):
+    # the authors' obstacle setting: max_dis, the initial-state term and the 1 cm test go round the box
+    pytest.importorskip("gymnasium_robotics")
+    from torchrl_herdt.goals import detour_distance
+
+    cfg = parse_config([*TINY, "task=FetchPush", "goal_distribution=obstacle", "algo=hgg", f"out_dir={tmp_path}"])
+    hgg, env, measure = _make_hgg_measuring_fewer_resets(cfg, monkeypatch)
+    assert hgg.distance is hgg.pool.distance is detour_distance
+    assert hgg.max_dis == measure(distance=detour_distance)
+    # the objects start before the box and the goals lie beyond it: the way round is longer
+    # than the straight line through the box on the same resets
+    assert measure() < 0.4 < 0.7 < hgg.max_dis
+    env.close()
+
+
+def test_hgg_stays_euclidean_outside_the_obstacle_setting(tmp_path, monkeypatch):
+    cfg = parse_config([*TINY, *POINT, f"out_dir={tmp_path}"])
+    hgg, env, measure = _make_hgg_measuring_fewer_resets(cfg, monkeypatch)
+    assert hgg.distance is None and hgg.pool.distance is None
+    assert hgg.max_dis == measure()
+    env.close()
 
 
 @pytest.mark.parametrize("loss", ["ddpg", "td3", "sac"])

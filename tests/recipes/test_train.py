@@ -212,8 +212,16 @@ def test_fetch_push_obstacle_herdt_run_hands_out_no_goal_inside_the_box(tmp_path
     pytest.importorskip("gymnasium_robotics")
     from torchrl_herdt.envs.tasks import get_task
 
+    # every start lies behind the box: the tiny budget's 4 trees of a generation find no detour,
+    # 16 do (the seeded detour trees)
     _, out = run_tiny(
-        tmp_path, "task=FetchPush", "goal_distribution=obstacle", "algo=herdt", "cycles=1", "episodes_per_cycle=4"
+        tmp_path,
+        "task=FetchPush",
+        "goal_distribution=obstacle",
+        "algo=herdt",
+        "cycles=1",
+        "episodes_per_cycle=4",
+        "herdt.population=16",
     )
     (box,) = get_task("FetchPush").obstacles_of("obstacle")
     goals = torch.load(out / "curriculum-00001.pt", weights_only=True)["goal"]

@@ -11,6 +11,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_herdt.data.hgg_pool import AchievedGoalPool
+from torchrl_herdt.goals import detour_distance
 from torchrl_herdt.envs.point import PointGoalEnv
 from torchrl_herdt.transforms.hgg import HGGGoalTransform, hgg_matching_cost, min_cost_matching
 
@@ -81,6 +82,50 @@ def test_pool_rejects_other_lengths_and_round_trips_state_dict():
     assert torch.equal(fresh.initial_observations, pool.initial_observations)
 
 
+def test_pool_filters_by_the_given_distance_and_euclidean_without_it():
+    still_off_path = line([1.55, 0.75, 0.425], [1.55, 0.75, 0.425])  # never moves, 10 cm right of the detour
+    still_on_path = line([1.2, 0.6, 0.425], [1.2, 0.6, 0.425])
+    along = line([1.2, 0.6, 0.425], [1.25, 0.6, 0.425])  # 5 cm along the detour's lower leg
+    nudged = line([1.3, 0.6, 0.425], [1.305, 0.6, 0.425])  # 5 mm
+    trajectories = torch.stack([still_off_path, still_on_path, along, nudged])
+    obs = torch.arange(4.0).unsqueeze(-1).expand(4, 2)
+    euclidean = AchievedGoalPool(10)
+    assert euclidean.extend(trajectories, obs) == 1
+    assert euclidean.initial_observations[:, 0].tolist() == [2.0]
+    # around the box: a goal off the path is twice its distance to it from itself, so the
+    # resting object 10 cm off it passes the authors' 1 cm test too
+    detour = AchievedGoalPool(10, distance=detour_distance)
+    assert detour.extend(trajectories, obs) == 2
+    assert detour.initial_observations[:, 0].tolist() == [0.0, 2.0]
+    # any distance: 4 cm each way is 5.7 cm apart, 8 cm in L1
+    diagonal = line([0.0, 0.0, 0.0], [0.04, 0.04, 0.0])[None]
+    manhattan = AchievedGoalPool(10, min_move=0.06, distance=lambda a, b: (a - b).abs().sum(-1))
+    assert manhattan.extend(diagonal, obs[:1]) == 1
+    assert AchievedGoalPool(10, min_move=0.06).extend(diagonal, obs[:1]) == 0
+    with pytest.raises(ValueError, match=r"one distance per trajectory, \[4\]"):
+        AchievedGoalPool(10, distance=lambda a, b: (a - b).norm()).extend(trajectories, obs)
+    with pytest.raises(TypeError, match="distance must be callable"):
+        AchievedGoalPool(10, distance=0.01)
+
+
+def test_pool_without_a_distance_keeps_todays_euclidean_filter():
+    gen = torch.Generator().manual_seed(3)
+    trajectories = torch.randn(64, 6, 3, generator=gen) * 0.01  # moves of about 1 cm: both sides of min_move
+    obs = torch.randn(64, 5, generator=gen)
+    pool = AchievedGoalPool(100)
+    entered = pool.extend(trajectories, obs)
+    moved = torch.linalg.vector_norm(trajectories[:, -1] - trajectories[:, 0], dim=-1) > 0.01
+    assert 0 < entered == int(moved.sum()) < 64
+    assert torch.equal(pool.achieved_goals, trajectories[moved])
+    assert torch.equal(pool.initial_observations, obs[moved])
+    # the distance is no state: a pool with one loads a pool without's state_dict, and back
+    detour = AchievedGoalPool(100, distance=detour_distance)
+    assert detour.state_dict().keys() == AchievedGoalPool(100).state_dict().keys()
+    detour.load_state_dict(pool.state_dict())
+    assert torch.equal(detour.achieved_goals, pool.achieved_goals)
+    assert "distance=euclidean" in repr(pool) and "distance=detour_distance" in repr(detour)
+
+
 # ----------------------------------------------------------------------------- matching
 @pytest.mark.parametrize("p, n", [(5, 3), (3, 3), (2, 4)])
 def test_matching_reaches_the_brute_force_optimum(p, n):
@@ -131,6 +176,77 @@ def test_plan_uses_clipped_value_and_matches_like_brute_force():
     traj = t.planned_trajectory
     assert sum(cost[traj[j], j].item() for j in range(3)) == pytest.approx(best)
     assert torch.equal(goals, trajectories[traj, step[traj, torch.arange(3)]])
+
+
+def test_cost_measures_the_initial_term_by_the_given_distance_and_the_min_over_t_euclidean():
+    # a trajectory along the detour's lower leg; the episode starts straight across the box, on
+    # its upper leg: 0.3 apart through the box, 0.25 + 0.3 + 0.25 around its right end
+    achieved = line([1.2, 0.6, 0.425], [1.3, 0.6, 0.425], steps=2)[None].double()
+    values = torch.zeros(1, 3, dtype=torch.float64)
+    a0 = torch.tensor([[1.2, 0.9, 0.425]], dtype=torch.float64)
+    g = torch.tensor([[1.3, 0.9, 0.425]], dtype=torch.float64)  # 0.3 from the last step (0.6 around)
+    cost, step = hgg_matching_cost(achieved, values, a0, g, c=3.0, value_scale=1.0, distance=detour_distance)
+    assert step.item() == 2
+    assert cost.item() == pytest.approx(0.3 + 3.0 * 0.8)
+    euclidean, euclidean_step = hgg_matching_cost(achieved, values, a0, g, c=3.0, value_scale=1.0)
+    assert euclidean.item() == pytest.approx(0.3 + 3.0 * 0.3) and torch.equal(step, euclidean_step)
+    with pytest.raises(ValueError, match="must broadcast"):
+        hgg_matching_cost(achieved, values, a0, g, c=3.0, value_scale=1.0, distance=lambda a, b: (a - b).sum())
+
+
+def test_cost_without_a_distance_is_todays_euclidean_cost():
+    gen = torch.Generator().manual_seed(4)
+    achieved, values = torch.rand(7, 5, 3, generator=gen), -torch.rand(7, 5, generator=gen) * 50
+    a0, g = torch.rand(4, 3, generator=gen), torch.rand(4, 3, generator=gen)
+    cost, step = hgg_matching_cost(achieved, values, a0, g, c=3.0, value_scale=2.5)
+    mode = "donot_use_mm_for_euclid_dist"
+    res = torch.cdist(achieved, g.expand(7, 4, 3), compute_mode=mode) - (values / 2.5).unsqueeze(-1)
+    best, expected_step = res.min(dim=1)
+    assert torch.equal(cost, best + 3.0 * torch.cdist(achieved[:, 0], a0, compute_mode=mode))
+    assert torch.equal(step, expected_step)
+
+
+def test_plan_matches_the_trajectory_whose_start_is_nearest_around_the_box():
+    # the episode starts on the detour's lower leg; trajectory 0 starts straight across the box
+    # (0.3 away, 0.8 around it), trajectory 1 further along the lower leg (0.4 either way); both
+    # pass 0.15 from the goal, so the initial-state term decides
+    a0, g = torch.tensor([[1.2, 0.6, 0.425]]), torch.tensor([[1.0, 0.75, 0.425]])
+    pool = torch.stack([line([1.2, 0.9, 0.425], [1.0, 0.9, 0.425]), line([0.8, 0.6, 0.425], [1.0, 0.6, 0.425])])
+    planned = {}
+    for name, distance in (("euclidean", None), ("detour", detour_distance)):
+        t = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=2, noise=0.0, seed=0, distance=distance)
+        assert t.pool.extend(pool, torch.zeros(2, 4)) == 2
+        planned[name] = (t.plan(a0, g), t.planned_trajectory.tolist())
+    assert planned["euclidean"][1] == [0] and planned["detour"][1] == [1]
+    assert torch.equal(planned["detour"][0], torch.tensor([[1.0, 0.6, 0.425]]))
+
+
+def test_the_distance_reaches_the_pool_shows_in_the_repr_and_stays_out_of_the_state_dict():
+    t = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=5, noise=0.0, seed=0, distance=detour_distance)
+    plain = HGGGoalTransform(2.0, value_fn=zero_value, pool_size=5, noise=0.0, seed=0)
+    assert t.distance is t.pool.distance is detour_distance
+    assert plain.distance is None and plain.pool.distance is None
+    assert "distance=detour_distance, max_dis" in repr(t) and "distance=euclidean, max_dis" in repr(plain)
+    # a pool of the caller's keeps its own distance, and the repr says so
+    mixed = HGGGoalTransform(2.0, pool=AchievedGoalPool(5), distance=detour_distance)
+    assert mixed.pool.distance is None and "pool_distance=euclidean" in repr(mixed)
+    # checkpoints: the same keys, a state of one continues in the other
+    t.pool.extend(torch.stack([line([1.2, 0.6, 0.425], [1.3, 0.6, 0.425])] * 2), torch.zeros(2, 4))
+    a0, g = torch.tensor([[1.2, 0.6, 0.425]]), torch.tensor([[1.3, 0.9, 0.425]])
+    t.plan(a0, g)
+    assert t.state_dict().keys() == plain.state_dict().keys()
+    plain.load_state_dict(t.state_dict())
+    assert torch.equal(plain.planned_goals, t.planned_goals)
+
+    class ModuleDistance(torch.nn.Module):
+        def forward(self, a, b):
+            return detour_distance(a, b)
+
+    held = HGGGoalTransform(2.0, distance=ModuleDistance())  # held by reference, not as a submodule
+    assert held.state_dict().keys() == plain.state_dict().keys()
+    assert not any(isinstance(m, ModuleDistance) for m in held.modules())
+    with pytest.raises(TypeError, match="distance must be callable"):
+        HGGGoalTransform(2.0, distance="detour")
 
 
 # ----------------------------------------------------------------------------- plan

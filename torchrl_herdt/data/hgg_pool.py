@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
 from torch import nn
 
 __all__ = ["AchievedGoalPool"]
+
+
+def _distance_name(distance: Callable | None) -> str:
+    """How a repr names a goal distance: ``euclidean`` for ``None``, else the callable's name."""
+    if distance is None:
+        return "euclidean"
+    return getattr(distance, "__qualname__", None) or repr(distance)
 
 
 def _adopt_loaded_shapes(module: nn.Module, state_dict: dict, prefix: str, names) -> None:
@@ -27,8 +36,9 @@ class AchievedGoalPool(nn.Module):
     Holds at most ``pool_size`` trajectories, each the achieved goals of one episode,
     ``[T + 1, G]`` (the reset's then one per step), with the episode's first observation
     (the state ``s_0`` HGG's critic values the goals from). As in the HGG paper and its
-    authors' code, only episodes whose achieved goal moved (``||ag_T - ag_0|| > min_move``)
-    enter, and the newest replace the oldest once the pool is full.
+    authors' code, only episodes whose achieved goal moved (``||ag_T - ag_0|| > min_move``,
+    or ``distance(ag_0, ag_T) > min_move``) enter, and the newest replace the oldest once the
+    pool is full.
 
     Storage is one ring of tensors, written in one indexed copy per :meth:`extend`: no Python
     loop over trajectories. The buffers are sized at the first :meth:`extend` (trajectory
@@ -43,6 +53,11 @@ class AchievedGoalPool(nn.Module):
         min_move (float, optional): a trajectory enters only if its achieved goal ended
             farther than this from where it started (goal-space units, metres for Fetch).
             Defaults to ``0.01`` (the authors').
+        distance (callable, optional): ``distance(goal_a [B, G], goal_b [B, G]) -> [B]``, how
+            far a trajectory's first and last achieved goals are apart for the ``min_move``
+            test, e.g. :func:`~torchrl_herdt.goals.detour_distance` (the authors' in
+            the obstacle setting). Not part of the ``state_dict``. Defaults to ``None``: the
+            Euclidean distance.
 
     Examples:
         >>> import torch
@@ -62,19 +77,35 @@ class AchievedGoalPool(nn.Module):
 
     _LAZY_BUFFERS = ("_achieved", "_observation")
 
-    def __init__(self, pool_size: int = 1000, *, min_move: float = 0.01) -> None:
+    def __init__(
+        self,
+        pool_size: int = 1000,
+        *,
+        min_move: float = 0.01,
+        distance: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+    ) -> None:
         super().__init__()
         if isinstance(pool_size, bool) or not isinstance(pool_size, int) or pool_size < 1:
             raise ValueError(f"pool_size must be a positive int, got {pool_size!r}.")
         min_move = float(min_move)
         if not min_move >= 0:
             raise ValueError(f"min_move must be >= 0, got {min_move}.")
+        if distance is not None and not callable(distance):
+            raise TypeError(f"distance must be callable, got {type(distance).__name__}.")
         self.pool_size = pool_size
         self.min_move = min_move
+        # a plain reference (nn.Module.__setattr__ would register a module distance as a
+        # submodule, and the state_dict would change)
+        self.__dict__["_distance"] = distance
         self.register_buffer("_achieved", torch.zeros(0, 0, 0))
         self.register_buffer("_observation", torch.zeros(0, 0))
         # trajectories ever written; the next one goes to row ``inserted % pool_size``
         self.register_buffer("inserted", torch.zeros((), dtype=torch.long))
+
+    @property
+    def distance(self) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
+        """The distance of the ``min_move`` test (``None``: Euclidean)."""
+        return self.__dict__["_distance"]
 
     def __len__(self) -> int:
         return min(int(self.inserted), self.pool_size)
@@ -136,7 +167,16 @@ class AchievedGoalPool(nn.Module):
             )
         achieved_goals = achieved_goals.to(self._achieved)
         initial_observations = initial_observations.to(self._observation)
-        moved = torch.linalg.vector_norm(achieved_goals[:, -1] - achieved_goals[:, 0], dim=-1) > self.min_move
+        if self.distance is None:
+            moved_by = torch.linalg.vector_norm(achieved_goals[:, -1] - achieved_goals[:, 0], dim=-1)
+        else:
+            moved_by = self.distance(achieved_goals[:, 0], achieved_goals[:, -1])
+            if moved_by.shape != achieved_goals.shape[:1]:
+                raise ValueError(
+                    f"distance must give one distance per trajectory, [{achieved_goals.shape[0]}], got shape "
+                    f"{tuple(moved_by.shape)}."
+                )
+        moved = moved_by > self.min_move
         achieved_goals, initial_observations = achieved_goals[moved], initial_observations[moved]
         n = achieved_goals.shape[0]
         if n == 0:
@@ -154,4 +194,7 @@ class AchievedGoalPool(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def extra_repr(self) -> str:
-        return f"pool_size={self.pool_size}, min_move={self.min_move}, len={len(self)}"
+        return (
+            f"pool_size={self.pool_size}, min_move={self.min_move}, distance={_distance_name(self.distance)}, "
+            f"len={len(self)}"
+        )

@@ -1,20 +1,30 @@
-"""The obstacle tasks: the interval goal setting with a fixed box on the table in between.
+"""The obstacle tasks: a fixed box on the table between the object's starts and its goals.
 
-HERDT's obstacle scenes put a box on the table between the object's start region and its
-goal region, so that a push straight at the goal stops at the box: the object has to go
-around it (or, for PickAndPlace, over it). The scenes here are gymnasium-robotics' own Fetch
-models with one body added when the env builds its simulation: the env's XML is loaded into a
-:class:`mujoco.MjSpec`, a fixed body with a box geom is added to the world, and the spec is
-compiled. Object and goal are drawn as in the interval setting
-(:mod:`torchrl_herdt.envs.interval_goals`).
+HERDT's obstacle scenes put a box on the table between the object's start line and its goal
+line, and draw object and goal both behind it, so that a push straight at the goal stops at
+the box: the object has to go around it (or, for PickAndPlace, over it). The scenes here are
+gymnasium-robotics' own Fetch models with one body added when the env builds its simulation:
+the env's XML is loaded into a :class:`mujoco.MjSpec`, a fixed body with a box geom is added to
+the world, and the spec is compiled.
 
-For Push and PickAndPlace the box is centred at (1.25, 0.70, 0.44) m with half-sizes
-(0.10, 0.025, 0.04) m, as in the authors' scenes. In the interval setting the object starts
-at y = 0.599 m with x in [1.21, 1.51] m (Push; [1.19, 1.49] m PickAndPlace) and the goals lie
-at y = 0.899 m over the same x: the box's y extent, [0.675, 0.725] m, lies between the two,
-and its x extent, [1.15, 1.35] m, covers the left half of both, so about half of the straight
-pushes are blocked and the way round is past the box's right end. It stands on the table top
-(z = 0.40 m) and is 8 cm high.
+The setting is the authors' (their ``obstacle`` goal setting and scenes), with ``g0`` the
+initial gripper position, ``obj_range`` / ``target_range`` (``tr``) the env's own (0.15 m)
+and ``U`` a uniform draw from the env's ``np_random``:
+
+- object xy = ``g0.xy - (U(0.3, 1) * obj_range, obj_range)``: on the start line, 4.5-15 cm to
+  the gripper's left (where the interval setting draws it within 15 cm on either side);
+- goal = ``g0 + (U(-tr, -0.3 tr), tr, .)``, z = ``height_offset`` (``+ 0.45`` for
+  PickAndPlace, whose goals are in the air);
+- the gripper starts 20 cm higher than in gymnasium-robotics' Push (``gripper_extra_height``
+  0.2, as PickAndPlace's does), above the box's top.
+
+Push's box is centred at (1.25, 0.70, 0.44) m with half-sizes (0.10, 0.025, 0.04) m,
+PickAndPlace's at (1.20, 0.70, 0.44) m with (0.05, 0.025, 0.04) m. Starts (y = 0.599 m) and
+goals (y = 0.899 m) lie at x in [1.19, 1.30] m, on either side of the box's y extent
+[0.675, 0.725] m and within Push's x extent [1.15, 1.35] m: every straight push is blocked, and
+the way round is past one of the box's ends. Both boxes stand on the table top (z = 0.40 m) and
+are 8 cm high. FetchSlide's obstacle scene (the authors' has a wall across the table) is not
+built here.
 
 This module imports neither gymnasium-robotics nor MuJoCo at import time.
 """
@@ -23,11 +33,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from torchrl_herdt.envs.robotics import FETCH_VERSION, NAMESPACE, fetch_task_name, register_fetch_variants
 
 __all__ = [
     "FETCH_OBSTACLES",
     "ObstacleBox",
+    "ObstacleGoalMixin",
     "ObstacleMixin",
     "make_obstacle_fetch_env",
     "obstacle_env_class",
@@ -90,11 +103,11 @@ class ObstacleBox:
         return all(lo - margin <= float(p) <= hi + margin for p, lo, hi in zip(point, self.low, self.high))
 
 
-#: The obstacle of each Fetch task that has an obstacle setting (the authors' box for Push and
-#: PickAndPlace; Slide and Reach have none).
+#: The obstacle of each Fetch task that has an obstacle setting (the boxes of the authors'
+#: Push and PickAndPlace scenes; Slide and Reach have none here).
 FETCH_OBSTACLES: dict[str, tuple[ObstacleBox, ...]] = {
     "FetchPush": (ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04)),),
-    "FetchPickAndPlace": (ObstacleBox((1.25, 0.70, 0.44), (0.10, 0.025, 0.04)),),
+    "FetchPickAndPlace": (ObstacleBox((1.20, 0.70, 0.44), (0.05, 0.025, 0.04)),),
 }
 
 _CLASSES: dict[str, type] = {}
@@ -118,11 +131,62 @@ class _EditedModelLoader:
         return getattr(self._mujoco, name)
 
 
+class ObstacleGoalMixin:
+    """The authors' obstacle draws of object and goal, and their gripper start height.
+
+    Mix it in front of an interval ``MujocoFetch*Env`` class of Push or PickAndPlace
+    (:class:`~torchrl_herdt.envs.interval_goals.IntervalGoalMixin`'s placing of the object is
+    kept; the draws below replace the interval ones, one ``np_random`` draw each, as there).
+
+    Class attributes:
+        start_fraction (tuple of float): the object's x lies ``U(*start_fraction) * obj_range``
+            to the gripper's left.
+        goal_fraction (tuple of float): the goal's x lies ``U(*goal_fraction) * target_range``
+            from the gripper's.
+        gripper_start_height (float): the env's ``gripper_extra_height`` (the authors' 0.2 for
+            both tasks: the gripper starts above the box).
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> _ = register_obstacle_envs()
+        >>> fetch = gym.make("torchrl_herdt/FetchPushObstacle-v4").unwrapped
+        >>> obs, _ = fetch.reset(seed=0)
+        >>> g0 = fetch.initial_gripper_xpos
+        >>> bool(-0.15 <= obs["achieved_goal"][0] - g0[0] <= -0.045)
+        True
+        >>> bool(-0.15 <= obs["desired_goal"][0] - g0[0] <= -0.045), round(float(g0[2]), 2)
+        (True, 0.53)
+    """
+
+    start_fraction: tuple[float, float] = (0.3, 1.0)
+    goal_fraction: tuple[float, float] = (-1.0, -0.3)
+    gripper_start_height: float = 0.2
+
+    def _env_setup(self, initial_qpos):
+        # gymnasium-robotics' Push starts the gripper at the object's height, where the box
+        # would stand in its way from the first step (it settled against the box's corner)
+        self.gripper_extra_height = self.gripper_start_height
+        super()._env_setup(initial_qpos)
+
+    def _interval_object_xy(self) -> np.ndarray:
+        g0 = self.initial_gripper_xpos[:2]
+        u = self.np_random.uniform(*self.start_fraction)
+        return g0 - np.array([u * self.obj_range, self.obj_range])
+
+    def _sample_goal(self) -> np.ndarray:
+        goal = np.asarray(self.initial_gripper_xpos[:3], dtype=np.float64).copy()
+        goal += np.broadcast_to(np.asarray(self.target_offset, dtype=np.float64), (3,))
+        goal[0] += self.np_random.uniform(*self.goal_fraction) * self.target_range
+        goal[1] += self.target_range
+        goal[2] = self.height_offset + (0.45 if self.target_in_the_air else 0.0)
+        return goal
+
+
 class ObstacleMixin:
     """Adds fixed boxes to a MuJoCo Fetch env's model when it builds its simulation.
 
     Mix it in front of a gymnasium-robotics ``MujocoFetch*Env`` class (here in front of the
-    interval class, see :func:`obstacle_env_class`). The model is the env's own XML loaded
+    obstacle draws and the interval class, see :func:`obstacle_env_class`). The model is the env's own XML loaded
     into a :class:`mujoco.MjSpec` with one jointless body per box added to the world body
     (a box geom of the box's size and mass, default contact settings), then compiled.
 
@@ -185,7 +249,8 @@ def obstacle_env_id(task: str) -> str:
 
 
 def obstacle_env_class(task: str) -> type:
-    """The interval ``MujocoFetch*Env`` class of ``task`` with its obstacle in the scene.
+    """The ``MujocoFetch*Env`` class of ``task`` with its obstacle in the scene and the authors'
+    obstacle draws (:class:`ObstacleGoalMixin` over the interval class).
 
     Imports gymnasium-robotics on first use; the class is built once and cached.
 
@@ -205,7 +270,7 @@ def obstacle_env_class(task: str) -> type:
         base = interval_env_class(name)
         cls = type(
             f"Obstacle{base.__name__}",
-            (ObstacleMixin, base),
+            (ObstacleMixin, ObstacleGoalMixin, base),
             {"obstacles": FETCH_OBSTACLES[name], "__module__": __name__},
         )
         _CLASSES[name] = cls

@@ -39,7 +39,7 @@ class HERSACLoss(SharedNormalizerLossMixin, SACLoss):
         check_finite (bool, optional): record NaN/inf losses for :meth:`raise_if_nonfinite`.
             Defaults to ``True``.
         **kwargs: ``SACLoss``'s (``num_qvalue_nets``, ``alpha_init``, ``target_entropy``,
-            ``loss_function``, ...).
+            ``loss_function``, which defaults to ``"l2"`` here, ...).
 
     Examples:
         >>> import torch
@@ -74,6 +74,10 @@ class HERSACLoss(SharedNormalizerLossMixin, SACLoss):
         if isinstance(qvalue_network, (list, tuple)):
             kwargs.setdefault("num_qvalue_nets", len(qvalue_network))
             qvalue_network = list(qvalue_network)
+        # the critics' squared error, as HER's DDPG critic (HERDDPGLoss) and TorchRL's sota
+        # configs train them; SACLoss's default, smooth_l1, flattens the large TD errors of the
+        # rare sparse successes
+        kwargs.setdefault("loss_function", "l2")
         shared = _shared_buffer_keys(actor_network, qvalue_network)
         super().__init__(actor_network, qvalue_network, **kwargs)
         self._setup_her_extras(

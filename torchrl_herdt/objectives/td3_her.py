@@ -49,7 +49,7 @@ class HERTD3Loss(SharedNormalizerLossMixin, TD3Loss):
         check_finite (bool, optional): record NaN/inf losses for :meth:`raise_if_nonfinite`.
             Defaults to ``True``.
         **kwargs: ``TD3Loss``'s (``num_qvalue_nets``, ``policy_noise``, ``noise_clip``,
-            ``loss_function``, ...).
+            ``loss_function``, which defaults to ``"l2"`` here, ...).
 
     Examples:
         >>> import torch
@@ -92,6 +92,10 @@ class HERTD3Loss(SharedNormalizerLossMixin, TD3Loss):
         if isinstance(qvalue_network, (list, tuple)):
             kwargs.setdefault("num_qvalue_nets", len(qvalue_network))
             qvalue_network = list(qvalue_network)
+        # the critics' squared error, as HER's DDPG critic (HERDDPGLoss) and TorchRL's sota
+        # configs train them; TD3Loss's default, smooth_l1, flattens the large TD errors of the
+        # rare sparse successes
+        kwargs.setdefault("loss_function", "l2")
         shared = _shared_buffer_keys(actor_network, qvalue_network)
         super().__init__(actor_network, qvalue_network, bounds=bounds, **kwargs)
         self.action_l2 = float(action_l2)

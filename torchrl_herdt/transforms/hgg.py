@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite, Unbounded
 
-from torchrl_herdt.data.hgg_pool import AchievedGoalPool, _adopt_loaded_shapes
+from torchrl_herdt.data.hgg_pool import AchievedGoalPool, _adopt_loaded_shapes, _distance_name
 from torchrl_herdt.goals import SparseGoalReward
 from torchrl_herdt.transforms._goal_override import GoalOverrideTransform, keys_of, set_like
 
@@ -28,11 +28,13 @@ def hgg_matching_cost(
     *,
     c: float,
     value_scale: float,
+    distance: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """HGG's cost of giving episode ``j`` a goal from trajectory ``i``, and the step it picks.
 
     ``cost[i, j] = min_t (||ag_{i,t} - g_j|| - V_{i,t} / value_scale) + c ||ag_{i,0} - a0_j||``,
-    with ``value_scale = L / max_dis / (1 - gamma)`` in HGG's terms.
+    with ``value_scale = L / max_dis / (1 - gamma)`` in HGG's terms; with ``distance``, the last
+    term is ``c distance(ag_{i,0}, a0_j)`` (the min over ``t`` stays Euclidean, as the authors have it).
 
     Args:
         achieved_goals (torch.Tensor): the pool's trajectories ``[P, T + 1, G]``.
@@ -43,6 +45,10 @@ def hgg_matching_cost(
     Keyword Args:
         c (float): weight of the initial-state distance.
         value_scale (float): ``V`` is divided by it.
+        distance (callable, optional): ``distance(goal_a, goal_b)`` over the last dimension,
+            broadcasting (called with ``[P, 1, G]`` and ``[1, N, G]``), e.g.
+            :func:`~torchrl_herdt.goals.detour_distance`. Defaults to ``None``: the
+            Euclidean distance.
 
     Returns:
         ``(cost, step)``: the cost ``[P, N]`` and the minimising ``t`` ``[P, N]`` (int64).
@@ -61,7 +67,15 @@ def hgg_matching_cost(
     to_desired = torch.cdist(achieved_goals, desired.expand(p, n, g), compute_mode=mode)  # [P, T+1, N]
     res = to_desired - (values / value_scale).unsqueeze(-1)
     best, step = res.min(dim=1)
-    start = torch.cdist(achieved_goals[:, 0], initial_achieved, compute_mode=mode)  # [P, N]
+    if distance is None:
+        start = torch.cdist(achieved_goals[:, 0], initial_achieved, compute_mode=mode)  # [P, N]
+    else:
+        start = distance(achieved_goals[:, 0].unsqueeze(1), initial_achieved.unsqueeze(0))
+        if start.shape != (p, n):
+            raise ValueError(
+                f"distance must broadcast [P, 1, G] and [1, N, G] goals to [P, N] = [{p}, {n}], got shape "
+                f"{tuple(start.shape)}."
+            )
     return best + c * start, step
 
 
@@ -108,7 +122,10 @@ class HGGGoalTransform(GoalOverrideTransform):
     (``V`` the critic's value of trajectory ``i``'s first observation ``s_i`` under goal
     ``ag_{i,t}``, clipped to ``[-1 / (1 - gamma), 0]``; one batched ``value_fn`` call over the
     whole pool), and gives episode ``j`` its matched trajectory's minimising ``ag_{i,t}``
-    plus Gaussian noise of std ``noise`` on the first ``noise_dims`` coordinates.
+    plus Gaussian noise of std ``noise`` on the first ``noise_dims`` coordinates. With
+    ``distance``, the last term (and the pool's ``min_move`` test, for the pool this transform
+    makes) measures ``distance(ag_{i,0}, a0_j)`` instead: the authors' distance around the box
+    in the obstacle setting, :func:`~torchrl_herdt.goals.detour_distance`.
 
     While the pool holds fewer trajectories than the pool size, it is padded as the authors'
     code does (``pad_pool=True``): the trajectories repeat cyclically up to ``pool_size``, so
@@ -146,9 +163,13 @@ class HGGGoalTransform(GoalOverrideTransform):
             (``[M]`` or ``[M, 1]``): the critic's value of the policy's action, e.g.
             ``Q(s, pi(s, g), g)``. Required by :meth:`plan`; see :meth:`set_value_fn`.
         pool (AchievedGoalPool, optional): the trajectory pool. Defaults to a new one of
-            ``pool_size`` and ``min_move``.
+            ``pool_size``, ``min_move`` and ``distance``.
         pool_size (int): defaults to ``1000`` (ignored with ``pool``).
         min_move (float): defaults to ``0.01`` (ignored with ``pool``).
+        distance (callable, optional): ``distance(goal_a, goal_b)`` over the last dimension,
+            broadcasting: the distance of the initial-state term of the cost, and of the
+            ``min_move`` test of the pool made here (a given ``pool`` keeps its own). Not part
+            of the ``state_dict``. Defaults to ``None``: the Euclidean distance.
         c (float): weight of the initial-state distance. Defaults to ``3.0`` (the authors').
         lipschitz (float): ``L``, the assumed Lipschitz constant of ``V``. Defaults to ``5.0``
             (the authors').
@@ -207,6 +228,7 @@ class HGGGoalTransform(GoalOverrideTransform):
         pool: AchievedGoalPool | None = None,
         pool_size: int = 1000,
         min_move: float = 0.01,
+        distance: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
         c: float = 3.0,
         lipschitz: float = 5.0,
         gamma: float = 0.98,
@@ -252,12 +274,16 @@ class HGGGoalTransform(GoalOverrideTransform):
             raise ValueError(f"noise must be >= 0, got {noise}.")
         if isinstance(noise_dims, bool) or not isinstance(noise_dims, int) or noise_dims < 0:
             raise ValueError(f"noise_dims must be an int >= 0, got {noise_dims!r}.")
+        if distance is not None and not callable(distance):
+            raise TypeError(f"distance must be callable, got {type(distance).__name__}.")
         if reward_fn is None:
             reward_fn = SparseGoalReward(threshold)
         elif not callable(reward_fn):
             raise TypeError(f"reward_fn must be callable, got {type(reward_fn).__name__}.")
 
-        self.pool = AchievedGoalPool(pool_size, min_move=min_move) if pool is None else pool
+        self.pool = AchievedGoalPool(pool_size, min_move=min_move, distance=distance) if pool is None else pool
+        # a plain reference, as value_fn: a module distance would join the state_dict as a submodule
+        self.__dict__["_distance"] = distance
         self.max_dis, self.c, self.lipschitz, self.gamma = max_dis, c, lipschitz, gamma
         self.noise, self.noise_dims, self.threshold = noise, noise_dims, threshold
         self.pad_pool, self.plan_at_reset = bool(pad_pool), bool(plan_at_reset)
@@ -293,6 +319,11 @@ class HGGGoalTransform(GoalOverrideTransform):
             raise TypeError(f"value_fn must be callable, got {type(value_fn).__name__}.")
         # nn.Module.__setattr__ would register a module as a submodule; keep a plain reference.
         self.__dict__["_value_fn"] = value_fn
+
+    @property
+    def distance(self) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
+        """The distance of the cost's initial-state term (``None``: Euclidean)."""
+        return self.__dict__["_distance"]
 
     @property
     def value_scale(self) -> float:
@@ -373,6 +404,7 @@ class HGGGoalTransform(GoalOverrideTransform):
                 desired,
                 c=self.c,
                 value_scale=self.value_scale,
+                distance=self.distance,
             )
             rows = self._candidate_rows(held, n, desired.device)
             matched = min_cost_matching(cost[rows])
@@ -521,9 +553,14 @@ class HGGGoalTransform(GoalOverrideTransform):
         return observation_spec
 
     def __repr__(self) -> str:
+        # a given pool may filter with another distance than the cost's: then both are shown
+        pool_distance = (
+            f"pool_distance={_distance_name(self.pool.distance)}, " if self.pool.distance is not self.distance else ""
+        )
         return (
             f"{type(self).__name__}(pool={len(self.pool)}/{self.pool.pool_size}, min_move={self.pool.min_move}, "
-            f"max_dis={self.max_dis}, c={self.c}, lipschitz={self.lipschitz}, gamma={self.gamma}, "
+            f"distance={_distance_name(self.distance)}, {pool_distance}max_dis={self.max_dis}, c={self.c}, "
+            f"lipschitz={self.lipschitz}, gamma={self.gamma}, "
             f"noise={self.noise}, noise_dims={self.noise_dims}, pad_pool={self.pad_pool}, "
             f"plan_at_reset={self.plan_at_reset}, planned={self.planned_goals.shape[0]}, remaining={self.remaining}, "
             f"frozen={self.frozen}, reward_fn={self.reward_fn!r}, desired_goal_key={self.desired_goal_key!r}, "
