@@ -366,6 +366,17 @@ FIGURES: dict[str, Union[Figure, CurriculumFigure, GoalComparisonFigure, Indicat
         success=sweep.RETEST_COLUMN,
         what="the same, the cycles that tested >= 0.3 on 20 episodes retested on 100 (recipes/retest.py)",
     ),
+    # the paper's Slide budget: seeds of the paper table continued to 300 cycles (its HER's convergence)
+    "slide_interval_300": Figure(
+        ("paper-table",),
+        "FetchSlide, HER vs HERDT continued to the paper's 300 cycles, the authors' settings, interval goals "
+        "(the seeds that have them)",
+        tasks=("FetchSlide",),
+        seeds=(2,),
+        labels=(f"her-{_AUTHORS}", f"herdt-{_AUTHORS}"),
+        levels=(0.2, 0.3, 0.5, 0.8),
+        success=sweep.RETEST_COLUMN,
+    ),
     "reach_interval_reference_her_vs_herdt": Figure(
         ("reach-interval-reference",),
         "FetchReach, HER vs HERDT, interval goals, the single-worker protocol with the authors' settings",

@@ -2,7 +2,7 @@ task: FetchSlide
 algo: herdt
 goal_distribution: interval
 seed: 2
-cycles: 100
+cycles: 300
 episodes_per_cycle: 50
 updates_per_episode: 20
 batch_size: 256
@@ -37,6 +37,7 @@ normalizer_clip: 5.0
 hidden_size: 256
 device: cpu
 threads: 1
+parallel_update: false
 compile: false
 compile_backend: inductor
 logger: none
