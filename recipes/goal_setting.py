@@ -17,7 +17,7 @@ from recipes import run_folder
 from recipes.config import Config
 from recipes.curriculum_history import save_hgg_goals
 from recipes.utils import episode_seed, make_base_env
-from torchrl_herdt.goals import detour_distance
+from torchrl_herdt.goals import detour_distance, goal_distance
 from torchrl_herdt.envs.tasks import GoalTask, get_task
 from torchrl_herdt.objectives import LossQValue
 
@@ -206,12 +206,7 @@ def largest_reset_distance(
     distances = []
     while sum(d.numel() for d in distances) < resets:
         reset = env.reset()
-        achieved, desired = reset["achieved_goal"], reset["desired_goal"]
-        if distance is None:
-            apart = torch.linalg.vector_norm(achieved - desired, dim=-1)
-        else:
-            apart = distance(achieved, desired)
-        distances.append(apart.reshape(-1))
+        distances.append((distance or goal_distance)(reset["achieved_goal"], reset["desired_goal"]).reshape(-1))
     return float(torch.cat(distances)[:resets].max())
 
 

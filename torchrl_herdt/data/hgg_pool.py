@@ -7,6 +7,8 @@ from typing import Callable
 import torch
 from torch import nn
 
+from torchrl_herdt.goals import goal_distance
+
 __all__ = ["AchievedGoalPool"]
 
 
@@ -167,15 +169,12 @@ class AchievedGoalPool(nn.Module):
             )
         achieved_goals = achieved_goals.to(self._achieved)
         initial_observations = initial_observations.to(self._observation)
-        if self.distance is None:
-            moved_by = torch.linalg.vector_norm(achieved_goals[:, -1] - achieved_goals[:, 0], dim=-1)
-        else:
-            moved_by = self.distance(achieved_goals[:, 0], achieved_goals[:, -1])
-            if moved_by.shape != achieved_goals.shape[:1]:
-                raise ValueError(
-                    f"distance must give one distance per trajectory, [{achieved_goals.shape[0]}], got shape "
-                    f"{tuple(moved_by.shape)}."
-                )
+        moved_by = (self.distance or goal_distance)(achieved_goals[:, 0], achieved_goals[:, -1])
+        if moved_by.shape != achieved_goals.shape[:1]:
+            raise ValueError(
+                f"distance must give one distance per trajectory, [{achieved_goals.shape[0]}], got shape "
+                f"{tuple(moved_by.shape)}."
+            )
         moved = moved_by > self.min_move
         achieved_goals, initial_observations = achieved_goals[moved], initial_observations[moved]
         n = achieved_goals.shape[0]
